@@ -1,0 +1,185 @@
+"""Scalar special functions of the standard normal, compiled with numba.
+
+Private helpers of :mod:`ktdfb.tmvn`: no input checks, scalars only.  Everything
+that can underflow is computed in log space (``algorithms.md`` Sec. 4: never
+``1 - ndtr(h)``).
+
+Notation: ``npdf`` is the standard normal density (never called ``phi``, which is
+reserved for features), ``ndtr(x) = Pr(z <= x)``, ``Q(x) = Pr(z >= x) = ndtr(-x)``,
+``inv_mills(c) = npdf(c) / Q(c)`` (the hazard of the standard normal).
+"""
+
+from __future__ import annotations
+
+import math
+import types
+
+import numba as nb
+
+__all__: list[str] = []  # private module
+
+_SQRT1_2 = 0.7071067811865476
+_LOG_SQRT_2PI = 0.9189385332046728  # log(sqrt(2 pi))
+_SQRT_2PI = 2.5066282746310002
+# Below this argument log(ndtr) uses the asymptotic series (erfc would still be
+# representable, but the series is exact to double precision there and cheaper).
+_LOG_NDTR_ASYMPTOTIC = -20.0
+# Above this argument the truncated-normal variance uses Laplace's continued
+# fraction, which has no cancellation (1 + c lam - lam^2 loses ~c**4 ulps: 1e-12 at 5).
+_CF_SWITCH = 5.0
+# Above this argument the hazard npdf / Q also uses it (npdf and Q underflow near 38).
+_CF_HAZARD = 30.0
+
+jit = nb.njit(cache=True, fastmath=False, error_model="numpy")
+
+
+def jit_copy(py_func, name, **globals_override):
+    """A second compiled copy of ``py_func`` under another name.
+
+    Numba cannot cache a function that re-enters itself through a first-class
+    function argument (the trivariate integrand calls the bivariate integrator), and
+    recursion breaks its cache outright; a distinct copy, with its helpers replaced by
+    ``globals_override``, keeps every kernel cacheable without duplicating source.
+    """
+    g = dict(py_func.__globals__)
+    g.update(globals_override)
+    f = types.FunctionType(py_func.__code__, g, name, py_func.__defaults__, py_func.__closure__)
+    f.__qualname__ = name
+    f.__doc__ = py_func.__doc__
+    return jit(f)
+
+
+@jit
+def log_npdf(x):
+    """log N(x; 0, 1)."""
+    return -0.5 * x * x - _LOG_SQRT_2PI
+
+
+@jit
+def ndtr(x):
+    """Pr(z <= x), relative accuracy to double precision in the lower tail."""
+    return 0.5 * math.erfc(-x * _SQRT1_2)
+
+
+@jit
+def log_ndtr(x):
+    """log Pr(z <= x) for any x, in log space (finite down to x = -1e154)."""
+    if x != x:
+        return x
+    if x > -1.0:
+        # ndtr(x) is near 1: log1p of the small upper tail keeps relative accuracy
+        return math.log1p(-0.5 * math.erfc(x * _SQRT1_2))
+    if x > _LOG_NDTR_ASYMPTOTIC:
+        return math.log(0.5 * math.erfc(-x * _SQRT1_2))
+    if x == -math.inf:
+        return -math.inf
+    # log ndtr(x) = -x^2/2 - log(-x) - log sqrt(2 pi) + log(1 - 1/x^2 + 3/x^4 - ...)
+    t2 = 1.0 / (x * x)
+    s = 1.0
+    term = 1.0
+    for n in range(1, 14):
+        term *= -(2.0 * n - 1.0) * t2
+        s += term
+    return -0.5 * x * x - math.log(-x) - _LOG_SQRT_2PI + math.log(s)
+
+
+@jit
+def log_q(x):
+    """log Pr(z >= x)."""
+    return log_ndtr(-x)
+
+
+@jit
+def _cf_tail(c):
+    """Laplace's continued fraction for c >= _CF_SWITCH.
+
+    Q(c) / npdf(c) = 1 / (c + T),  T = 1 / (c + U),  U = 2 / (c + 3 / (c + ...)).
+    Returns (T, U); then inv_mills = c + T and Var[z | z >= c] = T (U - T),
+    both free of cancellation.
+    """
+    # depth for double precision shrinks fast with c (measured: 60 terms at c = 5)
+    n = 60 if c < 15.0 else 30
+    tail = 0.0
+    for j in range(n, 2, -1):
+        tail = j / (c + tail)
+    u = 2.0 / (c + tail)
+    t = 1.0 / (c + u)
+    return t, u
+
+
+@jit
+def inv_mills(c):
+    """npdf(c) / Q(c): E[z | z >= c] for z ~ N(0, 1)."""
+    if c >= _CF_HAZARD:
+        t, _ = _cf_tail(c)
+        return c + t
+    if c > -8.0:
+        return math.exp(-0.5 * c * c) / _SQRT_2PI / (0.5 * math.erfc(c * _SQRT1_2))
+    # Q(c) ~ 1: the hazard is the density itself
+    return math.exp(log_npdf(c) - log_q(c))
+
+
+@jit
+def trunc1_moments(c):
+    """(E, Var) of z ~ N(0, 1) truncated to z >= c, stable for any finite c."""
+    if c >= _CF_SWITCH:
+        t, u = _cf_tail(c)
+        return c + t, t * (u - t)
+    lam = inv_mills(c)
+    v = 1.0 + c * lam - lam * lam
+    if v < 0.0:
+        v = 0.0
+    return lam, v
+
+
+# Abramowitz & Stegun 26.2.23 (|error| < 4.5e-4): the initial guess for Newton.
+_AS_C0, _AS_C1, _AS_C2 = 2.515517, 0.802853, 0.010328
+_AS_D1, _AS_D2, _AS_D3 = 1.432788, 0.189269, 0.001308
+
+
+@jit
+def _ndtri_lower(lq):
+    """x with log ndtr(x) = lq, for lq <= log(1/2)."""
+    t = math.sqrt(-2.0 * lq)
+    x = -(t - (_AS_C0 + _AS_C1 * t + _AS_C2 * t * t)
+          / (1.0 + _AS_D1 * t + _AS_D2 * t * t + _AS_D3 * t * t * t))
+    # Newton on the concave, increasing log ndtr: converges monotonically
+    for _ in range(3):
+        lx = log_ndtr(x)
+        x -= (lx - lq) / math.exp(log_npdf(x) - lx)
+    return x
+
+
+@jit
+def ndtri_exp(lp):
+    """Inverse of log_ndtr: x with log Pr(z <= x) = lp (lp <= 0)."""
+    if lp == -math.inf:
+        return -math.inf
+    if lp >= 0.0:
+        return math.inf
+    if lp <= -0.6931471805599453:
+        return _ndtri_lower(lp)
+    return -_ndtri_lower(math.log(-math.expm1(lp)))
+
+
+@jit
+def ndtri_fast(p):
+    """x with ndtr(x) = p for 1e-300 < p < 1, to ~1e-10 absolute.
+
+    One Halley step from Abramowitz & Stegun 26.2.23: accurate enough for the
+    quasi-Monte Carlo inverse transform (its bias is far below the QMC error), at
+    about a third of the cost of the fully converged :func:`ndtri_exp`.
+    """
+    if p > 0.5:
+        q = 1.0 - p
+        sign = -1.0
+    else:
+        q = p
+        sign = 1.0
+    t = math.sqrt(-2.0 * math.log(q))
+    x = -(t - (_AS_C0 + _AS_C1 * t + _AS_C2 * t * t)
+          / (1.0 + _AS_D1 * t + _AS_D2 * t * t + _AS_D3 * t * t * t))
+    e = 0.5 * math.erfc(-x * _SQRT1_2) - q
+    u = e * _SQRT_2PI * math.exp(0.5 * x * x)
+    x = x - u / (1.0 + 0.5 * x * u)
+    return sign * x

@@ -1,0 +1,591 @@
+"""Truncated multivariate normal moments (Sec. 2.2 of Hong et al. 2016).
+
+The feedback update of KTD+FB (Alg. 2) needs, once per time step, the first two
+moments of y ~ N(mean, cov) restricted to the orthant {y >= lower} in k = M - 1
+dimensions, and of its complement.  This module computes them to near machine
+precision for k <= 2, to ~1e-9 for k = 3 and to a relative standard-error target by
+randomised quasi-Monte Carlo for k >= 4 (``docs/tmvn.md`` has the measured table).
+
+Notation (``algorithms.md`` Sec. 1): ``upper_orthant_prob`` is Pr(y >= lower), the
+paper's Phi(a) of footnote 3 (never called a CDF); ``lower`` is the bold a of the
+paper; coordinates with ``lower = -inf`` are free.
+
+Shapes: a single problem is ``mean (k,)``, ``cov (k, k)``, ``lower (k,)``; a batch
+prepends one axis to ``mean`` and ``cov`` (``(n, k)``, ``(n, k, k)``), and ``lower`` is
+``(k,)`` (shared) or ``(n, k)``.  Results have the same leading axis.
+
+Accuracy below what an engine can resolve: all engines work in log space, so
+``log_prob`` stays finite (and the moments accurate) far below the smallest double
+(``prob`` itself is then 0.0).  For k >= 4 the quasi-Monte Carlo estimate carries a
+relative standard error; if ``qmc_max_points`` is reached before ``qmc_rtol`` a
+:class:`TmvnAccuracyWarning` says so and gives the error reached.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from . import _orthant as _o
+from ._special import jit
+
+__all__ = [
+    "Moments",
+    "TmvnAccuracyWarning",
+    "upper_orthant_prob",
+    "log_upper_orthant_prob",
+    "truncated_moments",
+    "complement_moments",
+    "plane_truncated_moments",
+]
+
+#: default seed of the quasi-Monte Carlo shifts when ``rng`` is None (reproducible)
+DEFAULT_QMC_SEED = 20160709
+#: default relative standard-error target of the k >= 4 engine
+DEFAULT_QMC_RTOL = 3e-4
+#: lattice points per random shift: first batch and cap (8 shifts)
+QMC_MIN_POINTS = 256
+DEFAULT_QMC_MAX_POINTS = 1 << 14
+# relative asymmetry of cov accepted as rounding
+_SYM_RTOL = 1e-10
+# eigenvalue floor (relative to the largest) of the PSD repair of an output covariance
+_PSD_FLOOR = 1e-15
+
+
+class TmvnAccuracyWarning(UserWarning):
+    """The quasi-Monte Carlo engine stopped at its point cap above its error target."""
+
+
+@dataclass(frozen=True, slots=True)
+class Moments:
+    """Probability and first two moments of a (truncated) normal.
+
+    Attributes
+    ----------
+    prob : float or ndarray (n,)
+        Probability of the region under the untruncated normal (0.0 on underflow).
+    log_prob : float or ndarray (n,)
+        Its natural logarithm, finite far below the smallest double.
+    mean : ndarray (k,) or (n, k)
+    cov : ndarray (k, k) or (n, k, k)
+        Symmetric positive semi-definite.
+    """
+
+    prob: float | np.ndarray
+    log_prob: float | np.ndarray
+    mean: np.ndarray
+    cov: np.ndarray
+
+
+# ----------------------------------------------------------------------------- kernels
+@jit
+def _psd_repair(C):
+    """Symmetrise; if Cholesky fails, clip eigenvalues at a relative floor."""
+    k = C.shape[0]
+    for a in range(k):
+        for b in range(a):
+            v = 0.5 * (C[a, b] + C[b, a])
+            C[a, b] = v
+            C[b, a] = v
+    L = np.empty((k, k))
+    if _o.cholesky(C, L):
+        return
+    w, V = np.linalg.eigh(C)
+    top = max(w.max(), 0.0)
+    floor = _PSD_FLOOR * top
+    for i in range(k):
+        if w[i] < floor:
+            w[i] = floor
+    C[:, :] = (V * w) @ V.T
+    for a in range(k):
+        for b in range(a):
+            v = 0.5 * (C[a, b] + C[b, a])
+            C[a, b] = v
+            C[b, a] = v
+
+
+@jit
+def _core_moments(h, R, ez, cz, shifts, rtol, nmax):
+    """Standardised truncated moments, engine chosen by dimension; (log alpha, rel se)."""
+    k = h.shape[0]
+    if k == 1:
+        return _o.moments_k1(h, ez, cz), 0.0
+    if k == 2:
+        return _o.moments_k2(h, R, ez, cz), 0.0
+    if k == 3:
+        return _o.moments_tallis(h, R, ez, cz), 0.0
+    return _o.moments_qmc(h, R, ez, cz, shifts[:, : k - 1].copy(), rtol, QMC_MIN_POINTS, nmax)
+
+
+@jit
+def _item_moments(mean, cov, lower, shifts, rtol, nmax, want_moments, out_mean, out_cov):
+    """One problem: moments of N(mean, cov) on {y >= lower}.
+
+    Returns (status, log_prob, rel_se); status 1: cov not positive definite.
+    Free coordinates (lower = -inf) are handled by Gaussian conditioning.
+    """
+    k = mean.shape[0]
+    Lfull = np.empty((k, k))
+    if not _o.cholesky(cov, Lfull):
+        return 1, math.nan, 0.0
+    ci = np.empty(k, dtype=np.int64)
+    fi = np.empty(k, dtype=np.int64)
+    nc = 0
+    nf = 0
+    for j in range(k):
+        if lower[j] > -math.inf:
+            ci[nc] = j
+            nc += 1
+        else:
+            fi[nf] = j
+            nf += 1
+    out_mean[:] = mean
+    out_cov[:, :] = cov
+    if nc == 0:
+        return 0, 0.0, 0.0
+    ci = ci[:nc]
+    fi = fi[:nf]
+    sd = np.empty(nc)
+    h = np.empty(nc)
+    R = np.empty((nc, nc))
+    for a in range(nc):
+        sd[a] = math.sqrt(cov[ci[a], ci[a]])
+        h[a] = (lower[ci[a]] - mean[ci[a]]) / sd[a]
+    for a in range(nc):
+        for b in range(nc):
+            R[a, b] = cov[ci[a], ci[b]] / (sd[a] * sd[b])
+        R[a, a] = 1.0
+    if not want_moments and nc <= 3:
+        return 0, _o.log_orthant_small(h, R), 0.0
+    ez = np.empty(nc)
+    cz = np.empty((nc, nc))
+    la, rse = _core_moments(h, R, ez, cz, shifts, rtol, nmax)
+    if not want_moments:
+        return 0, la, rse
+    Ec = np.empty(nc)
+    Cc = np.empty((nc, nc))
+    for a in range(nc):
+        Ec[a] = mean[ci[a]] + sd[a] * ez[a]
+        for b in range(nc):
+            Cc[a, b] = sd[a] * sd[b] * cz[a, b]
+    _psd_repair(Cc)
+    for a in range(nc):
+        out_mean[ci[a]] = Ec[a]
+        for b in range(nc):
+            out_cov[ci[a], ci[b]] = Cc[a, b]
+    if nf > 0:
+        # free | constrained is Gaussian: X = S_cc^-1 S_cf, E_f = m_f + X'(E_c - m_c),
+        # Cov_ff = S_ff + X'(C_c - S_cc) X, Cov_fc = X' C_c
+        Scc = np.empty((nc, nc))
+        for a in range(nc):
+            for b in range(nc):
+                Scc[a, b] = cov[ci[a], ci[b]]
+        Lc = np.empty((nc, nc))
+        _o.cholesky(Scc, Lc)
+        X = np.empty((nc, nf))
+        for a in range(nc):
+            for b in range(nf):
+                X[a, b] = cov[ci[a], fi[b]]
+        _o.chol_solve(Lc, X)
+        dE = np.empty(nc)
+        for a in range(nc):
+            dE[a] = Ec[a] - mean[ci[a]]
+        D = Cc - Scc
+        XtD = X.T @ D
+        Cff = XtD @ X
+        XtC = X.T @ Cc
+        for a in range(nf):
+            s = mean[fi[a]]
+            for t in range(nc):
+                s += X[t, a] * dE[t]
+            out_mean[fi[a]] = s
+            for b in range(nf):
+                out_cov[fi[a], fi[b]] = cov[fi[a], fi[b]] + 0.5 * (Cff[a, b] + Cff[b, a])
+            for t in range(nc):
+                out_cov[fi[a], ci[t]] = XtC[a, t]
+                out_cov[ci[t], fi[a]] = XtC[a, t]
+        _psd_repair(out_cov)
+    return 0, la, rse
+
+
+# status codes of the validation kernel (the Python layer turns them into messages)
+_OK, _BAD_MEAN, _BAD_COV, _NAN_LOWER, _INF_LOWER, _ASYM, _NOT_PD = 0, 1, 2, 3, 4, 5, 6
+
+
+@jit
+def _validate(means, covs, lowers):
+    """(code, item, value) of the first invalid input, or (_OK, -1, 0)."""
+    n, k = means.shape
+    big = 0.0
+    for i in range(n):
+        for a in range(k):
+            if not math.isfinite(means[i, a]):
+                return _BAD_MEAN, i, 0.0
+            for b in range(k):
+                v = covs[i, a, b]
+                if not math.isfinite(v):
+                    return _BAD_COV, i, 0.0
+                big = max(big, abs(v))
+    for i in range(lowers.shape[0]):
+        for a in range(k):
+            if lowers[i, a] != lowers[i, a]:
+                return _NAN_LOWER, i, 0.0
+            if lowers[i, a] == math.inf:
+                return _INF_LOWER, i, 0.0
+    tol = _SYM_RTOL * max(big, 1e-300)
+    for i in range(n):
+        for a in range(k):
+            for b in range(a):
+                d = abs(covs[i, a, b] - covs[i, b, a])
+                if d > tol:
+                    return _ASYM, i, d
+    return _OK, -1, 0.0
+
+
+@jit
+def _batch(means, covs, lowers, shifts, rtol, nmax, want_moments, out_m, out_c, out_lp,
+           out_se):
+    """Validate, then compute every item; returns (status, item, value)."""
+    st, item, val = _validate(means, covs, lowers)
+    if st != _OK:
+        return st, item, val
+    n = means.shape[0]
+    shared = lowers.shape[0] == 1
+    for i in range(n):
+        st, lp, se = _item_moments(means[i], covs[i], lowers[0 if shared else i], shifts,
+                                   rtol, nmax, want_moments, out_m[i], out_c[i])
+        if st != 0:
+            return _NOT_PD, i, 0.0
+        out_lp[i] = lp
+        out_se[i] = se
+    return _OK, -1, 0.0
+
+
+@jit
+def _combine(logw, means, covs, out_m, out_c):
+    """Mixture of pieces with log weights: positive-sum mean and covariance."""
+    npc = logw.shape[0]
+    k = means.shape[1]
+    lmax = logw.max()
+    if lmax == -math.inf:
+        out_m[:] = np.nan
+        out_c[:, :] = np.nan
+        return -math.inf
+    w = np.exp(logw - lmax)
+    tot = w.sum()
+    w /= tot
+    for a in range(k):
+        s = 0.0
+        for p in range(npc):
+            s += w[p] * means[p, a]
+        out_m[a] = s
+    for a in range(k):
+        for b in range(k):
+            s = 0.0
+            for p in range(npc):
+                s += w[p] * (covs[p, a, b] + (means[p, a] - out_m[a]) * (means[p, b] - out_m[b]))
+            out_c[a, b] = s
+    _psd_repair(out_c)
+    return lmax + math.log(tot)
+
+
+@jit
+def _item_complement(mean, cov, lower, shifts, rtol, nmax, out_mean, out_cov):
+    """{not all y >= lower} as the disjoint union of pieces
+    {y_c1 >= l_c1, ..., y_c(j-1) >= l_c(j-1), y_cj < l_cj}, each an orthant after
+    flipping the sign of y_cj (``algorithms.md`` Sec. 4)."""
+    k = mean.shape[0]
+    ci = np.empty(k, dtype=np.int64)
+    nc = 0
+    for j in range(k):
+        if lower[j] > -math.inf:
+            ci[nc] = j
+            nc += 1
+    if nc == 0:
+        out_mean[:] = np.nan
+        out_cov[:, :] = np.nan
+        return 0, -math.inf, 0.0
+    logw = np.empty(nc)
+    pm = np.empty((nc, k))
+    pc = np.empty((nc, k, k))
+    worst_se = 0.0
+    for p in range(nc):
+        j = ci[p]
+        m2 = mean.copy()
+        c2 = cov.copy()
+        l2 = np.full(k, -math.inf)
+        for t in range(p):
+            l2[ci[t]] = lower[ci[t]]
+        m2[j] = -m2[j]
+        l2[j] = -lower[j]
+        for t in range(k):
+            c2[j, t] = -c2[j, t]
+            c2[t, j] = -c2[t, j]
+        st, lp, se = _item_moments(m2, c2, l2, shifts, rtol, nmax, True, pm[p], pc[p])
+        if st != 0:
+            return st, math.nan, 0.0
+        worst_se = max(worst_se, se)
+        logw[p] = lp
+        pm[p, j] = -pm[p, j]
+        for t in range(k):
+            pc[p, j, t] = -pc[p, j, t]
+            pc[p, t, j] = -pc[p, t, j]
+    return 0, _combine(logw, pm, pc, out_mean, out_cov), worst_se
+
+
+@jit
+def _batch_complement(means, covs, lowers, shifts, rtol, nmax, want_moments, out_m, out_c,
+                      out_lp, out_se):
+    st, item, val = _validate(means, covs, lowers)
+    if st != _OK:
+        return st, item, val
+    n = means.shape[0]
+    shared = lowers.shape[0] == 1
+    for i in range(n):
+        st, lp, se = _item_complement(means[i], covs[i], lowers[0 if shared else i], shifts,
+                                      rtol, nmax, out_m[i], out_c[i])
+        if st != 0:
+            return _NOT_PD, i, 0.0
+        out_lp[i] = lp
+        out_se[i] = se
+    return _OK, -1, 0.0
+
+
+# ------------------------------------------------------------------------ public layer
+def _as_generator(rng) -> np.random.Generator:
+    if rng is None:
+        return np.random.default_rng(DEFAULT_QMC_SEED)
+    if isinstance(rng, np.random.Generator):
+        return rng
+    if isinstance(rng, (int, np.integer)):
+        return np.random.default_rng(int(rng))
+    raise ValueError(f"rng must be None, an int seed or a numpy.random.Generator, got {type(rng).__name__}")
+
+
+def _check(mean, cov, lower, *, rng, qmc_rtol, qmc_max_points):
+    """Coerce and check shapes at the public boundary (values are checked by
+    :func:`_validate`, compiled, before anything is computed)."""
+    mean = np.asarray(mean, dtype=np.float64)
+    cov = np.asarray(cov, dtype=np.float64)
+    lower = np.asarray(lower, dtype=np.float64)
+    if mean.ndim not in (1, 2) or mean.shape[-1] == 0:
+        raise ValueError(f"mean must have shape (k,) or (n, k) with k >= 1, got {mean.shape}")
+    batched = mean.ndim == 2
+    k = mean.shape[-1]
+    want_cov = mean.shape + (k,)
+    if cov.shape != want_cov:
+        raise ValueError(f"cov must have shape {want_cov} to match mean {mean.shape}, got {cov.shape}")
+    if lower.shape != (k,) and not (batched and lower.shape == mean.shape):
+        allowed = f"({k},)" + (f" or {mean.shape}" if batched else "")
+        raise ValueError(f"lower must have shape {allowed}, got {lower.shape}")
+    if not (qmc_rtol > 0):
+        raise ValueError(f"qmc_rtol must be > 0, got {qmc_rtol}")
+    if int(qmc_max_points) < QMC_MIN_POINTS:
+        raise ValueError(f"qmc_max_points must be >= {QMC_MIN_POINTS}, got {qmc_max_points}")
+    means = np.ascontiguousarray(mean.reshape(-1, k))
+    covs = np.ascontiguousarray(cov.reshape(-1, k, k))
+    lowers = np.ascontiguousarray(lower.reshape(-1, k))
+    if k >= 4:
+        shifts = _as_generator(rng).random((_o.N_SHIFTS, k - 1))
+    else:
+        if rng is not None:
+            _as_generator(rng)  # still reject a bad rng argument
+        shifts = _NO_SHIFTS
+    return batched, means, covs, lowers, shifts
+
+
+_NO_SHIFTS = np.zeros((_o.N_SHIFTS, 1))
+_MESSAGES = {
+    _BAD_MEAN: "mean must be finite (found NaN or inf{where})",
+    _BAD_COV: "cov must be finite (found NaN or inf{where})",
+    _NAN_LOWER: "lower must not contain NaN{where}",
+    _INF_LOWER: "lower must not contain +inf (the region would be empty{where})",
+    _ASYM: "cov must be symmetric (max |cov - cov.T| = {value:.3g}{where})",
+    _NOT_PD: "cov must be positive definite{where}: its Cholesky factorisation failed",
+}
+
+
+def _raise(status: int, item: int, value: float, batched: bool, n_lower: int) -> None:
+    where = ""
+    if batched and (status != _NAN_LOWER and status != _INF_LOWER or n_lower > 1):
+        where = f" in item {item} of the batch"
+    msg = _MESSAGES[status].format(value=value, where=where)
+    if status == _NOT_PD and where:
+        msg = msg.replace(f" in item {item} of the batch:", f" (item {item} of the batch):")
+    raise ValueError(msg)
+
+
+def _warn_se(se: np.ndarray, rtol: float) -> None:
+    worst = float(np.max(se)) if se.size else 0.0
+    if worst > rtol:
+        warnings.warn(
+            f"truncated-MVN quasi-Monte Carlo stopped at qmc_max_points with relative "
+            f"standard error {worst:.2g} > qmc_rtol = {rtol:.2g}; raise qmc_max_points",
+            TmvnAccuracyWarning, stacklevel=3)
+
+
+def _run(kernel, mean, cov, lower, rng, qmc_rtol, qmc_max_points, *, want_moments=True):
+    batched, means, covs, lowers, shifts = _check(
+        mean, cov, lower, rng=rng, qmc_rtol=qmc_rtol, qmc_max_points=qmc_max_points)
+    n, k = means.shape
+    out_m = np.empty((n, k))
+    out_c = np.empty((n, k, k))
+    out_lp = np.empty(n)
+    out_se = np.zeros(n)
+    st, item, val = kernel(means, covs, lowers, shifts, float(qmc_rtol), int(qmc_max_points),
+                           want_moments, out_m, out_c, out_lp, out_se)
+    if st != _OK:
+        _raise(st, item, val, batched, lowers.shape[0])
+    if k >= 4:
+        _warn_se(out_se, qmc_rtol)
+    return batched, out_lp, out_m, out_c
+
+
+def _pack(batched, lp, m, c) -> Moments:
+    prob = np.exp(lp)
+    for a in (lp, prob, m, c):
+        a.setflags(write=False)
+    if batched:
+        return Moments(prob=prob, log_prob=lp, mean=m, cov=c)
+    return Moments(prob=float(prob[0]), log_prob=float(lp[0]), mean=m[0], cov=c[0])
+
+
+def log_upper_orthant_prob(mean, cov, lower, *, rng=None, qmc_rtol=DEFAULT_QMC_RTOL,
+                           qmc_max_points=DEFAULT_QMC_MAX_POINTS):
+    """log Pr(y >= lower) for y ~ N(mean, cov) (the paper's log Phi(a), footnote 3).
+
+    Parameters
+    ----------
+    mean : array (k,) or (n, k)
+    cov : array (k, k) or (n, k, k), symmetric positive definite
+    lower : array (k,) or (n, k); -inf marks a free coordinate, +inf is refused
+    rng : None, int or numpy.random.Generator
+        Randomises the quasi-Monte Carlo shifts (k >= 4 constrained coordinates only);
+        None uses a fixed seed, so results are deterministic by default.
+    qmc_rtol, qmc_max_points : k >= 4 only: relative standard-error target and the cap
+        on lattice points per shift (8 shifts).
+
+    Returns
+    -------
+    float, or ndarray (n,) for a batch.
+    """
+    batched, lp, _, _ = _run(_batch, mean, cov, lower, rng, qmc_rtol, qmc_max_points,
+                             want_moments=False)
+    return lp.copy() if batched else float(lp[0])
+
+
+def upper_orthant_prob(mean, cov, lower, *, rng=None, qmc_rtol=DEFAULT_QMC_RTOL,
+                       qmc_max_points=DEFAULT_QMC_MAX_POINTS):
+    """Pr(y >= lower) for y ~ N(mean, cov); see :func:`log_upper_orthant_prob`."""
+    lp = log_upper_orthant_prob(mean, cov, lower, rng=rng, qmc_rtol=qmc_rtol,
+                                qmc_max_points=qmc_max_points)
+    return np.exp(lp) if isinstance(lp, np.ndarray) else math.exp(lp)
+
+
+def truncated_moments(mean, cov, lower, *, rng=None, qmc_rtol=DEFAULT_QMC_RTOL,
+                      qmc_max_points=DEFAULT_QMC_MAX_POINTS) -> Moments:
+    """Moments of N(mean, cov) restricted to {y >= lower} (Eq. (3)-(6)).
+
+    Shapes and arguments as :func:`log_upper_orthant_prob`.  Returns a
+    :class:`Moments` whose ``prob`` is Pr(y >= lower) and whose ``mean`` / ``cov`` are
+    those of the truncated distribution.
+    """
+    return _pack(*_run(_batch, mean, cov, lower, rng, qmc_rtol, qmc_max_points))
+
+
+def complement_moments(mean, cov, lower, *, rng=None, qmc_rtol=DEFAULT_QMC_RTOL,
+                       qmc_max_points=DEFAULT_QMC_MAX_POINTS) -> Moments:
+    """Moments of N(mean, cov) restricted to {not all y >= lower}.
+
+    Computed as the disjoint union of the M - 1 orthant pieces
+    {y_1 >= l_1, ..., y_(j-1) >= l_(j-1), y_j < l_j} (``algorithms.md`` Sec. 4), every
+    term positive, so it stays accurate and PSD when 1 - prob is tiny (never by
+    subtracting from the untruncated moments).  If every coordinate is free the
+    region is empty: prob is 0 and mean / cov are NaN.
+    """
+    return _pack(*_run(_batch_complement, mean, cov, lower, rng, qmc_rtol, qmc_max_points))
+
+
+def plane_truncated_moments(mean, cov, A, lower, *, rng=None, qmc_rtol=DEFAULT_QMC_RTOL,
+                            qmc_max_points=DEFAULT_QMC_MAX_POINTS) -> Moments:
+    """Moments of x ~ N(mean, cov) in d dimensions restricted to {A x >= lower}.
+
+    Exact replacement of the paper's Eq. (7)-(9) (``algorithms.md`` Sec. 3): with
+    y = A x, P = cov A', S = A P and G = P S^-1,
+
+        E[x]   = mean + G (E[y] - A mean)
+        Cov[x] = cov + G (Cov[y] - S) G'
+
+    O(d^2 k); no d x d inverse and no matrix B.
+
+    Parameters
+    ----------
+    mean : (d,) or (n, d);  cov : (d, d) or (n, d, d) symmetric positive definite
+    A : (k, d) or (n, k, d), full row rank k <= d
+    lower : (k,) or (n, k)
+
+    Returns
+    -------
+    Moments of x (``prob`` = Pr(A x >= lower)).
+    """
+    mean = np.asarray(mean, dtype=np.float64)
+    cov = np.asarray(cov, dtype=np.float64)
+    A = np.asarray(A, dtype=np.float64)
+    if mean.ndim not in (1, 2) or mean.shape[-1] == 0:
+        raise ValueError(f"mean must have shape (d,) or (n, d), got {mean.shape}")
+    batched = mean.ndim == 2
+    d = mean.shape[-1]
+    if cov.shape != mean.shape + (d,):
+        raise ValueError(f"cov must have shape {mean.shape + (d,)} to match mean, got {cov.shape}")
+    if A.ndim not in (2, 3) or A.shape[-1] != d or (A.ndim == 3 and (not batched or A.shape[0] != mean.shape[0])):
+        raise ValueError(f"A must have shape (k, {d})" + (f" or ({mean.shape[0]}, k, {d})" if batched else "")
+                         + f", got {A.shape}")
+    k = A.shape[-2]
+    if not 1 <= k <= d:
+        raise ValueError(f"A must have 1 <= k <= d rows, got k = {k}, d = {d}")
+    if not np.isfinite(A).all():
+        raise ValueError("A must be finite (found NaN or inf)")
+    if not np.isfinite(mean).all():
+        raise ValueError("mean must be finite (found NaN or inf)")
+    if not np.isfinite(cov).all():
+        raise ValueError("cov must be finite (found NaN or inf)")
+    asym = np.abs(cov - np.swapaxes(cov, -1, -2)).max()
+    if asym > _SYM_RTOL * max(np.abs(cov).max(), np.finfo(float).tiny):
+        raise ValueError(f"cov must be symmetric (max |cov - cov.T| = {asym:.3g})")
+    means = mean.reshape(-1, d)
+    covs = cov.reshape(-1, d, d)
+    As = np.broadcast_to(A, (means.shape[0], k, d))
+    lp_all, m_all, c_all = [], [], []
+    for i in range(means.shape[0]):
+        mu, Sig, Ai = means[i], covs[i], As[i]
+        # P = Sigma A';  S = A P
+        P = Sig @ Ai.T
+        S = Ai @ P
+        S = 0.5 * (S + S.T)
+        try:
+            cS = scipy.linalg.cho_factor(S, lower=True, check_finite=False)
+        except np.linalg.LinAlgError:
+            raise ValueError("A must have full row rank and cov be positive definite "
+                             f"(A cov A' is singular{f' for item {i}' if batched else ''})") from None
+        if np.any(np.diag(cS[0]) <= np.sqrt(np.finfo(float).eps) * np.sqrt(np.abs(np.diag(S)).max())):
+            raise ValueError("A must have full row rank (A cov A' is numerically singular"
+                             f"{f' for item {i}' if batched else ''})")
+        my = Ai @ mu
+        lw = lower if np.ndim(lower) == 1 else np.asarray(lower)[i]
+        ym = truncated_moments(my, S, lw, rng=rng, qmc_rtol=qmc_rtol, qmc_max_points=qmc_max_points)
+        # G' = S^-1 P'
+        Gt = scipy.linalg.cho_solve(cS, P.T, check_finite=False)
+        # E[x] = mu + G (E[y] - A mu);  Cov[x] = Sigma + G (Cov[y] - S) G'
+        m = mu + Gt.T @ (ym.mean - my)
+        GD = Gt.T @ (ym.cov - S)
+        C = Sig + GD @ Gt
+        C = 0.5 * (C + C.T)
+        lp_all.append(ym.log_prob)
+        m_all.append(m)
+        c_all.append(C)
+    lp = np.array(lp_all)
+    return _pack(batched, lp, np.array(m_all), np.array(c_all))
