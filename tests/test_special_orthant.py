@@ -31,7 +31,8 @@ def test_trunc1_moments_match_mpmath(c):
     lam = mp.npdf(C) / _q(C)
     var = 1 + C * lam - lam**2
     e, v = sp.trunc1_moments(c)
-    assert abs(e - float(lam)) <= 1e-14 * abs(float(lam))
+    # npdf(c) has relative condition number c^2: that much is the argument's rounding
+    assert abs(e - float(lam)) <= (1e-14 + 2e-16 * c * c) * abs(float(lam))
     assert abs(v - float(var)) <= 1e-12 * float(var)
 
 
@@ -77,7 +78,9 @@ def test_log_bvn_upper_relative_accuracy_in_tails(h1, h2, r):
     lo = max(h1, h2)
     other = min(h1, h2)
     f = lambda x: mp.npdf(x) * _q((other - r * x) / s)  # noqa: E731
-    ref = mp.quad(f, list(mp.linspace(lo, lo + 12, 241)) + [mp.inf])
+    # composite Gauss-Legendre in mpmath (its default tanh-sinh struggles on these)
+    pts = mp.linspace(lo, lo + 1, 200) + mp.linspace(lo + 1, lo + 12, 100)[1:]
+    ref = mp.quad(f, pts, method="gauss-legendre")
     assert abs(o.log_bvn_upper(h1, h2, r) - float(mp.log(ref))) < 1e-12
 
 
@@ -92,3 +95,56 @@ def test_trivariate_factorises_and_matches_bivariate_limit():
     R = np.array([[1.0, 0.3, 0.2], [0.3, 1.0, 0.5], [0.2, 0.5, 1.0]])
     h = np.array([-40.0, 1.0, 0.5])
     assert abs(o.log_tvn_upper(h, R) - o.log_bvn_upper(1.0, 0.5, 0.5)) < 1e-12
+
+
+def test_sobol_directions_regenerate_scipys_points():
+    from scipy.stats import qmc
+
+    d = 6
+    V = o.sobol_directions(d)
+    want = (qmc.Sobol(d, scramble=False, bits=o.SOBOL_BITS).random(1024) * 2**o.SOBOL_BITS).astype(np.uint64)
+    x = np.zeros(d, dtype=np.uint64)
+    got = [x.copy()]
+    for n in range(1, 1024):
+        x = x ^ V[:, (n & -n).bit_length() - 1]
+        got.append(x.copy())
+    assert np.array_equal(np.array(got), want)
+
+
+def test_scrambled_sobol_keeps_the_net_property():
+    # every 1-D projection of the first 2^m points of a scrambled Sobol' net has
+    # exactly one point in each interval [j / 2^m, (j + 1) / 2^m)
+    sv, sd = o.scrambled_sobol(5, 3, np.random.default_rng(0))
+    m = 9
+    for rep in range(3):
+        x = np.zeros(5, dtype=np.uint64)
+        pts = [x ^ sd[rep]]
+        for n in range(1, 2**m):
+            x = x ^ sv[rep, :, (n & -n).bit_length() - 1]
+            pts.append(x ^ sd[rep])
+        u = (np.array(pts, dtype=np.float64) + 0.5) / 2**o.SOBOL_BITS
+        assert u.min() > 0 and u.max() < 1
+        for j in range(5):
+            assert np.array_equal(np.sort(np.floor(u[:, j] * 2**m)), np.arange(2**m))
+
+
+def test_sym_update_and_mirror():
+    from ktdfb import _linalg
+
+    rng = np.random.default_rng(0)
+    d, k = 150, 3
+    G = rng.normal(size=(d, d))
+    S = G @ G.T
+    U = rng.normal(size=(d, k))
+    V = rng.normal(size=(d, k))
+    out = np.empty_like(S)
+    _linalg.sym_update(S, U, V, out)
+    assert np.array_equal(out, out.T)
+    assert np.abs(out - (S + (U @ V.T + V @ U.T) / 2)).max() < 1e-12 * np.abs(S).max()
+    ok, asym = _linalg.is_symmetric_finite(out, 1e-12)
+    assert ok and asym == 0.0
+    bad = out.copy()
+    bad[3, 7] += 1.0
+    assert _linalg.is_symmetric_finite(bad, 1e-12)[1] > 0.5
+    bad[2, 2] = np.nan
+    assert not _linalg.is_symmetric_finite(bad, 1e-12)[0]

@@ -687,18 +687,93 @@ def moments_tallis(h, R, mean, cov):
 
 
 # ----------------------------------------------------------- moments: k >= 4 (RQMC SOV)
-def _first_primes(n: int) -> np.ndarray:
-    out = []
-    c = 2
-    while len(out) < n:
-        if all(c % p for p in out if p * p <= c):
-            out.append(c)
-        c += 1
-    return np.array(out, dtype=np.float64)
+SOBOL_BITS = 30
+# points per replicate are at most 2**SOBOL_LOG2_MAX (direction numbers beyond unused)
+SOBOL_LOG2_MAX = 20
 
 
-# Kronecker (Richtmyer) lattice generator: fractional parts of sqrt(primes)
-_KRONECKER = np.sqrt(_first_primes(64)) % 1.0
+def sobol_directions(dim: int) -> np.ndarray:
+    """Sobol' direction numbers V[j, b] (dim, SOBOL_LOG2_MAX) as SOBOL_BITS-bit integers.
+
+    Read off scipy's unscrambled generator: in its Gray-code order point n is
+    x_n = x_(n-1) xor V[ctz(n)], so V[b] = x_(2^b) xor x_(2^b - 1).
+    (tests/test_special_orthant.py regenerates scipy's points from them.)
+    """
+    from scipy.stats import qmc
+
+    V = np.zeros((dim, SOBOL_LOG2_MAX), dtype=np.uint64)
+    scale = float(1 << SOBOL_BITS)
+    for b in range(SOBOL_LOG2_MAX):
+        eng = qmc.Sobol(dim, scramble=False, bits=SOBOL_BITS)
+        if b == 0:
+            x = eng.random(2)
+            V[:, 0] = (x[1] * scale).astype(np.uint64)
+        else:
+            eng.fast_forward((1 << b) - 1)
+            x = eng.random(2)
+            V[:, b] = (x[0] * scale).astype(np.uint64) ^ (x[1] * scale).astype(np.uint64)
+    return V
+
+
+@jit
+def _parity(x):
+    x ^= x >> np.uint64(32)
+    x ^= x >> np.uint64(16)
+    x ^= x >> np.uint64(8)
+    x ^= x >> np.uint64(4)
+    x ^= x >> np.uint64(2)
+    x ^= x >> np.uint64(1)
+    return x & np.uint64(1)
+
+
+@jit
+def sobol_scramble(V, masks, out):
+    """Linear matrix scrambling of direction numbers: out[s, j, b] = L_sj V[j, b].
+
+    masks[s, j, i] is row i of the random lower-triangular binary matrix L_sj (digit
+    i of a number is its bit SOBOL_BITS - 1 - i), unit diagonal included.
+    """
+    ns, d, nb = out.shape
+    for s in range(ns):
+        for j in range(d):
+            for b in range(nb):
+                v = V[j, b]
+                r = np.uint64(0)
+                for i in range(SOBOL_BITS):
+                    if _parity(masks[s, j, i] & v):
+                        r |= np.uint64(1) << np.uint64(SOBOL_BITS - 1 - i)
+                out[s, j, b] = r
+
+
+def scrambled_sobol(dim: int, n_rep: int, rng: np.random.Generator):
+    """(direction numbers (n_rep, dim, bits), digital shifts (n_rep, dim)) of n_rep
+    independent linear-matrix-scrambled, digitally shifted Sobol' sequences."""
+    V = _sobol_cache(dim)
+    full = (1 << SOBOL_BITS) - 1
+    masks = rng.integers(0, 1 << SOBOL_BITS, size=(n_rep, dim, SOBOL_BITS), dtype=np.uint64)
+    for i in range(SOBOL_BITS):
+        diag = 1 << (SOBOL_BITS - 1 - i)
+        above = full ^ ((1 << (SOBOL_BITS - i)) - 1)  # digits j < i
+        masks[:, :, i] = (masks[:, :, i] & np.uint64(above)) | np.uint64(diag)
+    out = np.empty((n_rep, dim, SOBOL_LOG2_MAX), dtype=np.uint64)
+    sobol_scramble(V, masks, out)
+    shifts = rng.integers(0, 1 << SOBOL_BITS, size=(n_rep, dim), dtype=np.uint64)
+    return out, shifts
+
+
+_SOBOL_V: dict[int, np.ndarray] = {}
+
+
+def _sobol_cache(dim: int) -> np.ndarray:
+    for have, V in _SOBOL_V.items():
+        if have >= dim:
+            return np.ascontiguousarray(V[:dim])
+    V = sobol_directions(max(dim, 16))
+    _SOBOL_V.clear()
+    _SOBOL_V[V.shape[0]] = V
+    return np.ascontiguousarray(V[:dim])
+
+
 # below this bound Q(c) is computed in linear space (erfc), above it in log space
 _QMC_LINEAR_MAX = 30.0
 _SQRT1_2 = 0.7071067811865476
@@ -757,10 +832,11 @@ def _gge_order(h, R, perm, L, hh):
 
 
 @jit
-def moments_qmc(h, R, mean, cov, shifts, rel_tol, n_min, n_max):
+def moments_qmc(h, R, mean, cov, sv, sd, rel_tol, n_min, n_max):
     """Randomised-QMC importance sampling of all truncated moments (k >= 2).
 
-    shifts: (N_SHIFTS, k - 1) uniform random shifts of the Kronecker lattice.  The
+    sv, sd: (n_rep, >= k - 1, bits) scrambled Sobol' direction numbers and (n_rep,
+    >= k - 1) digital shifts (:func:`scrambled_sobol`), one independent replicate each.  The
     sampler draws w_1..w_{k-1} sequentially truncated (Genz's separation of variables),
     integrates w_k in closed form, and weights each point by prod_i Q(c_i).  Stops when
     the across-shift standard error of alpha (relative), of the mean and of the
@@ -768,7 +844,9 @@ def moments_qmc(h, R, mean, cov, shifts, rel_tol, n_min, n_max):
     n_max points per shift are used.  Returns (log alpha, relative s.e. of alpha).
     """
     k = h.shape[0]
-    ns = shifts.shape[0]
+    ns = sv.shape[0]
+    xs = np.zeros((ns, k), dtype=np.uint64)  # Gray-code state of each replicate
+    inv = 1.0 / float(1 << SOBOL_BITS)
     perm = np.empty(k, dtype=np.int64)
     L = np.empty((k, k))
     hh = np.empty(k)
@@ -787,6 +865,12 @@ def moments_qmc(h, R, mean, cov, shifts, rel_tol, n_min, n_max):
     while True:
         for s in range(ns):
             for n in range(n_done, n_target):
+                if n > 0:
+                    c = 0
+                    while (n >> c) & 1 == 0:
+                        c += 1
+                    for i in range(k - 1):
+                        xs[s, i] ^= sv[s, i, c]
                 # weight prod_i Q(c_i) kept as (linear part) * exp(log part)
                 pl = 1.0
                 logp = 0.0
@@ -807,10 +891,7 @@ def moments_qmc(h, R, mean, cov, shifts, rel_tol, n_min, n_max):
                         lq = log_q(c)
                         logp += lq
                     if i < k - 1:
-                        x = (n + 1) * _KRONECKER[i] + shifts[s, i]
-                        x -= math.floor(x)
-                        u = abs(2.0 * x - 1.0)  # baker's (tent) transform
-                        u = min(max(u, 1e-300), 1.0)
+                        u = (float(xs[s, i] ^ sd[s, i]) + 0.5) * inv
                         pu = u * qc
                         if pu > 1e-280:
                             w[i] = -ndtri_fast(pu)

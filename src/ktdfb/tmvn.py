@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from . import _linalg
 from . import _orthant as _o
 from ._special import jit
 
@@ -109,7 +110,7 @@ def _psd_repair(C):
 
 
 @jit
-def _core_moments(h, R, ez, cz, shifts, rtol, nmax):
+def _core_moments(h, R, ez, cz, sob_v, sob_s, rtol, nmax):
     """Standardised truncated moments, engine chosen by dimension; (log alpha, rel se)."""
     k = h.shape[0]
     if k == 1:
@@ -118,11 +119,11 @@ def _core_moments(h, R, ez, cz, shifts, rtol, nmax):
         return _o.moments_k2(h, R, ez, cz), 0.0
     if k == 3:
         return _o.moments_tallis(h, R, ez, cz), 0.0
-    return _o.moments_qmc(h, R, ez, cz, shifts[:, : k - 1].copy(), rtol, QMC_MIN_POINTS, nmax)
+    return _o.moments_qmc(h, R, ez, cz, sob_v, sob_s, rtol, QMC_MIN_POINTS, nmax)
 
 
 @jit
-def _item_moments(mean, cov, lower, shifts, rtol, nmax, want_moments, out_mean, out_cov):
+def _item_moments(mean, cov, lower, sob_v, sob_s, rtol, nmax, want_moments, out_mean, out_cov):
     """One problem: moments of N(mean, cov) on {y >= lower}.
 
     Returns (status, log_prob, rel_se); status 1: cov not positive definite.
@@ -163,7 +164,7 @@ def _item_moments(mean, cov, lower, shifts, rtol, nmax, want_moments, out_mean, 
         return 0, _o.log_orthant_small(h, R), 0.0
     ez = np.empty(nc)
     cz = np.empty((nc, nc))
-    la, rse = _core_moments(h, R, ez, cz, shifts, rtol, nmax)
+    la, rse = _core_moments(h, R, ez, cz, sob_v, sob_s, rtol, nmax)
     if not want_moments:
         return 0, la, rse
     Ec = np.empty(nc)
@@ -247,7 +248,7 @@ def _validate(means, covs, lowers):
 
 
 @jit
-def _batch(means, covs, lowers, shifts, rtol, nmax, want_moments, out_m, out_c, out_lp,
+def _batch(means, covs, lowers, sob_v, sob_s, rtol, nmax, want_moments, out_m, out_c, out_lp,
            out_se):
     """Validate, then compute every item; returns (status, item, value)."""
     st, item, val = _validate(means, covs, lowers)
@@ -256,7 +257,7 @@ def _batch(means, covs, lowers, shifts, rtol, nmax, want_moments, out_m, out_c, 
     n = means.shape[0]
     shared = lowers.shape[0] == 1
     for i in range(n):
-        st, lp, se = _item_moments(means[i], covs[i], lowers[0 if shared else i], shifts,
+        st, lp, se = _item_moments(means[i], covs[i], lowers[0 if shared else i], sob_v, sob_s,
                                    rtol, nmax, want_moments, out_m[i], out_c[i])
         if st != 0:
             return _NOT_PD, i, 0.0
@@ -294,7 +295,7 @@ def _combine(logw, means, covs, out_m, out_c):
 
 
 @jit
-def _item_complement(mean, cov, lower, shifts, rtol, nmax, out_mean, out_cov):
+def _item_complement(mean, cov, lower, sob_v, sob_s, rtol, nmax, out_mean, out_cov):
     """{not all y >= lower} as the disjoint union of pieces
     {y_c1 >= l_c1, ..., y_c(j-1) >= l_c(j-1), y_cj < l_cj}, each an orthant after
     flipping the sign of y_cj (``algorithms.md`` Sec. 4)."""
@@ -325,7 +326,7 @@ def _item_complement(mean, cov, lower, shifts, rtol, nmax, out_mean, out_cov):
         for t in range(k):
             c2[j, t] = -c2[j, t]
             c2[t, j] = -c2[t, j]
-        st, lp, se = _item_moments(m2, c2, l2, shifts, rtol, nmax, True, pm[p], pc[p])
+        st, lp, se = _item_moments(m2, c2, l2, sob_v, sob_s, rtol, nmax, True, pm[p], pc[p])
         if st != 0:
             return st, math.nan, 0.0
         worst_se = max(worst_se, se)
@@ -338,7 +339,7 @@ def _item_complement(mean, cov, lower, shifts, rtol, nmax, out_mean, out_cov):
 
 
 @jit
-def _batch_complement(means, covs, lowers, shifts, rtol, nmax, want_moments, out_m, out_c,
+def _batch_complement(means, covs, lowers, sob_v, sob_s, rtol, nmax, want_moments, out_m, out_c,
                       out_lp, out_se):
     st, item, val = _validate(means, covs, lowers)
     if st != _OK:
@@ -346,7 +347,7 @@ def _batch_complement(means, covs, lowers, shifts, rtol, nmax, want_moments, out
     n = means.shape[0]
     shared = lowers.shape[0] == 1
     for i in range(n):
-        st, lp, se = _item_complement(means[i], covs[i], lowers[0 if shared else i], shifts,
+        st, lp, se = _item_complement(means[i], covs[i], lowers[0 if shared else i], sob_v, sob_s,
                                       rtol, nmax, out_m[i], out_c[i])
         if st != 0:
             return _NOT_PD, i, 0.0
@@ -384,21 +385,23 @@ def _check(mean, cov, lower, *, rng, qmc_rtol, qmc_max_points):
         raise ValueError(f"lower must have shape {allowed}, got {lower.shape}")
     if not (qmc_rtol > 0):
         raise ValueError(f"qmc_rtol must be > 0, got {qmc_rtol}")
-    if int(qmc_max_points) < QMC_MIN_POINTS:
-        raise ValueError(f"qmc_max_points must be >= {QMC_MIN_POINTS}, got {qmc_max_points}")
+    if not QMC_MIN_POINTS <= int(qmc_max_points) <= 1 << _o.SOBOL_LOG2_MAX:
+        raise ValueError(f"qmc_max_points must be in [{QMC_MIN_POINTS}, 2**{_o.SOBOL_LOG2_MAX}], "
+                         f"got {qmc_max_points}")
     means = np.ascontiguousarray(mean.reshape(-1, k))
     covs = np.ascontiguousarray(cov.reshape(-1, k, k))
     lowers = np.ascontiguousarray(lower.reshape(-1, k))
     if k >= 4:
-        shifts = _as_generator(rng).random((_o.N_SHIFTS, k - 1))
+        sobol = _o.scrambled_sobol(k - 1, _o.N_SHIFTS, _as_generator(rng))
     else:
         if rng is not None:
             _as_generator(rng)  # still reject a bad rng argument
-        shifts = _NO_SHIFTS
-    return batched, means, covs, lowers, shifts
+        sobol = _NO_SOBOL
+    return batched, means, covs, lowers, sobol
 
 
-_NO_SHIFTS = np.zeros((_o.N_SHIFTS, 1))
+_NO_SOBOL = (np.zeros((_o.N_SHIFTS, 1, _o.SOBOL_LOG2_MAX), dtype=np.uint64),
+             np.zeros((_o.N_SHIFTS, 1), dtype=np.uint64))
 _MESSAGES = {
     _BAD_MEAN: "mean must be finite (found NaN or inf{where})",
     _BAD_COV: "cov must be finite (found NaN or inf{where})",
@@ -429,14 +432,14 @@ def _warn_se(se: np.ndarray, rtol: float) -> None:
 
 
 def _run(kernel, mean, cov, lower, rng, qmc_rtol, qmc_max_points, *, want_moments=True):
-    batched, means, covs, lowers, shifts = _check(
+    batched, means, covs, lowers, (sob_v, sob_s) = _check(
         mean, cov, lower, rng=rng, qmc_rtol=qmc_rtol, qmc_max_points=qmc_max_points)
     n, k = means.shape
     out_m = np.empty((n, k))
     out_c = np.empty((n, k, k))
     out_lp = np.empty(n)
     out_se = np.zeros(n)
-    st, item, val = kernel(means, covs, lowers, shifts, float(qmc_rtol), int(qmc_max_points),
+    st, item, val = kernel(means, covs, lowers, sob_v, sob_s, float(qmc_rtol), int(qmc_max_points),
                            want_moments, out_m, out_c, out_lp, out_se)
     if st != _OK:
         _raise(st, item, val, batched, lowers.shape[0])
@@ -551,13 +554,15 @@ def plane_truncated_moments(mean, cov, A, lower, *, rng=None, qmc_rtol=DEFAULT_Q
         raise ValueError("A must be finite (found NaN or inf)")
     if not np.isfinite(mean).all():
         raise ValueError("mean must be finite (found NaN or inf)")
-    if not np.isfinite(cov).all():
-        raise ValueError("cov must be finite (found NaN or inf)")
-    asym = np.abs(cov - np.swapaxes(cov, -1, -2)).max()
-    if asym > _SYM_RTOL * max(np.abs(cov).max(), np.finfo(float).tiny):
-        raise ValueError(f"cov must be symmetric (max |cov - cov.T| = {asym:.3g})")
     means = mean.reshape(-1, d)
-    covs = cov.reshape(-1, d, d)
+    covs = np.ascontiguousarray(cov.reshape(-1, d, d))
+    for i in range(covs.shape[0]):
+        finite, asym = _linalg.is_symmetric_finite(covs[i], _SYM_RTOL)
+        where = f" in item {i} of the batch" if batched else ""
+        if not finite:
+            raise ValueError(f"cov must be finite (found NaN or inf{where})")
+        if asym:
+            raise ValueError(f"cov must be symmetric (max |cov - cov.T| = {asym:.3g}{where})")
     As = np.broadcast_to(A, (means.shape[0], k, d))
     lp_all, m_all, c_all = [], [], []
     for i in range(means.shape[0]):
@@ -577,13 +582,12 @@ def plane_truncated_moments(mean, cov, A, lower, *, rng=None, qmc_rtol=DEFAULT_Q
         my = Ai @ mu
         lw = lower if np.ndim(lower) == 1 else np.asarray(lower)[i]
         ym = truncated_moments(my, S, lw, rng=rng, qmc_rtol=qmc_rtol, qmc_max_points=qmc_max_points)
-        # G' = S^-1 P'
-        Gt = scipy.linalg.cho_solve(cS, P.T, check_finite=False)
-        # E[x] = mu + G (E[y] - A mu);  Cov[x] = Sigma + G (Cov[y] - S) G'
-        m = mu + Gt.T @ (ym.mean - my)
-        GD = Gt.T @ (ym.cov - S)
-        C = Sig + GD @ Gt
-        C = 0.5 * (C + C.T)
+        # G = P S^-1 (Cholesky solve of S G' = P')
+        G = np.ascontiguousarray(scipy.linalg.cho_solve(cS, P.T, check_finite=False).T)
+        # E[x] = mu + G (E[y] - A mu);  Cov[x] = Sigma + G (Cov[y] - S) G'  (one tiled pass)
+        m = mu + G @ (ym.mean - my)
+        C = np.empty_like(Sig)
+        _linalg.sym_update(Sig, G @ (ym.cov - S), G, C)
         lp_all.append(ym.log_prob)
         m_all.append(m)
         c_all.append(C)

@@ -88,6 +88,8 @@ CASES = [
     ([0.3, -0.3], [7.5, 7.5], [0.7, 1.3], [0.0, 0.0]),
     ([0.99, -0.99], [1.0, -2.0], [1.0, 1.0], [0.0, 0.0]),
     ([0.2, 0.9], [-1.0, 10.0], [1.0, 1.0], [0.0, 0.0]),
+    ([0.5, 0.5], [9.0, 9.0], [1.0, 2.0], [0.5, -0.5]),
+    ([0.7, -0.7], [6.0, 6.0], [1.0, 1.0], [0.0, 0.0]),
     # k = 3
     ([0.5, 0.5, 0.5], [0.0, 0.0, 0.0], [1.0, 1.0, 1.0], [0.0, 0.0, 0.0]),
     ([0.7, -0.6, 0.4], [0.5, -0.5, 1.0], [1.0, 2.0, 0.5], [0.2, -0.1, 0.0]),
@@ -101,21 +103,28 @@ CASES = [
 
 
 def main():
+    path = pathlib.Path(__file__).with_name("tmvn_reference.json")
+    # cases already in the file are kept (each one costs up to two minutes)
+    done = {json.dumps(e["case"]): e for e in json.loads(path.read_text())} if path.exists() else {}
     out = []
     for lam, h, sc, mean in CASES:
+        key = json.dumps([lam, h, sc, mean])
+        if key in done:
+            out.append(done[key])
+            continue
         k = len(lam)
         P, m, c = moments(lam, h)
         R = [[(1.0 if i == j else lam[i] * lam[j]) for j in range(k)] for i in range(k)]
         cov = [[R[i][j] * sc[i] * sc[j] for j in range(k)] for i in range(k)]
         lower = [mean[i] + sc[i] * h[i] for i in range(k)]
         out.append({
+            "case": [lam, h, sc, mean],
             "mean": mean, "cov": cov, "lower": lower,
             "log_prob": mp.nstr(mp.log(P), 25),
             "t_mean": [mp.nstr(mean[i] + sc[i] * m[i], 25) for i in range(k)],
             "t_cov": [[mp.nstr(sc[i] * sc[j] * c[i][j], 25) for j in range(k)] for i in range(k)],
         })
         print(k, lam, h, mp.nstr(P, 5), flush=True)
-    path = pathlib.Path(__file__).with_name("tmvn_reference.json")
     path.write_text(json.dumps(out, indent=1))
 
 
