@@ -3,8 +3,23 @@
 Implements Hong et al. (IJCAI 2016): Kalman temporal difference learning (KTD) with
 binary feedback through truncated-multivariate-normal moment matching (KTD+FB).
 
-Public modules: :mod:`ktdfb.tmvn` (truncated multivariate normal moments).
+Public modules: :mod:`ktdfb.tmvn` (truncated multivariate normal moments),
+:mod:`ktdfb.ktd` (Alg. 1), :mod:`ktdfb.feedback` (Alg. 2), :mod:`ktdfb.agents`,
+:mod:`ktdfb.exploration`.
 """
+
+from .agents import (
+    AGENTS,
+    AgentConfig,
+    BQLPSAgent,
+    KTDAgent,
+    KTDFBAgent,
+    UnknownRhoKTDFBAgent,
+    load_agent,
+    make_agent,
+)
+from .feedback import difference_matrix, feedback_update
+from .ktd import ProcessNoise, ktd_update
 
 from .tmvn import (
     Moments,
@@ -19,6 +34,18 @@ from .tmvn import (
 __version__ = "0.1.0"
 
 __all__ = [
+    "AGENTS",
+    "AgentConfig",
+    "BQLPSAgent",
+    "KTDAgent",
+    "KTDFBAgent",
+    "UnknownRhoKTDFBAgent",
+    "load_agent",
+    "make_agent",
+    "difference_matrix",
+    "feedback_update",
+    "ProcessNoise",
+    "ktd_update",
     "Moments",
     "TmvnAccuracyWarning",
     "complement_moments",

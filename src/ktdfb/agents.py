@@ -1,0 +1,584 @@
+"""Agents: thin stateful shells over :mod:`ktdfb.ktd` and :mod:`ktdfb.feedback`.
+
+One interface for every agent (SARSA order, ``algorithms.md`` Sec. 2)::
+
+    a = agent.act(s)                       # choose with the current posterior
+    s2, r, terminal = env.step(a) ...      # the trainer may label (s, a)
+    a2 = agent.act(s2)                     # a' chosen before the update
+    agent.observe(s, a, r, s2, a2, terminal, feedback)   # feedback: True, False or None
+
+========================  ==================================================
+name                      agent
+========================  ==================================================
+``"ktd"``                 :class:`KTDAgent` (reward only, Alg. 1)
+``"ktd-fb"``              :class:`KTDFBAgent` (known rho_tp, rho_tn, Alg. 1 + 2)
+``"ktd-fb-unknown"``      :class:`UnknownRhoKTDFBAgent` (Sec. 4 grid filter)
+``"bql-ps"``              :class:`BQLPSAgent` (KTD + policy shaping, Sec. 5)
+========================  ==================================================
+
+Hot path.  The reference math is in the pure functions; an agent computes the same
+posterior with one symmetric product Sigma [h, A'] (``dsymm``, one triangle) and one
+symmetric rank-(k+1) update (``dsyr2k``, one triangle) per step: the reward update and
+the feedback update are fused algebraically (Sigma_final = beta Sigma + W D W',
+W = [Sigma_bar h, G]).  Sigma is kept as its lower triangle (C order); the ``Sigma``
+property returns the full symmetric matrix.  ``tests/test_agents.py`` proves the two
+routes agree.  Inputs are validated before anything is changed, so a bad call leaves
+the agent as it was.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import scipy.linalg
+import scipy.optimize
+from scipy.linalg import blas
+
+from . import tmvn
+from ._linalg import mirror_lower
+from .exploration import EXPLORATION_RULES
+from .feedback import check_rho, difference_matrix, feedback_y_posterior, label_weights
+from .ktd import ProcessNoise
+
+__all__ = [
+    "AgentConfig",
+    "KTDAgent",
+    "KTDFBAgent",
+    "UnknownRhoKTDFBAgent",
+    "BQLPSAgent",
+    "AGENTS",
+    "make_agent",
+    "load_agent",
+]
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """Settings shared by all agents (one place; nothing is mutated after parsing)."""
+
+    gamma: float = 0.95
+    """discount factor of the TD target h = phi(s, a) - gamma phi(s', a')"""
+    sigma_r: float = 0.5
+    """reward noise standard deviation (Table 1)"""
+    prior_mean: float = 0.0
+    """prior mean of every weight"""
+    prior_var: float = 1.0
+    """prior variance of every weight (prior N(prior_mean, prior_var I))"""
+    noise_kind: str = "none"
+    """process noise: 'none', 'isotropic' (q I) or 'forgetting' (eta Sigma)"""
+    noise_value: float = 0.0
+    """q or eta of the process noise"""
+    exploration: str = "ucb"
+    """'ucb' (the paper's), 'thompson' or 'vpi'"""
+    ucb_c: float = 2.0
+    """UCB bonus c (Sec. 5)"""
+    rho_tp: float = 1.0
+    """trainer true-positive rate (known-rho agents)"""
+    rho_tn: float = 1.0
+    """trainer true-negative rate (known-rho agents)"""
+    rho_grid: tuple = (0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
+    """grid of each of rho_tp, rho_tn for the unknown-accuracy agent (Sec. 4)"""
+    bqlps_lambda: float = 1e-3
+    """L2 penalty lambda ||v||^2 of the BQL+PS feedback policy"""
+    bqlps_maxiter: int = 20
+    """L-BFGS iterations per refit of the BQL+PS feedback policy"""
+
+    def validate(self) -> "AgentConfig":
+        def finite_pos(name, v, strict=True):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and (v > 0 if strict else v >= 0)):
+                raise ValueError(f"{name} must be a finite number {'>' if strict else '>='} 0, got {v!r}")
+
+        if not (isinstance(self.gamma, (int, float)) and 0.0 <= self.gamma <= 1.0):
+            raise ValueError(f"gamma must be in [0, 1], got {self.gamma!r}")
+        finite_pos("sigma_r", self.sigma_r)
+        finite_pos("prior_var", self.prior_var)
+        if not math.isfinite(self.prior_mean):
+            raise ValueError(f"prior_mean must be finite, got {self.prior_mean!r}")
+        ProcessNoise(self.noise_kind, self.noise_value)
+        if self.exploration not in EXPLORATION_RULES:
+            raise ValueError(f"exploration must be one of {sorted(EXPLORATION_RULES)}, got {self.exploration!r}")
+        finite_pos("ucb_c", self.ucb_c, strict=False)
+        check_rho(self.rho_tp, self.rho_tn)
+        if len(self.rho_grid) < 1 or not all(0.0 <= g <= 1.0 for g in self.rho_grid):
+            raise ValueError(f"rho_grid must hold values in [0, 1], got {self.rho_grid!r}")
+        finite_pos("bqlps_lambda", self.bqlps_lambda, strict=False)
+        if not (isinstance(self.bqlps_maxiter, int) and self.bqlps_maxiter >= 1):
+            raise ValueError(f"bqlps_maxiter must be an int >= 1, got {self.bqlps_maxiter!r}")
+        return self
+
+
+class _Posterior:
+    """N(mu, Sigma) with Sigma's lower triangle (C order) authoritative."""
+
+    __slots__ = ("mu", "L")
+
+    def __init__(self, mu, Sigma):
+        self.mu = np.array(mu, dtype=float)
+        self.L = np.array(Sigma, dtype=float, order="C")
+
+    def prod(self, X):
+        """Sigma @ X for X (d, c), reading one triangle (dsymm)."""
+        return blas.dsymm(1.0, self.L.T, np.asfortranarray(X), side=0, lower=0)
+
+    def full(self):
+        S = self.L.copy()
+        mirror_lower(S)
+        return S
+
+    def update(self, beta, U, W, diag_add):
+        """Sigma <- beta Sigma + (U W' + W U') / 2 (+ diag_add I), in place on the triangle."""
+        blas.dsyr2k(0.5, np.asfortranarray(U), np.asfortranarray(W), beta=beta, c=self.L.T,
+                    trans=0, lower=0, overwrite_c=1)
+        if diag_add:
+            self.L[np.diag_indices_from(self.L)] += diag_add
+
+
+def _fused_terms(post, noise, h, r, sigma_r, A):
+    """Products and the KTD part of one fused step (Alg. 1, and P1 = Sigma_1 A' for Alg. 2).
+
+    Returns (beta, diag_add, mu1, Ph, s, P1) with Sigma_1 = Sigma_bar - Ph Ph' / s.
+    """
+    X = h[:, None] if A is None else np.column_stack([h, A.T])
+    B = post.prod(X)
+    beta, diag_add = 1.0, 0.0
+    if noise.kind == "forgetting":
+        beta = 1.0 + noise.value
+        B *= beta
+    elif noise.kind == "isotropic":
+        diag_add = noise.value
+        B += noise.value * X
+    # P = Sigma_bar h;  s = sigma_r^2 + h' P;  gain = P / s
+    Ph = B[:, 0]
+    s = sigma_r**2 + h @ Ph
+    mu1 = post.mu + Ph * ((r - h @ post.mu) / s)
+    P1 = None
+    if A is not None:
+        # Sigma_1 A' = Sigma_bar A' - Ph (h' Sigma_bar A') / s
+        BA = B[:, 1:]
+        P1 = BA - np.outer(Ph, h @ BA) / s
+    return beta, diag_add, mu1, Ph, s, P1
+
+
+def _feedback_terms(A, P1, mu1, Ey, Cy, S, cS):
+    """mu2 and the factors (G, Cy - S) of Alg. 2's update of Sigma_1."""
+    G = scipy.linalg.cho_solve(cS, P1.T, check_finite=False).T
+    mu2 = mu1 + G @ (Ey - A @ mu1)
+    return mu2, G, Cy - S
+
+
+# Jitter added to S = A Sigma A', relative to its rounding level |A|^2 max diag(Sigma), when a
+# posterior has collapsed to that level (assumed-density filtering shrinks the
+# variance geometrically under contradictory labels at the same boundary, e.g. a
+# wrong-accuracy grid point) and rounding makes S indefinite.  The features' rank is
+# checked separately, so this never hides bad input.
+S_JITTER = 1e-13
+
+
+def _check_rank(A):
+    AA = A @ A.T
+    if np.linalg.eigvalsh(AA).min() <= 1e-12 * np.trace(AA):
+        raise ValueError("features(state) must have full row rank across actions "
+                         "(D_a Phi_s is numerically rank deficient)")
+
+
+def _y_problem(A, P1, mu1, post):
+    """m = A mu_1, S = A Sigma_1 A' and its Cholesky factor."""
+    S = A @ P1
+    S = 0.5 * (S + S.T)
+    level = S_JITTER * np.linalg.norm(A) ** 2 * np.abs(np.diag(post.L)).max()
+    for attempt in range(4):
+        try:
+            cS = scipy.linalg.cho_factor(S, lower=True, check_finite=False)
+            return A @ mu1, S, cS
+        except np.linalg.LinAlgError:
+            S = S + level * 100.0**attempt * np.eye(S.shape[0])
+    raise ValueError("the posterior covariance has lost positive definiteness beyond rounding")
+
+
+class KTDAgent:
+    """KTD-SARSA (Alg. 1): learns from rewards only; feedback is ignored.
+
+    Parameters
+    ----------
+    features : callable state -> Phi_s (M, d); if it has ``n_actions`` and ``dim``
+        attributes they are used, else pass ``n_actions`` and ``dim``.
+    config : :class:`AgentConfig` (or keyword overrides of its fields)
+    seed : seed of the agent's rng (tie-breaks, Thompson draws, QMC shifts)
+    """
+
+    name = "ktd"
+    uses_feedback = False
+
+    def __init__(self, features, *, n_actions=None, dim=None, config: AgentConfig | None = None,
+                 seed=None, **overrides):
+        cfg = config or AgentConfig()
+        if overrides:
+            bad = set(overrides) - set(AgentConfig.__dataclass_fields__)
+            if bad:
+                raise ValueError(f"unknown agent setting(s): {sorted(bad)}")
+            cfg = AgentConfig(**{**asdict(cfg), **overrides})
+        self.config = cfg.validate()
+        if not callable(features):
+            raise ValueError("features must be callable: state -> Phi_s of shape (n_actions, dim)")
+        self.features = features
+        self.n_actions = int(n_actions if n_actions is not None else getattr(features, "n_actions"))
+        self.dim = int(dim if dim is not None else getattr(features, "dim"))
+        if self.n_actions < 2 or self.dim < 1:
+            raise ValueError(f"n_actions must be >= 2 and dim >= 1, got {self.n_actions}, {self.dim}")
+        self.noise = ProcessNoise(cfg.noise_kind, cfg.noise_value)
+        self.rng = np.random.default_rng(seed)
+        self._rule = EXPLORATION_RULES[cfg.exploration]
+        self._init_state()
+
+    # ------------------------------------------------------------------ state
+    def _prior(self):
+        return _Posterior(np.full(self.dim, self.config.prior_mean), self.config.prior_var * np.eye(self.dim))
+
+    def _init_state(self):
+        self.post = self._prior()
+        self.t = 0
+
+    @property
+    def mu(self) -> np.ndarray:
+        """Posterior mean of w (a copy)."""
+        return self.post.mu.copy()
+
+    @property
+    def Sigma(self) -> np.ndarray:
+        """Posterior covariance of w (a full symmetric copy)."""
+        return self.post.full()
+
+    # -------------------------------------------------------------- interface
+    def _phi(self, state) -> np.ndarray:
+        Phi = np.asarray(self.features(state), dtype=float)
+        if Phi.shape != (self.n_actions, self.dim):
+            raise ValueError(f"features(state) must have shape ({self.n_actions}, {self.dim}), got {Phi.shape}")
+        if not np.isfinite(Phi).all():
+            raise ValueError("features(state) must be finite")
+        return Phi
+
+    def q_posterior(self, state):
+        """(q_mean (M,), q_cov (M, M)) of the Q-values in ``state``."""
+        Phi = self._phi(state)
+        return self._q_of(self.post, Phi)
+
+    @staticmethod
+    def _q_of(post, Phi):
+        C = post.prod(Phi.T)
+        q_cov = Phi @ C
+        return Phi @ post.mu, 0.5 * (q_cov + q_cov.T)
+
+    def act(self, state) -> int:
+        """Action by the exploration rule (UCB with c = 2 by default)."""
+        q_mean, q_cov = self.q_posterior(state)
+        return self._rule(q_mean, q_cov, self.rng, self.config.ucb_c)
+
+    def greedy(self, state) -> int:
+        """argmax_a of the posterior mean (no exploration)."""
+        q_mean, _ = self.q_posterior(state)
+        return int(np.argmax(q_mean))
+
+    def _check_transition(self, action, reward, next_action, terminal, feedback):
+        def check_action(name, a, allow_none=False):
+            if a is None and allow_none:
+                return
+            if isinstance(a, bool) or not isinstance(a, (int, np.integer)) or not 0 <= a < self.n_actions:
+                raise ValueError(f"{name} must be an int in [0, {self.n_actions}), got {a!r}")
+
+        check_action("action", action)
+        check_action("next_action", next_action, allow_none=bool(terminal))
+        if not isinstance(reward, (int, float, np.integer, np.floating)) or not math.isfinite(reward):
+            raise ValueError(f"reward must be a finite number, got {reward!r}")
+        if feedback is not None and not isinstance(feedback, (bool, np.bool_)):
+            raise ValueError(f"feedback must be True (good), False (bad) or None, got {feedback!r}")
+
+    def _td(self, state, action, next_state, next_action, terminal):
+        Phi = self._phi(state)
+        phi_sa = Phi[action]
+        if terminal:
+            return Phi, phi_sa.copy()
+        phi_next = self._phi(next_state)[next_action]
+        return Phi, phi_sa - self.config.gamma * phi_next
+
+    def observe(self, state, action, reward, next_state, next_action, terminal, feedback=None):
+        """Absorb (s, a, r, s', a') and the optional label about (s, a).
+
+        ``terminal``: failure or goal (h = phi(s, a), no bootstrap); a forced restart
+        (time limit) is not terminal.  ``next_action`` may be None when terminal.
+        """
+        self._check_transition(action, reward, next_action, terminal, feedback)
+        Phi, h = self._td(state, action, next_state, next_action, terminal)
+        self._update(Phi, int(action), float(reward), h, feedback)
+        self.t += 1
+
+    def _update(self, Phi, action, reward, h, feedback):
+        beta, diag_add, mu1, Ph, s, _ = _fused_terms(self.post, self.noise, h, reward, self.config.sigma_r, None)
+        self.post.mu = mu1
+        # Sigma = Sigma_bar - Ph Ph' / s
+        self.post.update(beta, -Ph[:, None] / s, Ph[:, None], diag_add)
+
+    # ---------------------------------------------------------------- save/load
+    def _arrays(self) -> dict:
+        return {"mu": self.post.mu, "Sigma": self.post.full()}
+
+    def _set_arrays(self, arrays) -> None:
+        self.post = _Posterior(arrays["mu"], arrays["Sigma"])
+
+    def save(self, path) -> None:
+        """Write the posterior and settings to a numpy ``.npz`` file."""
+        meta = {"agent": self.name, "config": asdict(self.config), "n_actions": self.n_actions,
+                "dim": self.dim, "t": self.t}
+        np.savez(path, meta=np.array(json.dumps(meta)), **self._arrays())
+
+    @classmethod
+    def load(cls, path, features, *, seed=None):
+        """An agent of this class restored from :meth:`save` (features supplied again)."""
+        with np.load(path, allow_pickle=False) as f:
+            meta = json.loads(str(f["meta"]))
+            arrays = {k: f[k] for k in f.files if k != "meta"}
+        if meta["agent"] != cls.name:
+            raise ValueError(f"{path} holds a {meta['agent']!r} agent, not {cls.name!r}")
+        cfg = meta["config"]
+        cfg["rho_grid"] = tuple(cfg["rho_grid"])
+        agent = cls(features, n_actions=meta["n_actions"], dim=meta["dim"], config=AgentConfig(**cfg), seed=seed)
+        agent._set_arrays(arrays)
+        agent.t = meta["t"]
+        return agent
+
+
+class KTDFBAgent(KTDAgent):
+    """KTD+FB with known trainer accuracy (Alg. 1 then Alg. 2, fused)."""
+
+    name = "ktd-fb"
+    uses_feedback = True
+
+    def _update(self, Phi, action, reward, h, feedback):
+        if feedback is None:
+            return super()._update(Phi, action, reward, h, feedback)
+        cfg = self.config
+        w_in, w_out = label_weights(bool(feedback), cfg.rho_tp, cfg.rho_tn)
+        A = difference_matrix(self.n_actions, action) @ Phi
+        _check_rank(A)
+        beta, diag_add, mu1, Ph, s, P1 = _fused_terms(self.post, self.noise, h, reward, cfg.sigma_r, A)
+        if w_in == w_out:  # an uninformative label
+            self.post.mu = mu1
+            self.post.update(beta, -Ph[:, None] / s, Ph[:, None], diag_add)
+            return
+        m, S, cS = _y_problem(A, P1, mu1, self.post)
+        Ey, Cy, _ = feedback_y_posterior(m, S, bool(feedback), cfg.rho_tp, cfg.rho_tn, rng=self.rng)
+        mu2, G, D = _feedback_terms(A, P1, mu1, Ey, Cy, S, cS)
+        # Sigma_final = beta Sigma + W diag(-1/s, Cy - S) W',  W = [Ph, G]
+        W = np.column_stack([Ph, G])
+        U = np.column_stack([-Ph / s, G @ D])
+        self.post.mu = mu2
+        self.post.update(beta, U, W, diag_add)
+
+    def prob_optimal(self, state) -> np.ndarray:
+        """Pr(a is optimal) for every action a (the alpha of Alg. 2), shape (M,)."""
+        q_mean, q_cov = self.q_posterior(state)
+        return _prob_optimal(q_mean, q_cov, self.rng)
+
+
+def _prob_optimal(q_mean, q_cov, rng):
+    M = q_mean.size
+    Ds = np.stack([difference_matrix(M, a) for a in range(M)])
+    means = Ds @ q_mean
+    covs = Ds @ q_cov @ np.swapaxes(Ds, 1, 2)
+    covs = 0.5 * (covs + np.swapaxes(covs, 1, 2))
+    return tmvn.upper_orthant_prob(means, covs, np.zeros(M - 1), rng=rng)
+
+
+class UnknownRhoKTDFBAgent(KTDAgent):
+    """KTD+FB with unknown trainer accuracy: the N x N grid filter of Sec. 4.
+
+    One posterior per grid point (rho_tp_i, rho_tn_i); after each label the grid
+    weights are multiplied by the evidences Z_i and renormalised.  To act, the agent
+    uses the moment-matched mixture of the grid posteriors (mean sum omega_i mu_i,
+    covariance sum omega_i (Sigma_i + mu_i mu_i') - mu mu'): the paper does not say
+    how it acts; this is the principled default of ``algorithms.md`` Sec. 5.
+    """
+
+    name = "ktd-fb-unknown"
+    uses_feedback = True
+
+    def _init_state(self):
+        g = np.asarray(self.config.rho_grid, dtype=float)
+        self.rho_tp_grid, self.rho_tn_grid = (a.ravel() for a in np.meshgrid(g, g, indexing="ij"))
+        n = self.rho_tp_grid.size
+        self.posts = [self._prior() for _ in range(n)]
+        self.log_weights = np.full(n, -math.log(n))
+        self.t = 0
+
+    @property
+    def weights(self) -> np.ndarray:
+        """Pr(rho_i | data) over the grid, shape (N*N,), aligned with rho_tp_grid, rho_tn_grid."""
+        return np.exp(self.log_weights)
+
+    def rho_posterior(self) -> np.ndarray:
+        """The grid weights as an (N, N) array [rho_tp index, rho_tn index]."""
+        n = len(self.config.rho_grid)
+        return self.weights.reshape(n, n)
+
+    @property
+    def mu(self):
+        w = self.weights
+        return sum(wi * p.mu for wi, p in zip(w, self.posts))
+
+    @property
+    def Sigma(self):
+        w = self.weights
+        m = self.mu
+        S = sum(wi * (p.full() + np.outer(p.mu, p.mu)) for wi, p in zip(w, self.posts)) - np.outer(m, m)
+        return 0.5 * (S + S.T)
+
+    def q_posterior(self, state):
+        Phi = self._phi(state)
+        w = self.weights
+        qs = [self._q_of(p, Phi) for p in self.posts]
+        q_mean = sum(wi * q[0] for wi, q in zip(w, qs))
+        q_cov = sum(wi * (q[1] + np.outer(q[0], q[0])) for wi, q in zip(w, qs)) - np.outer(q_mean, q_mean)
+        return q_mean, 0.5 * (q_cov + q_cov.T)
+
+    def _update(self, Phi, action, reward, h, feedback):
+        cfg = self.config
+        A = None if feedback is None else difference_matrix(self.n_actions, action) @ Phi
+        if A is not None:
+            _check_rank(A)
+        terms = [_fused_terms(p, self.noise, h, reward, cfg.sigma_r, A) for p in self.posts]
+        if feedback is None:
+            for p, (beta, diag_add, mu1, Ph, s, _) in zip(self.posts, terms):
+                p.mu = mu1
+                p.update(beta, -Ph[:, None] / s, Ph[:, None], diag_add)
+            return
+        probs = [_y_problem(A, t[5], t[2], p) for t, p in zip(terms, self.posts)]
+        ms = np.stack([pr[0] for pr in probs])
+        Ss = np.stack([pr[1] for pr in probs])
+        Ey, Cy, logZ = feedback_y_posterior(ms, Ss, bool(feedback), self.rho_tp_grid, self.rho_tn_grid,
+                                            rng=self.rng)
+        lw = self.log_weights + logZ
+        lw -= np.logaddexp.reduce(lw)
+        updates = []
+        for i, (beta, diag_add, mu1, Ph, s, P1) in enumerate(terms):
+            m, S, cS = probs[i]
+            mu2, G, D = _feedback_terms(A, P1, mu1, Ey[i], Cy[i], S, cS)
+            updates.append((mu2, np.column_stack([-Ph / s, G @ D]), np.column_stack([Ph, G]), beta, diag_add))
+        for p, (mu2, U, W, beta, diag_add) in zip(self.posts, updates):
+            p.mu = mu2
+            p.update(beta, U, W, diag_add)
+        self.log_weights = lw
+
+    def _arrays(self):
+        return {"mus": np.stack([p.mu for p in self.posts]),
+                "Sigmas": np.stack([p.full() for p in self.posts]),
+                "log_weights": self.log_weights}
+
+    def _set_arrays(self, arrays):
+        self.posts = [_Posterior(m, S) for m, S in zip(arrays["mus"], arrays["Sigmas"])]
+        self.log_weights = np.array(arrays["log_weights"], dtype=float)
+
+
+class BQLPSAgent(KTDAgent):
+    """BQL+PS baseline (Sec. 5; ``algorithms.md`` Sec. 6).
+
+    KTD for the rewards, plus a softmax feedback policy pi_v(s, a) = softmax_a(phi(s, a)' v)
+    refitted after every label by L-BFGS (warm-started, ``bqlps_maxiter`` iterations) to
+    maximise sum_t log Pr(label_t | v) - lambda ||v||^2 with
+    Pr(good) = rho_tp pi + (1 - rho_tn)(1 - pi).  Policy shaping: the action is
+    *sampled* from the normalised product of pi_R (the probability that each action is
+    optimal under the KTD posterior) and pi_v.  lambda defaults to 1e-3 (the paper does
+    not give it).
+    """
+
+    name = "bql-ps"
+    uses_feedback = True
+
+    def _init_state(self):
+        super()._init_state()
+        self.v = np.zeros(self.dim)
+        self._hist_phi: list[np.ndarray] = []
+        self._hist_a: list[int] = []
+        self._hist_f: list[bool] = []
+
+    def feedback_policy(self, Phi) -> np.ndarray:
+        z = Phi @ self.v
+        z = np.exp(z - z.max())
+        return z / z.sum()
+
+    def act(self, state) -> int:
+        Phi = self._phi(state)
+        q_mean, q_cov = self._q_of(self.post, Phi)
+        pi_r = _prob_optimal(q_mean, q_cov, self.rng)
+        pi = pi_r * self.feedback_policy(Phi)
+        tot = pi.sum()
+        pi = pi / tot if tot > 0 and np.isfinite(tot) else np.full(self.n_actions, 1.0 / self.n_actions)
+        return int(self.rng.choice(self.n_actions, p=pi))
+
+    def _objective(self, v, Phis, acts, good):
+        cfg = self.config
+        z = Phis @ v                                   # (T, M)
+        z -= z.max(axis=1, keepdims=True)
+        e = np.exp(z)
+        pol = e / e.sum(axis=1, keepdims=True)
+        idx = np.arange(len(acts))
+        pi = pol[idx, acts]
+        c0 = np.where(good, 1.0 - cfg.rho_tn, cfg.rho_tn)
+        c1 = np.where(good, cfg.rho_tp - (1.0 - cfg.rho_tn), (1.0 - cfg.rho_tp) - cfg.rho_tn)
+        lik = np.maximum(c0 + c1 * pi, 1e-300)
+        f = -np.log(lik).sum() + cfg.bqlps_lambda * v @ v
+        # d pi / d v = pi (phi(s, a) - sum_b pol_b phi(s, b))
+        dlog = -(c1 / lik) * pi                          # (T,)
+        mean_phi = np.einsum("tm,tmd->td", pol, Phis)
+        grad = dlog @ (Phis[idx, acts] - mean_phi) + 2.0 * cfg.bqlps_lambda * v
+        return f, grad
+
+    def _update(self, Phi, action, reward, h, feedback):
+        super()._update(Phi, action, reward, h, None)
+        if feedback is None:
+            return
+        self._hist_phi.append(Phi)
+        self._hist_a.append(action)
+        self._hist_f.append(bool(feedback))
+        Phis = np.stack(self._hist_phi)
+        res = scipy.optimize.minimize(self._objective, self.v, jac=True, method="L-BFGS-B",
+                                      args=(Phis, np.array(self._hist_a), np.array(self._hist_f)),
+                                      options={"maxiter": self.config.bqlps_maxiter})
+        if np.isfinite(res.x).all():
+            self.v = res.x
+
+    def _arrays(self):
+        out = super()._arrays()
+        out["v"] = self.v
+        out["hist_phi"] = (np.stack(self._hist_phi) if self._hist_phi
+                           else np.zeros((0, self.n_actions, self.dim)))
+        out["hist_a"] = np.array(self._hist_a, dtype=np.int64)
+        out["hist_f"] = np.array(self._hist_f, dtype=bool)
+        return out
+
+    def _set_arrays(self, arrays):
+        super()._set_arrays(arrays)
+        self.v = np.array(arrays["v"], dtype=float)
+        self._hist_phi = list(arrays["hist_phi"])
+        self._hist_a = [int(a) for a in arrays["hist_a"]]
+        self._hist_f = [bool(f) for f in arrays["hist_f"]]
+
+
+AGENTS = {cls.name: cls for cls in (KTDAgent, KTDFBAgent, UnknownRhoKTDFBAgent, BQLPSAgent)}
+
+
+def make_agent(name: str, features, **kwargs):
+    """An agent by name: 'ktd', 'ktd-fb', 'ktd-fb-unknown' or 'bql-ps'."""
+    if name not in AGENTS:
+        raise ValueError(f"agent must be one of {sorted(AGENTS)}, got {name!r}")
+    return AGENTS[name](features, **kwargs)
+
+
+def load_agent(path, features, *, seed=None):
+    """Restore any agent saved with ``agent.save(path)``."""
+    with np.load(path, allow_pickle=False) as f:
+        name = json.loads(str(f["meta"]))["agent"]
+    if name not in AGENTS:
+        raise ValueError(f"{path}: unknown agent {name!r}")
+    return AGENTS[name].load(path, features, seed=seed)

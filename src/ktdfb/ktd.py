@@ -1,0 +1,134 @@
+"""Kalman temporal difference learning, KTD-SARSA (Alg. 1 of Hong et al. 2016).
+
+Notation (``algorithms.md`` Sec. 1, settled once for the package):
+
+=========  ==========================================  ===========
+symbol     meaning                                     shape
+=========  ==========================================  ===========
+w          Q-function weights, Q(s, a) = phi(s, a)' w  (d,)
+mu, Sigma  Gaussian posterior moments of w             (d,), (d, d)
+Sigma_w    process (evolution) noise                   see below
+sigma_r    reward noise *standard deviation*           scalar
+h          phi(s, a) - gamma phi(s', a')               (d,)
+gain       Kalman gain (the paper's K in Alg. 1)       (d,)
+Phi_s      features of all M actions in state s        (M, d)
+=========  ==========================================  ===========
+
+Process noise is not given by the paper; three options (``ProcessNoise``):
+none (Sigma_w = 0, the default: KTD is then exact Bayesian linear regression),
+``q * I`` (isotropic drift), and forgetting ``Sigma_w = eta * Sigma``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["ProcessNoise", "ktd_update", "td_vector"]
+
+
+@dataclass(frozen=True, slots=True)
+class ProcessNoise:
+    """Sigma_w of the prediction step.
+
+    kind: ``"none"`` (Sigma_w = 0), ``"isotropic"`` (Sigma_w = value * I) or
+    ``"forgetting"`` (Sigma_w = value * Sigma, i.e. Sigma_bar = (1 + value) Sigma).
+    """
+
+    kind: str = "none"
+    value: float = 0.0
+
+    def __post_init__(self):
+        if self.kind not in ("none", "isotropic", "forgetting"):
+            raise ValueError(f"ProcessNoise kind must be 'none', 'isotropic' or 'forgetting', got {self.kind!r}")
+        if not (math.isfinite(self.value) and self.value >= 0):
+            raise ValueError(f"ProcessNoise value must be finite and >= 0, got {self.value}")
+        if self.kind == "none" and self.value != 0:
+            raise ValueError("ProcessNoise value must be 0 for kind 'none'")
+
+    @classmethod
+    def coerce(cls, Sigma_w) -> "ProcessNoise":
+        """None -> none; a float q -> q * I; a ProcessNoise as is."""
+        if Sigma_w is None:
+            return cls()
+        if isinstance(Sigma_w, ProcessNoise):
+            return Sigma_w
+        if isinstance(Sigma_w, (int, float, np.floating)) and not isinstance(Sigma_w, bool):
+            return cls("isotropic", float(Sigma_w)) if Sigma_w > 0 else cls()
+        raise ValueError(f"Sigma_w must be None, a float q (q * I) or a ProcessNoise, got {type(Sigma_w).__name__}")
+
+    def predict(self, Sigma: np.ndarray) -> np.ndarray:
+        """Sigma_bar = Sigma + Sigma_w (a new array)."""
+        if self.kind == "isotropic":
+            out = Sigma.copy()
+            out[np.diag_indices_from(out)] += self.value
+            return out
+        if self.kind == "forgetting":
+            return (1.0 + self.value) * Sigma
+        return Sigma.copy()
+
+
+def td_vector(phi_sa: np.ndarray, phi_next: np.ndarray | None, gamma: float, terminal: bool) -> np.ndarray:
+    """h = phi(s, a) - gamma phi(s', a'); h = phi(s, a) on a terminal transition (no bootstrap)."""
+    if terminal or phi_next is None:
+        return np.array(phi_sa, dtype=float)
+    return np.asarray(phi_sa, float) - gamma * np.asarray(phi_next, float)
+
+
+def _check_moments(mu, Sigma):
+    mu = np.asarray(mu, dtype=float)
+    Sigma = np.asarray(Sigma, dtype=float)
+    if mu.ndim != 1 or mu.size == 0:
+        raise ValueError(f"mu must have shape (d,), got {mu.shape}")
+    d = mu.size
+    if Sigma.shape != (d, d):
+        raise ValueError(f"Sigma must have shape ({d}, {d}) to match mu, got {Sigma.shape}")
+    if not np.isfinite(mu).all():
+        raise ValueError("mu must be finite")
+    if not np.isfinite(Sigma).all():
+        raise ValueError("Sigma must be finite")
+    return mu, Sigma
+
+
+def ktd_update(mu, Sigma, h, r, sigma_r, Sigma_w=None):
+    """One KTD step (Alg. 1): the posterior of w after observing r = h' w + noise.
+
+    predict:  Sigma_bar = Sigma + Sigma_w
+    innovation s = sigma_r^2 + h' Sigma_bar h
+    gain = Sigma_bar h / s
+    mu    <- mu + gain (r - h' mu)
+    Sigma <- Sigma_bar - gain (Sigma_bar h)'   (symmetrised)
+
+    Parameters
+    ----------
+    mu : (d,);  Sigma : (d, d) symmetric PSD;  h : (d,) (see :func:`td_vector`)
+    r : float reward;  sigma_r : float > 0 reward noise standard deviation
+    Sigma_w : None, float q (q * I) or :class:`ProcessNoise`
+
+    Returns
+    -------
+    (mu, Sigma): new arrays; the inputs are not modified.
+    """
+    mu, Sigma = _check_moments(mu, Sigma)
+    h = np.asarray(h, dtype=float)
+    if h.shape != mu.shape:
+        raise ValueError(f"h must have shape {mu.shape} to match mu, got {h.shape}")
+    if not np.isfinite(h).all():
+        raise ValueError("h must be finite")
+    if not np.isfinite(r):
+        raise ValueError(f"r must be finite, got {r}")
+    if not (np.isfinite(sigma_r) and sigma_r > 0):
+        raise ValueError(f"sigma_r must be finite and > 0, got {sigma_r}")
+    noise = ProcessNoise.coerce(Sigma_w)
+    Sigma_bar = noise.predict(Sigma)
+    # P = Sigma_bar h;  s = sigma_r^2 + h' P;  gain = P / s
+    P = Sigma_bar @ h
+    s = sigma_r**2 + h @ P
+    gain = P / s
+    mu_new = mu + gain * (r - h @ mu)
+    # Sigma = Sigma_bar - gain P'  (symmetric rank-1 downdate)
+    Sigma_new = Sigma_bar - np.outer(gain, P)
+    Sigma_new = 0.5 * (Sigma_new + Sigma_new.T)
+    return mu_new, Sigma_new

@@ -1,0 +1,349 @@
+"""KTD, the feedback update and the agents against exact oracles."""
+
+import math
+
+import numpy as np
+import pytest
+
+from ktdfb import agents as ag
+from ktdfb.feedback import difference_matrix, feedback_update
+from ktdfb.ktd import ProcessNoise, ktd_update
+
+
+class TableFeatures:
+    """Action-blocked one-hot-ish features of a small continuous state (for tests)."""
+
+    def __init__(self, n_actions=3, n_features=2, seed=0):
+        self.n_actions = n_actions
+        self.n_features = n_features
+        self.dim = n_actions * n_features
+        self.W = np.random.default_rng(seed).normal(size=(n_features, 2))
+
+    def __call__(self, s):
+        psi = np.tanh(self.W @ np.asarray(s, float)) + 0.5
+        Phi = np.zeros((self.n_actions, self.dim))
+        for a in range(self.n_actions):
+            Phi[a, a * self.n_features:(a + 1) * self.n_features] = psi
+        return Phi
+
+
+def _rand_post(d, rng):
+    G = rng.normal(size=(d, d))
+    return rng.normal(size=d) * 0.5, G @ G.T / d + 0.2 * np.eye(d)
+
+
+# ------------------------------------------------------------------------------ KTD
+def test_ktd_without_process_noise_is_batch_bayesian_linear_regression():
+    rng = np.random.default_rng(0)
+    d, T, sigma_r = 5, 40, 0.5
+    mu0, S0 = _rand_post(d, rng)
+    H = rng.normal(size=(T, d))
+    r = rng.normal(size=T)
+    mu, S = mu0, S0
+    for t in range(T):
+        mu, S = ktd_update(mu, S, H[t], r[t], sigma_r)
+    P0 = np.linalg.inv(S0)
+    S_ref = np.linalg.inv(P0 + H.T @ H / sigma_r**2)
+    mu_ref = S_ref @ (P0 @ mu0 + H.T @ r / sigma_r**2)
+    assert np.abs(mu - mu_ref).max() < 1e-10
+    assert np.abs(S - S_ref).max() < 1e-10
+
+
+def test_process_noise_options():
+    rng = np.random.default_rng(1)
+    mu, S = _rand_post(4, rng)
+    h = rng.normal(size=4)
+    m1, S1 = ktd_update(mu, S, h, 0.3, 0.5, Sigma_w=0.1)
+    m2, S2 = ktd_update(mu, S + 0.1 * np.eye(4), h, 0.3, 0.5)
+    assert np.allclose(m1, m2, atol=1e-14) and np.allclose(S1, S2, atol=1e-14)
+    m3, S3 = ktd_update(mu, S, h, 0.3, 0.5, Sigma_w=ProcessNoise("forgetting", 0.05))
+    m4, S4 = ktd_update(mu, 1.05 * S, h, 0.3, 0.5)
+    assert np.allclose(m3, m4, atol=1e-14) and np.allclose(S3, S4, atol=1e-14)
+    with pytest.raises(ValueError, match="ProcessNoise kind"):
+        ProcessNoise("drift", 1.0)
+    with pytest.raises(ValueError, match="Sigma_w must be"):
+        ktd_update(mu, S, h, 0.3, 0.5, Sigma_w="big")
+
+
+@pytest.mark.parametrize("bad,match", [
+    (dict(h=np.ones(3)), "h must have shape"),
+    (dict(r=float("nan")), "r must be finite"),
+    (dict(sigma_r=0.0), "sigma_r must be"),
+    (dict(mu=np.ones((2, 2))), "mu must have shape"),
+    (dict(Sigma=np.eye(3)), "Sigma must have shape"),
+])
+def test_ktd_update_errors(bad, match):
+    args = dict(mu=np.zeros(4), Sigma=np.eye(4), h=np.ones(4), r=1.0, sigma_r=0.5)
+    args.update(bad)
+    with pytest.raises(ValueError, match=match):
+        ktd_update(**args)
+
+
+# ------------------------------------------------------------------------- feedback
+def _exact_feedback_mc(mu, Sigma, Phi, a, good, rho_tp, rho_tn, n, seed):
+    """Importance sampling from the prior: weights = label likelihood (Eq. 12)."""
+    w = np.random.default_rng(seed).multivariate_normal(mu, Sigma, size=n)
+    q = w @ Phi.T
+    opt = (q[:, [a]] >= q).all(axis=1)
+    lik = np.where(opt, rho_tp, 1 - rho_tn) if good else np.where(opt, 1 - rho_tp, rho_tn)
+    wt = lik / lik.sum()
+    m = wt @ w
+    d = w - m
+    C = (wt[:, None] * d).T @ d
+    se_m = np.sqrt(wt @ (d**2) / n * n) / np.sqrt(n)  # s.d. of the weighted mean (approx.)
+    return m, C, np.log(lik.mean()), se_m, w, wt
+
+
+@pytest.mark.parametrize("M", [3, 4])
+@pytest.mark.parametrize("good", [True, False])
+@pytest.mark.parametrize("rho", [(1.0, 1.0), (0.8, 0.7), (0.2, 0.3)])
+def test_feedback_update_equals_exact_posterior_moments(M, good, rho):
+    rng = np.random.default_rng(M * 10 + good)
+    nf = 2
+    d = M * nf
+    mu, Sigma = _rand_post(d, rng)
+    Phi = np.zeros((M, d))
+    for a in range(M):
+        Phi[a, a * nf:(a + 1) * nf] = rng.uniform(0.3, 1.0, size=nf)
+    a = 1
+    m, C, logZ = feedback_update(mu, Sigma, Phi, a, good, *rho)
+    n = 400_000
+    m_mc, C_mc, logZ_mc, se_m, w, wt = _exact_feedback_mc(mu, Sigma, Phi, a, good, *rho, n, seed=M)
+    ess = 1.0 / np.sum(wt**2)
+    sd = np.sqrt(np.diag(C_mc))
+    assert np.all(np.abs(m - m_mc) <= 5 * sd / np.sqrt(ess))
+    # covariance entries: s.e. of a weighted second moment ~ sd_i sd_j sqrt(2 / ess)
+    assert np.all(np.abs(C - C_mc) <= 5 * np.outer(sd, sd) * np.sqrt(2.0 / ess))
+    assert abs(logZ - logZ_mc) <= 5 * np.sqrt(np.var(np.where(wt > 0, wt * n, 0)) / n) + 1e-3
+    assert np.array_equal(C, C.T) and np.linalg.eigvalsh(C).min() > 0
+
+
+def test_uninformative_trainer_leaves_the_posterior_unchanged():
+    rng = np.random.default_rng(3)
+    mu, Sigma = _rand_post(6, rng)
+    Phi = np.kron(np.eye(3), rng.uniform(0.2, 1, size=(1, 2)))
+    for good in (True, False):
+        m, S, lz = feedback_update(mu, Sigma, Phi, 0, good, 0.5, 0.5)
+        assert np.array_equal(m, mu) and np.array_equal(S, Sigma) and lz == math.log(0.5)
+
+
+def test_adversarial_symmetry():
+    rng = np.random.default_rng(4)
+    mu, Sigma = _rand_post(8, rng)
+    Phi = np.kron(np.eye(4), rng.uniform(0.2, 1, size=(1, 2)))
+    for rho_tp, rho_tn in [(0.9, 0.8), (0.3, 0.6), (1.0, 0.2)]:
+        for good in (True, False):
+            a = feedback_update(mu, Sigma, Phi, 2, good, rho_tp, rho_tn)
+            b = feedback_update(mu, Sigma, Phi, 2, not good, 1 - rho_tp, 1 - rho_tn)
+            assert np.abs(a[0] - b[0]).max() < 1e-12
+            assert np.abs(a[1] - b[1]).max() < 1e-12
+            assert abs(a[2] - b[2]) < 1e-12
+
+
+def test_consistent_good_feedback_with_perfect_trainer_makes_the_action_optimal():
+    feats = TableFeatures(3, 2)
+    agent = ag.KTDFBAgent(feats, rho_tp=1.0, rho_tn=1.0, seed=0)
+    s = np.array([0.3, -0.2])
+    p0 = agent.prob_optimal(s)[2]
+    for _ in range(40):
+        agent.observe(s, 2, 0.0, s, 2, True, feedback=True)
+    p = agent.prob_optimal(s)
+    assert p0 < 0.5 and p[2] > 0.999 and p[2] == p.max()
+
+
+def test_difference_matrix():
+    D = difference_matrix(4, 2)
+    q = np.array([1.0, 2.0, 5.0, 3.0])
+    assert np.array_equal(D @ q, [4.0, 3.0, 2.0])
+    with pytest.raises(ValueError, match="action must be"):
+        difference_matrix(3, 3)
+
+
+@pytest.mark.parametrize("bad,match", [
+    (dict(rho_tp=1.2), "rho_tp must be"),
+    (dict(rho_tn=-0.1), "rho_tn must be"),
+    (dict(action=3), "action must be"),
+    (dict(good=1), "good must be a bool"),
+    (dict(Phi_s=np.ones((3, 5))), "Phi_s must have shape"),
+])
+def test_feedback_update_errors(bad, match):
+    args = dict(mu=np.zeros(6), Sigma=np.eye(6), Phi_s=np.kron(np.eye(3), np.ones((1, 2))), action=0,
+                good=True, rho_tp=0.9, rho_tn=0.9)
+    args.update(bad)
+    with pytest.raises(ValueError, match=match):
+        feedback_update(**args)
+
+
+# --------------------------------------------------------------------------- agents
+def _transitions(n, rng):
+    for _ in range(n):
+        s = rng.normal(size=2)
+        s2 = rng.normal(size=2)
+        yield s, int(rng.integers(3)), float(rng.normal()), s2, int(rng.integers(3)), bool(rng.random() < 0.1), \
+            [None, True, False][int(rng.integers(3))]
+
+
+@pytest.mark.parametrize("noise", [("none", 0.0), ("isotropic", 0.01), ("forgetting", 0.02)])
+def test_fused_agent_equals_pure_functions(noise):
+    feats = TableFeatures(3, 2)
+    cfg = dict(gamma=0.9, sigma_r=0.5, noise_kind=noise[0], noise_value=noise[1], rho_tp=0.85, rho_tn=0.75)
+    agent = ag.KTDFBAgent(feats, seed=0, **cfg)
+    mu, Sigma = agent.mu, agent.Sigma
+    Sw = ProcessNoise(*noise)
+    for s, a, r, s2, a2, term, f in _transitions(60, np.random.default_rng(1)):
+        agent.observe(s, a, r, s2, a2, term, f)
+        h = feats(s)[a] - (0 if term else 0.9 * feats(s2)[a2])
+        mu, Sigma = ktd_update(mu, Sigma, h, r, 0.5, Sigma_w=Sw)
+        if f is not None:
+            mu, Sigma, _ = feedback_update(mu, Sigma, feats(s), a, f, 0.85, 0.75)
+    assert np.abs(agent.mu - mu).max() < 1e-10
+    assert np.abs(agent.Sigma - Sigma).max() < 1e-10
+
+
+def test_unknown_rho_weights_equal_direct_posterior_over_the_grid():
+    feats = TableFeatures(3, 2)
+    agent = ag.UnknownRhoKTDFBAgent(feats, seed=0, rho_grid=(0.6, 0.8, 1.0), gamma=0.9)
+    grid = [(tp, tn) for tp in (0.6, 0.8, 1.0) for tn in (0.6, 0.8, 1.0)]
+    posts = [(agent.posts[0].mu.copy(), agent.posts[0].full()) for _ in grid]
+    logZ = np.zeros(len(grid))
+    for s, a, r, s2, a2, term, f in _transitions(30, np.random.default_rng(2)):
+        agent.observe(s, a, r, s2, a2, term, f)
+        h = feats(s)[a] - (0 if term else 0.9 * feats(s2)[a2])
+        for i, (tp, tn) in enumerate(grid):
+            m, S = ktd_update(*posts[i], h, r, 0.5)
+            if f is not None:
+                m, S, lz = feedback_update(m, S, feats(s), a, f, tp, tn)
+                logZ[i] += lz
+            posts[i] = (m, S)
+    w = np.exp(logZ - logZ.max())
+    w /= w.sum()
+    assert np.abs(agent.weights - w).max() < 1e-10
+    for p, (m, S) in zip(agent.posts, posts):
+        assert np.abs(p.mu - m).max() < 1e-10 and np.abs(p.full() - S).max() < 1e-10
+    assert agent.rho_posterior().shape == (3, 3)
+
+
+def test_unknown_rho_learns_the_trainers_accuracy():
+    feats = TableFeatures(3, 2)
+    agent = ag.UnknownRhoKTDFBAgent(feats, seed=0, rho_grid=(0.5, 0.75, 1.0))
+    rng = np.random.default_rng(5)
+    # the trainer's optimal action is 0 everywhere; it is right 75% of the time
+    for _ in range(400):
+        s = rng.normal(size=2)
+        a = int(rng.integers(3))
+        truth = a == 0
+        good = truth if rng.random() < 0.75 else not truth
+        agent.observe(s, a, 0.0, s, a, True, feedback=good)
+    post = agent.rho_posterior()
+    assert np.unravel_index(post.argmax(), post.shape) == (1, 1)
+
+
+def test_sigma_stays_symmetric_psd_over_1e5_random_updates():
+    feats = TableFeatures(3, 2, seed=3)
+    agent = ag.KTDFBAgent(feats, seed=0, rho_tp=0.9, rho_tn=0.8, gamma=0.95)
+    rng = np.random.default_rng(6)
+    S_in = rng.normal(size=(100_000, 2)) * 2
+    A = rng.integers(3, size=100_000)
+    R = rng.normal(size=100_000)
+    F = rng.integers(3, size=100_000)
+    for t in range(100_000):
+        f = None if F[t] == 2 else bool(F[t])
+        agent.observe(S_in[t], int(A[t]), float(R[t]), S_in[(t + 1) % 100_000], int(A[(t + 1) % 100_000]),
+                      False, f)
+        if t % 20_000 == 0 or t == 99_999:
+            S = agent.Sigma
+            assert np.array_equal(S, S.T) and np.isfinite(S).all()
+            ev = np.linalg.eigvalsh(S)
+            # PSD up to rounding: random labels are contradictory, and assumed-density
+            # filtering then shrinks Sigma towards 0 along the constrained directions
+            assert ev.min() >= -1e-12 * ev.max()
+
+
+@pytest.mark.parametrize("name", sorted(ag.AGENTS))
+def test_bad_input_raises_and_leaves_the_agent_unchanged(name):
+    feats = TableFeatures(3, 2)
+    agent = ag.make_agent(name, feats, seed=0, rho_tp=0.9, rho_tn=0.9)
+    s = np.array([0.1, 0.2])
+    agent.observe(s, 0, 1.0, s, 1, False, True)
+    before = (agent.mu, agent.Sigma)
+    for kwargs, match in [
+        (dict(action=3), "action must be"),
+        (dict(action=True), "action must be"),
+        (dict(reward=float("nan")), "reward must be a finite"),
+        (dict(next_action=-1), "next_action must be"),
+        (dict(feedback="good"), "feedback must be"),
+        (dict(state=np.array([np.nan, 0.0])), r"features\(state\) must be finite"),
+    ]:
+        args = dict(state=s, action=0, reward=1.0, next_state=s, next_action=1, terminal=False, feedback=True)
+        args.update(kwargs)
+        with pytest.raises(ValueError, match=match):
+            agent.observe(**args)
+        assert np.array_equal(agent.mu, before[0]) and np.array_equal(agent.Sigma, before[1])
+
+
+def test_agent_settings_are_validated():
+    feats = TableFeatures(3, 2)
+    with pytest.raises(ValueError, match="rho_tp must be"):
+        ag.KTDFBAgent(feats, rho_tp=1.5)
+    with pytest.raises(ValueError, match="unknown agent setting"):
+        ag.KTDAgent(feats, learning_rate=0.1)
+    with pytest.raises(ValueError, match="exploration must be"):
+        ag.KTDAgent(feats, exploration="egreedy")
+    with pytest.raises(ValueError, match="agent must be one of"):
+        ag.make_agent("dqn", feats)
+    with pytest.raises(ValueError, match=r"features\(state\) must have shape"):
+        ag.KTDAgent(feats, n_actions=4, dim=6).act(np.zeros(2))
+
+
+@pytest.mark.parametrize("name", sorted(ag.AGENTS))
+def test_save_and_load_roundtrip(name, tmp_path):
+    feats = TableFeatures(3, 2)
+    agent = ag.make_agent(name, feats, seed=0, rho_tp=0.9, rho_tn=0.8, rho_grid=(0.5, 1.0))
+    for s, a, r, s2, a2, term, f in _transitions(15, np.random.default_rng(7)):
+        agent.observe(s, a, r, s2, a2, term, f)
+    path = tmp_path / "agent.npz"
+    agent.save(path)
+    back = ag.load_agent(path, feats, seed=0)
+    assert type(back) is type(agent) and back.config == agent.config and back.t == agent.t
+    assert np.array_equal(back.mu, agent.mu) and np.array_equal(back.Sigma, agent.Sigma)
+    s = np.array([0.4, -0.3])
+    assert np.allclose(back.q_posterior(s)[0], agent.q_posterior(s)[0])
+    with pytest.raises(ValueError, match="holds a"):
+        (ag.KTDAgent if name != "ktd" else ag.KTDFBAgent).load(path, feats)
+
+
+def test_exploration_rules():
+    from ktdfb.exploration import thompson, ucb, vpi
+
+    rng = np.random.default_rng(0)
+    q = np.array([1.0, 0.5, 0.9])
+    C = np.diag([0.01, 1.0, 0.01])
+    assert ucb(q, C, rng, 2.0) == 1 and ucb(q, C, rng, 0.0) == 0
+    # Thompson picks each action with its probability of being the max
+    picks = np.bincount([thompson(q, C, rng) for _ in range(4000)], minlength=3) / 4000
+    draws = rng.multivariate_normal(q, C, size=200_000).argmax(axis=1)
+    assert np.abs(picks - np.bincount(draws, minlength=3) / 200_000).max() < 0.03
+    assert vpi(q, np.diag([1e-6, 1e-6, 1e-6]), rng) == 0
+    assert vpi(np.array([1.0, 0.99]), np.diag([1e-6, 4.0]), rng) == 1
+    # ties are broken at random
+    assert len({ucb(np.zeros(3), np.eye(3), np.random.default_rng(i)) for i in range(30)}) == 3
+
+
+def test_bqlps_gradient_and_learned_feedback_policy():
+    feats = TableFeatures(3, 2)
+    agent = ag.BQLPSAgent(feats, seed=0, rho_tp=0.9, rho_tn=0.8)
+    rng = np.random.default_rng(8)
+    Phis = np.stack([feats(rng.normal(size=2)) for _ in range(20)])
+    acts = rng.integers(3, size=20)
+    good = rng.random(20) < 0.5
+    v = rng.normal(size=feats.dim)
+    f, g = agent._objective(v, Phis, acts, good)
+    eps = 1e-6
+    num = np.array([(agent._objective(v + eps * e, Phis, acts, good)[0]
+                     - agent._objective(v - eps * e, Phis, acts, good)[0]) / (2 * eps) for e in np.eye(feats.dim)])
+    assert np.abs(num - g).max() < 1e-6
+    s = np.array([0.2, 0.1])
+    for _ in range(30):
+        a = agent.act(s)
+        agent.observe(s, a, 0.0, s, a, True, feedback=(a == 2))
+    assert agent.feedback_policy(feats(s)).argmax() == 2
