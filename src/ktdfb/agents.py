@@ -110,54 +110,105 @@ class AgentConfig:
         return self
 
 
-class _Posterior:
-    """N(mu, Sigma) with Sigma's lower triangle (C order) authoritative."""
+# Up to this many right-hand sides, Sigma X is a loop of dsymv (level 2): OpenBLAS's
+# dsymm costs about one full pass over Sigma even for one column (benchmarks/agents.py
+# and docs/performance.md give the measurements behind this choice).
+_SYMV_MAX_COLUMNS = 8
 
-    __slots__ = ("mu", "L")
+
+class _Posterior:
+    """N(mu, Sigma) with Sigma's lower triangle (C order) authoritative.
+
+    Sigma Phi_s' products are cached per features object for the last two states and
+    carried across one update by its low-rank factors (Sigma_new Phi' = beta Sigma Phi'
+    + q Phi' + (U W' + W U') Phi' / 2), so in the SARSA loop the only pass that reads
+    Sigma is act()'s; observe() reuses it.
+    """
+
+    __slots__ = ("mu", "L", "version", "last", "cache")
 
     def __init__(self, mu, Sigma):
         self.mu = np.array(mu, dtype=float)
         self.L = np.array(Sigma, dtype=float, order="C")
+        self.version = 0
+        self.last = None
+        self.cache: list = []
 
     def prod(self, X):
-        """Sigma @ X for X (d, c), reading one triangle (dsymm)."""
+        """Sigma @ X for X (d, c), reading one triangle (dsymv per column, or dsymm)."""
+        if X.shape[1] <= _SYMV_MAX_COLUMNS:
+            out = np.empty(X.shape, order="F")
+            for j in range(X.shape[1]):
+                out[:, j] = blas.dsymv(1.0, self.L.T, X[:, j], lower=0)
+            return out
         return blas.dsymm(1.0, self.L.T, np.asfortranarray(X), side=0, lower=0)
+
+    def prod_phi(self, Phi):
+        """Sigma Phi' (d, M) at the current version, from the cache when possible."""
+        for i, (P, C, ver) in enumerate(self.cache):
+            if P is Phi:
+                if ver == self.version:
+                    return C
+                if ver == self.version - 1 and self.last is not None:
+                    beta, q, U, W = self.last
+                    C = beta * C + (U @ (W.T @ Phi.T) + W @ (U.T @ Phi.T)) * 0.5
+                    if q:
+                        C += q * Phi.T
+                    self.cache[i] = (P, C, self.version)
+                    return C
+        C = self.prod(Phi.T)
+        self.cache = [(Phi, C, self.version)] + [e for e in self.cache if e[0] is not Phi][:1]
+        return C
 
     def full(self):
         S = self.L.copy()
         mirror_lower(S)
         return S
 
+    def _bump(self, beta, q, U, W):
+        self.version += 1
+        self.last = (beta, q, U, W)
+
+    def update_rank1(self, beta, c, w, diag_add):
+        """Sigma <- beta Sigma + c w w' (+ diag_add I): one dsyr when beta = 1."""
+        if beta != 1.0:
+            return self.update(beta, c * w[:, None], w[:, None], diag_add)
+        blas.dsyr(c, w, a=self.L.T, lower=0, overwrite_a=1)
+        if diag_add:
+            self.L[np.diag_indices_from(self.L)] += diag_add
+        self._bump(1.0, diag_add, c * w[:, None], w[:, None])
+
     def update(self, beta, U, W, diag_add):
-        """Sigma <- beta Sigma + (U W' + W U') / 2 (+ diag_add I), in place on the triangle."""
+        """Sigma <- beta Sigma + (U W' + W U') / 2 (+ diag_add I), in place on the triangle (dsyr2k)."""
         blas.dsyr2k(0.5, np.asfortranarray(U), np.asfortranarray(W), beta=beta, c=self.L.T,
                     trans=0, lower=0, overwrite_c=1)
         if diag_add:
             self.L[np.diag_indices_from(self.L)] += diag_add
+        self._bump(beta, diag_add, U, W)
 
 
-def _fused_terms(post, noise, h, r, sigma_r, A):
+def _fused_terms(post, noise, h, r, sigma_r, A, Phi_s, action, phi_next_cols):
     """Products and the KTD part of one fused step (Alg. 1, and P1 = Sigma_1 A' for Alg. 2).
 
+    Sigma h and Sigma A' come from the cached Sigma Phi_s' (columns: Sigma phi(s, a),
+    Sigma phi(s, b)) and ``phi_next_cols`` = gamma Sigma phi(s', a') (or None).
     Returns (beta, diag_add, mu1, Ph, s, P1) with Sigma_1 = Sigma_bar - Ph Ph' / s.
     """
-    X = h[:, None] if A is None else np.column_stack([h, A.T])
-    B = post.prod(X)
+    Cs = post.prod_phi(Phi_s)
+    Sh = Cs[:, action] if phi_next_cols is None else Cs[:, action] - phi_next_cols
     beta, diag_add = 1.0, 0.0
     if noise.kind == "forgetting":
         beta = 1.0 + noise.value
-        B *= beta
     elif noise.kind == "isotropic":
         diag_add = noise.value
-        B += noise.value * X
     # P = Sigma_bar h;  s = sigma_r^2 + h' P;  gain = P / s
-    Ph = B[:, 0]
+    Ph = beta * Sh + diag_add * h
     s = sigma_r**2 + h @ Ph
     mu1 = post.mu + Ph * ((r - h @ post.mu) / s)
     P1 = None
     if A is not None:
-        # Sigma_1 A' = Sigma_bar A' - Ph (h' Sigma_bar A') / s
-        BA = B[:, 1:]
+        # Sigma_bar A' = Sigma_bar Phi_s' D_a';  Sigma_1 A' = Sigma_bar A' - Ph (h' Sigma_bar A') / s
+        BA = beta * (Cs[:, [action]] - np.delete(Cs, action, axis=1)) + diag_add * A.T
         P1 = BA - np.outer(Ph, h @ BA) / s
     return beta, diag_add, mu1, Ph, s, P1
 
@@ -231,6 +282,8 @@ class KTDAgent:
         self.noise = ProcessNoise(cfg.noise_kind, cfg.noise_value)
         self.rng = np.random.default_rng(seed)
         self._rule = EXPLORATION_RULES[cfg.exploration]
+        self._phi_cache: list = []
+        self._next = None
         self._init_state()
 
     # ------------------------------------------------------------------ state
@@ -253,11 +306,19 @@ class KTDAgent:
 
     # -------------------------------------------------------------- interface
     def _phi(self, state) -> np.ndarray:
+        """Phi_s, checked; the last two states' features are reused (act(s') then
+        observe(..., s', ...) ask for the same state), keyed by an exact copy of it."""
+        key = np.array(state, dtype=float, copy=True)
+        for k_, v_ in self._phi_cache:
+            if k_.shape == key.shape and np.array_equal(k_, key):
+                return v_
         Phi = np.asarray(self.features(state), dtype=float)
         if Phi.shape != (self.n_actions, self.dim):
             raise ValueError(f"features(state) must have shape ({self.n_actions}, {self.dim}), got {Phi.shape}")
         if not np.isfinite(Phi).all():
             raise ValueError("features(state) must be finite")
+        Phi.setflags(write=False)
+        self._phi_cache = [(key, Phi)] + self._phi_cache[:1]
         return Phi
 
     def q_posterior(self, state):
@@ -267,7 +328,7 @@ class KTDAgent:
 
     @staticmethod
     def _q_of(post, Phi):
-        C = post.prod(Phi.T)
+        C = post.prod_phi(Phi)
         q_cov = Phi @ C
         return Phi @ post.mu, 0.5 * (q_cov + q_cov.T)
 
@@ -296,12 +357,13 @@ class KTDAgent:
             raise ValueError(f"feedback must be True (good), False (bad) or None, got {feedback!r}")
 
     def _td(self, state, action, next_state, next_action, terminal):
+        """(Phi_s, h, Phi_s' or None)."""
         Phi = self._phi(state)
         phi_sa = Phi[action]
         if terminal:
-            return Phi, phi_sa.copy()
-        phi_next = self._phi(next_state)[next_action]
-        return Phi, phi_sa - self.config.gamma * phi_next
+            return Phi, phi_sa.copy(), None
+        Phi_next = self._phi(next_state)
+        return Phi, phi_sa - self.config.gamma * Phi_next[next_action], Phi_next
 
     def observe(self, state, action, reward, next_state, next_action, terminal, feedback=None):
         """Absorb (s, a, r, s', a') and the optional label about (s, a).
@@ -310,15 +372,24 @@ class KTDAgent:
         (time limit) is not terminal.  ``next_action`` may be None when terminal.
         """
         self._check_transition(action, reward, next_action, terminal, feedback)
-        Phi, h = self._td(state, action, next_state, next_action, terminal)
+        Phi, h, Phi_next = self._td(state, action, next_state, next_action, terminal)
+        self._next = None if Phi_next is None else (Phi_next, int(next_action))
         self._update(Phi, int(action), float(reward), h, feedback)
         self.t += 1
 
+    def _next_cols(self, post):
+        """gamma Sigma phi(s', a') from the cached product of act(s'), or None if terminal."""
+        if self._next is None:
+            return None
+        Phi_next, a2 = self._next
+        return self.config.gamma * post.prod_phi(Phi_next)[:, a2]
+
     def _update(self, Phi, action, reward, h, feedback):
-        beta, diag_add, mu1, Ph, s, _ = _fused_terms(self.post, self.noise, h, reward, self.config.sigma_r, None)
+        beta, diag_add, mu1, Ph, s, _ = _fused_terms(self.post, self.noise, h, reward, self.config.sigma_r,
+                                                     None, Phi, action, self._next_cols(self.post))
         self.post.mu = mu1
         # Sigma = Sigma_bar - Ph Ph' / s
-        self.post.update(beta, -Ph[:, None] / s, Ph[:, None], diag_add)
+        self.post.update_rank1(beta, -1.0 / s, Ph, diag_add)
 
     # ---------------------------------------------------------------- save/load
     def _arrays(self) -> dict:
@@ -362,10 +433,11 @@ class KTDFBAgent(KTDAgent):
         w_in, w_out = label_weights(bool(feedback), cfg.rho_tp, cfg.rho_tn)
         A = difference_matrix(self.n_actions, action) @ Phi
         _check_rank(A)
-        beta, diag_add, mu1, Ph, s, P1 = _fused_terms(self.post, self.noise, h, reward, cfg.sigma_r, A)
+        beta, diag_add, mu1, Ph, s, P1 = _fused_terms(self.post, self.noise, h, reward, cfg.sigma_r, A,
+                                                      Phi, action, self._next_cols(self.post))
         if w_in == w_out:  # an uninformative label
             self.post.mu = mu1
-            self.post.update(beta, -Ph[:, None] / s, Ph[:, None], diag_add)
+            self.post.update_rank1(beta, -1.0 / s, Ph, diag_add)
             return
         m, S, cS = _y_problem(A, P1, mu1, self.post)
         Ey, Cy, _ = feedback_y_posterior(m, S, bool(feedback), cfg.rho_tp, cfg.rho_tn, rng=self.rng)
@@ -447,11 +519,12 @@ class UnknownRhoKTDFBAgent(KTDAgent):
         A = None if feedback is None else difference_matrix(self.n_actions, action) @ Phi
         if A is not None:
             _check_rank(A)
-        terms = [_fused_terms(p, self.noise, h, reward, cfg.sigma_r, A) for p in self.posts]
+        terms = [_fused_terms(p, self.noise, h, reward, cfg.sigma_r, A, Phi, action, self._next_cols(p))
+                 for p in self.posts]
         if feedback is None:
             for p, (beta, diag_add, mu1, Ph, s, _) in zip(self.posts, terms):
                 p.mu = mu1
-                p.update(beta, -Ph[:, None] / s, Ph[:, None], diag_add)
+                p.update_rank1(beta, -1.0 / s, Ph, diag_add)
             return
         probs = [_y_problem(A, t[5], t[2], p) for t, p in zip(terms, self.posts)]
         ms = np.stack([pr[0] for pr in probs])

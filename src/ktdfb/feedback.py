@@ -30,6 +30,7 @@ import numpy as np
 import scipy.linalg
 
 from . import tmvn
+from ._special import jit
 from .ktd import _check_moments
 
 __all__ = ["difference_matrix", "label_weights", "feedback_update", "feedback_y_posterior"]
@@ -63,52 +64,64 @@ def label_weights(good: bool, rho_tp: float, rho_tn: float) -> tuple[float, floa
     return 1.0 - rho_tp, rho_tn
 
 
+@jit
+def _mixture_kernel(ms, Ss, w_in, w_out, sob_v, sob_s, rtol, nmax, Ey, Cy, logZ):
+    """Per item: the two positive-weight pieces, moment-matched (compiled; no checks).
+
+    Returns -1, or the index of an item whose label has zero probability.
+    """
+    n, k = ms.shape
+    zero = np.zeros(k)
+    pm = np.empty((2, k))
+    pc = np.empty((2, k, k))
+    logw = np.empty(2)
+    for i in range(n):
+        st, la, _ = tmvn._item_moments(ms[i], Ss[i], zero, sob_v, sob_s, rtol, nmax, True, pm[1], pc[1])
+        if w_in[i] >= w_out[i]:
+            # N(m, S) with weight w_out;  the orthant part with weight (w_in - w_out) alpha
+            pm[0] = ms[i]
+            pc[0] = Ss[i]
+            logw[0] = math.log(w_out[i]) if w_out[i] > 0.0 else -math.inf
+            dw = w_in[i] - w_out[i]
+            logw[1] = math.log(dw) + la if dw > 0.0 else -math.inf
+        else:
+            # the orthant part with weight w_in alpha;  the complement with w_out (1 - alpha)
+            logw[1] = math.log(w_in[i]) + la if w_in[i] > 0.0 else -math.inf
+            st, lc, _ = tmvn._item_complement(ms[i], Ss[i], zero, sob_v, sob_s, rtol, nmax, pm[0], pc[0])
+            logw[0] = math.log(w_out[i]) + lc
+        if logw.max() == -math.inf:
+            return i
+        logZ[i] = tmvn._combine(logw, pm, pc, Ey[i], Cy[i])
+    return -1
+
+
 def feedback_y_posterior(m, S, good, rho_tp, rho_tn, *, rng=None):
     """Moment-matched posterior of y ~ N(m, S) given the label: (E[y], Cov[y], log Z).
 
-    m (k,), S (k, k), or batches m (n, k), S (n, k, k) with per-item rho arrays
-    (the unknown-accuracy grid).  Returns arrays of the input's batch shape.
+    m (k,), S (k, k) symmetric positive definite, or batches m (n, k), S (n, k, k) with
+    per-item rho arrays (the unknown-accuracy grid).  Returns arrays of the input's
+    batch shape.  Internal inputs are trusted (``feedback_update`` checks its own).
     """
     m = np.asarray(m, float)
     S = np.asarray(S, float)
     batched = m.ndim == 2
-    mb = m.reshape(-1, m.shape[-1])
-    Sb = S.reshape(-1, m.shape[-1], m.shape[-1])
-    n, k = mb.shape
+    k = m.shape[-1]
+    mb = np.ascontiguousarray(m.reshape(-1, k))
+    Sb = np.ascontiguousarray(S.reshape(-1, k, k))
+    n = mb.shape[0]
     rtp = np.broadcast_to(np.asarray(rho_tp, float), (n,))
     rtn = np.broadcast_to(np.asarray(rho_tn, float), (n,))
-    w_in = np.where(good, rtp, 1.0 - rtp)
-    w_out = np.where(good, 1.0 - rtn, rtn)
-    zero = np.zeros(k)
-    trunc = tmvn.truncated_moments(mb, Sb, zero, rng=rng)
+    w_in = np.ascontiguousarray(np.where(good, rtp, 1.0 - rtp))
+    w_out = np.ascontiguousarray(np.where(good, 1.0 - rtn, rtn))
+    sob_v, sob_s = tmvn.qmc_points(k, rng)
     Ey = np.empty((n, k))
     Cy = np.empty((n, k, k))
     logZ = np.empty(n)
-    need_c = w_in < w_out
-    comp = tmvn.complement_moments(mb[need_c], Sb[need_c], zero, rng=rng) if need_c.any() else None
-    ci = 0
-    for i in range(n):
-        la = trunc.log_prob[i]
-        if w_in[i] >= w_out[i]:
-            # pieces: N(m, S) weight w_out; truncated weight (w_in - w_out) alpha
-            pieces = [(w_out[i], 0.0, mb[i], Sb[i]), (w_in[i] - w_out[i], la, trunc.mean[i], trunc.cov[i])]
-        else:
-            c_lp = comp.log_prob[ci]
-            pieces = [(w_in[i], la, trunc.mean[i], trunc.cov[i]), (w_out[i], c_lp, comp.mean[ci], comp.cov[ci])]
-            ci += 1
-        logw = np.array([math.log(w) + lp if w > 0 else -math.inf for w, lp, _, _ in pieces])
-        top = logw.max()
-        if top == -math.inf:
-            raise ValueError("the label has zero probability under rho_tp, rho_tn "
-                             f"(good={bool(good)}, rho_tp={rtp[i]}, rho_tn={rtn[i]})")
-        wts = np.exp(logw - top)
-        tot = wts.sum()
-        wts /= tot
-        mean = sum(w * p[2] for w, p in zip(wts, pieces))
-        cov = sum(w * (p[3] + np.outer(p[2] - mean, p[2] - mean)) for w, p in zip(wts, pieces))
-        Ey[i] = mean
-        Cy[i] = 0.5 * (cov + cov.T)
-        logZ[i] = top + math.log(tot)
+    bad = _mixture_kernel(mb, Sb, w_in, w_out, sob_v, sob_s, tmvn.DEFAULT_QMC_RTOL,
+                          tmvn.DEFAULT_QMC_MAX_POINTS, Ey, Cy, logZ)
+    if bad >= 0:
+        raise ValueError("the label has zero probability under rho_tp, rho_tn "
+                         f"(good={bool(good)}, rho_tp={rtp[bad]}, rho_tn={rtn[bad]})")
     if batched:
         return Ey, Cy, logZ
     return Ey[0], Cy[0], float(logZ[0])

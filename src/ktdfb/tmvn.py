@@ -391,13 +391,16 @@ def _check(mean, cov, lower, *, rng, qmc_rtol, qmc_max_points):
     means = np.ascontiguousarray(mean.reshape(-1, k))
     covs = np.ascontiguousarray(cov.reshape(-1, k, k))
     lowers = np.ascontiguousarray(lower.reshape(-1, k))
+    if k < 4 and rng is not None:
+        _as_generator(rng)  # still reject a bad rng argument
+    return batched, means, covs, lowers, qmc_points(k, rng)
+
+
+def qmc_points(k: int, rng):
+    """The scrambled Sobol' replicates a k-dimensional call uses (dummy ones for k < 4)."""
     if k >= 4:
-        sobol = _o.scrambled_sobol(k - 1, _o.N_SHIFTS, _as_generator(rng))
-    else:
-        if rng is not None:
-            _as_generator(rng)  # still reject a bad rng argument
-        sobol = _NO_SOBOL
-    return batched, means, covs, lowers, sobol
+        return _o.scrambled_sobol(k - 1, _o.N_SHIFTS, _as_generator(rng))
+    return _NO_SOBOL
 
 
 _NO_SOBOL = (np.zeros((_o.N_SHIFTS, 1, _o.SOBOL_LOG2_MAX), dtype=np.uint64),

@@ -1,0 +1,90 @@
+"""Action-blocked Gaussian RBF features (Sec. 2.1, Table 1).
+
+phi(s, a) = e_a (x) psi(s): the state features psi(s) (n_features,) fill the block of
+action a, so d = n_actions * n_features and Q(s, a) = psi(s)' w_a.  psi is a grid of
+Gaussian radial basis functions over the state normalised to [0, 1] by its bounds;
+angle coordinates are periodic (distances wrapped, so theta = +-pi is one point).
+
+``features(s)`` returns Phi_s (n_actions, d) for all actions at once, the form every
+agent uses.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+__all__ = ["ActionBlockedRBF"]
+
+
+class ActionBlockedRBF:
+    """Gaussian RBF grid per action.
+
+    Parameters
+    ----------
+    low, high : (n,) bounds of the state variables used for normalisation
+    n_centres : int or (n,) centres per dimension (a full grid: prod(n_centres) features)
+    n_actions : number of discrete actions M
+    periodic : (n,) bools; periodic dimensions wrap (their centres do not repeat the end)
+    width : RBF standard deviation in units of the centre spacing (default 1.0)
+    bias : add a constant feature per action
+
+    Attributes
+    ----------
+    n_actions, n_features (per action), dim = n_actions * n_features
+    """
+
+    def __init__(self, low, high, n_centres, n_actions, *, periodic=None, width=1.0, bias=False):
+        low = np.asarray(low, dtype=float)
+        high = np.asarray(high, dtype=float)
+        if low.ndim != 1 or low.shape != high.shape or low.size == 0:
+            raise ValueError(f"low and high must be 1-D of the same length, got {low.shape}, {high.shape}")
+        if not (np.isfinite(low).all() and np.isfinite(high).all() and (high > low).all()):
+            raise ValueError("low and high must be finite with high > low")
+        n = low.size
+        nc = np.broadcast_to(np.asarray(n_centres, dtype=int), (n,))
+        if (nc < 1).any():
+            raise ValueError(f"n_centres must be >= 1, got {n_centres}")
+        if not (isinstance(n_actions, (int, np.integer)) and n_actions >= 1):
+            raise ValueError(f"n_actions must be an int >= 1, got {n_actions!r}")
+        per = np.zeros(n, bool) if periodic is None else np.asarray(periodic, dtype=bool)
+        if per.shape != (n,):
+            raise ValueError(f"periodic must have shape ({n},), got {per.shape}")
+        if not width > 0:
+            raise ValueError(f"width must be > 0, got {width}")
+        self.low, self.high, self.periodic = low, high, per
+        axes = []
+        spacing = np.empty(n)
+        for j in range(n):
+            if per[j]:
+                axes.append(np.arange(nc[j]) / nc[j])
+                spacing[j] = 1.0 / nc[j]
+            else:
+                axes.append(np.linspace(0.0, 1.0, nc[j]) if nc[j] > 1 else np.array([0.5]))
+                spacing[j] = 1.0 / max(nc[j] - 1, 1)
+        self.centres = np.array(list(itertools.product(*axes)))          # (n_rbf, n)
+        self.sigma = width * spacing                                       # (n,)
+        self.bias = bool(bias)
+        self.n_actions = int(n_actions)
+        self.n_features = self.centres.shape[0] + int(self.bias)
+        self.dim = self.n_actions * self.n_features
+
+    def state_features(self, state) -> np.ndarray:
+        """psi(s), shape (n_features,)."""
+        x = (np.asarray(state, dtype=float) - self.low) / (self.high - self.low)
+        if x.shape != self.low.shape:
+            raise ValueError(f"state must have shape {self.low.shape}, got {np.shape(state)}")
+        diff = x[None, :] - self.centres
+        diff[:, self.periodic] -= np.round(diff[:, self.periodic])  # wrapped distance
+        psi = np.exp(-0.5 * ((diff / self.sigma) ** 2).sum(axis=1))
+        return np.concatenate([psi, [1.0]]) if self.bias else psi
+
+    def __call__(self, state) -> np.ndarray:
+        """Phi_s, shape (n_actions, dim): row a is phi(s, a) = e_a (x) psi(s)."""
+        psi = self.state_features(state)
+        Phi = np.zeros((self.n_actions, self.dim))
+        nf = self.n_features
+        for a in range(self.n_actions):
+            Phi[a, a * nf:(a + 1) * nf] = psi
+        return Phi
