@@ -18,6 +18,7 @@ from .agents import (
     load_agent,
     make_agent,
 )
+from .envs import register_envs as _register_envs
 from .feedback import difference_matrix, feedback_update
 from .ktd import ProcessNoise, ktd_update
 
@@ -32,6 +33,8 @@ from .tmvn import (
 )
 
 __version__ = "0.1.0"
+
+_register_envs()
 
 __all__ = [
     "AGENTS",
