@@ -12,7 +12,7 @@ $(BIN)/python:
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
 $(STAMP): $(BIN)/python pyproject.toml
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -23,8 +23,9 @@ test: $(STAMP)
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -m slow
 
+# the main job on embedded defaults: the quick Table 2 / Figures 2-3 reproduction
 demo: $(STAMP)
-	$(BIN)/python -m ktdfb.demo
+	$(BIN)/python -m ktdfb.demo --out results/demo
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/tmvn.py

@@ -342,6 +342,10 @@ def test_bqlps_gradient_and_learned_feedback_policy():
     num = np.array([(agent._objective(v + eps * e, Phis, acts, good)[0]
                      - agent._objective(v - eps * e, Phis, acts, good)[0]) / (2 * eps) for e in np.eye(feats.dim)])
     assert np.abs(num - g).max() < 1e-6
+    # the action-blocked form (psi only) gives the same objective and gradient
+    psis = Phis[:, 0, :2]
+    f2, g2 = agent._objective(v, psis, acts, good)
+    assert abs(f2 - f) < 1e-12 and np.abs(g2 - g).max() < 1e-12
     s = np.array([0.2, 0.1])
     for _ in range(30):
         a = agent.act(s)

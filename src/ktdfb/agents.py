@@ -562,7 +562,9 @@ class BQLPSAgent(KTDAgent):
     Pr(good) = rho_tp pi + (1 - rho_tn)(1 - pi).  Policy shaping: the action is
     *sampled* from the normalised product of pi_R (the probability that each action is
     optimal under the KTD posterior) and pi_v.  lambda defaults to 1e-3 (the paper does
-    not give it).
+    not give it).  With action-blocked features (an object with ``state_features`` and
+    ``n_features``, e.g. :class:`ktdfb.features.ActionBlockedRBF`) only psi(s) of each
+    labelled state is stored; otherwise the whole Phi_s.
     """
 
     name = "bql-ps"
@@ -590,9 +592,20 @@ class BQLPSAgent(KTDAgent):
         return int(self.rng.choice(self.n_actions, p=pi))
 
     def _objective(self, v, Phis, acts, good):
+        """Negative penalised log-likelihood of the labels and its gradient in v.
+
+        Phis: (T, M, d) features of the labelled states, or (T, n_features) state
+        features when the features are action-blocked (``state_features``): then
+        phi(s, a)' v = psi(s)' v_a and everything is a (T, n) x (n, M) product.
+        """
         cfg = self.config
-        z = Phis @ v                                   # (T, M)
-        z -= z.max(axis=1, keepdims=True)
+        M = self.n_actions
+        if Phis.ndim == 2:
+            V = v.reshape(M, -1).T                           # (n, M)
+            z = Phis @ V
+        else:
+            z = np.einsum("tmd,d->tm", Phis, v)
+        z = z - z.max(axis=1, keepdims=True)
         e = np.exp(z)
         pol = e / e.sum(axis=1, keepdims=True)
         idx = np.arange(len(acts))
@@ -601,17 +614,29 @@ class BQLPSAgent(KTDAgent):
         c1 = np.where(good, cfg.rho_tp - (1.0 - cfg.rho_tn), (1.0 - cfg.rho_tp) - cfg.rho_tn)
         lik = np.maximum(c0 + c1 * pi, 1e-300)
         f = -np.log(lik).sum() + cfg.bqlps_lambda * v @ v
-        # d pi / d v = pi (phi(s, a) - sum_b pol_b phi(s, b))
-        dlog = -(c1 / lik) * pi                          # (T,)
-        mean_phi = np.einsum("tm,tmd->td", pol, Phis)
-        grad = dlog @ (Phis[idx, acts] - mean_phi) + 2.0 * cfg.bqlps_lambda * v
-        return f, grad
+        # d pi_t / d v = pi_t (phi(s_t, a_t) - sum_b pol_tb phi(s_t, b))
+        coef = -(c1 / lik) * pi                           # (T,)
+        onehot = np.zeros_like(pol)
+        onehot[idx, acts] = 1.0
+        wts = coef[:, None] * (onehot - pol)              # (T, M)
+        if Phis.ndim == 2:
+            grad = (Phis.T @ wts).T.ravel()
+        else:
+            grad = np.einsum("tm,tmd->d", wts, Phis)
+        return f, grad + 2.0 * cfg.bqlps_lambda * v
+
+    def _blocked(self):
+        f = self.features
+        return (hasattr(f, "state_features") and getattr(f, "n_features", None) is not None
+                and f.n_features * self.n_actions == self.dim)
 
     def _update(self, Phi, action, reward, h, feedback):
         super()._update(Phi, action, reward, h, None)
         if feedback is None:
             return
-        self._hist_phi.append(Phi)
+        nf = self.dim // self.n_actions
+        # action-blocked features: keep psi(s) (the block of the taken action) only
+        self._hist_phi.append(Phi[action, action * nf:(action + 1) * nf].copy() if self._blocked() else Phi)
         self._hist_a.append(action)
         self._hist_f.append(bool(feedback))
         Phis = np.stack(self._hist_phi)
@@ -625,7 +650,8 @@ class BQLPSAgent(KTDAgent):
         out = super()._arrays()
         out["v"] = self.v
         out["hist_phi"] = (np.stack(self._hist_phi) if self._hist_phi
-                           else np.zeros((0, self.n_actions, self.dim)))
+                           else np.zeros((0, self.dim // self.n_actions) if self._blocked()
+                                         else (0, self.n_actions, self.dim)))
         out["hist_a"] = np.array(self._hist_a, dtype=np.int64)
         out["hist_f"] = np.array(self._hist_f, dtype=bool)
         return out

@@ -1,0 +1,214 @@
+"""The ``ktdfb`` command: run trials and reproduce the paper's Table 2 and Figures 2-3.
+
+    ktdfb run DOMAIN AGENT [--steps N] [--trials N] [--rho-tp X] [--rho-tn Y] [--seed S]
+              [--jobs J] [--store PATH] [--address tcp://HOST:PORT] [--json]
+    ktdfb reproduce {table2,figure2,figure3,all} --out DIR [--domains ...] [--trials N]
+              [--quick] [--jobs J] [--store PATH] [--address A]
+
+Bad arguments give a one-line error and exit status 2 before any store is opened.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import pathlib
+import sys
+import time
+
+__all__ = ["main"]
+
+AGENT_NAMES = ("ktd", "ktd-fb", "ktd-fb-unknown", "bql-ps")
+DOMAIN_NAMES = ("pendulum", "mountain-car", "acrobot")
+FIG3_RHOS = tuple(round(0.1 * i, 1) for i in range(11))
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _rho(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number in [0, 1], got {text!r}") from None
+    if not 0.0 <= v <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1], got {v}")
+    return v
+
+
+def _positive(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {v}")
+    return v
+
+
+def _nonneg(text):
+    v = int(text)
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {v}")
+    return v
+
+
+def _parser():
+    p = _Parser(prog="ktdfb", description="Bayesian RL from rewards and a trainer's feedback (KTD+FB).")
+    sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
+    common = _Parser(add_help=False)
+    common.add_argument("--jobs", type=_positive, default=None, help="local worker processes (default: all cores)")
+    common.add_argument("--store", type=pathlib.Path, default=None, help="SQLite store of finished trials (resumable)")
+    common.add_argument("--address", default=None, help="Dask scheduler tcp://HOST:PORT (needs ktdfb[cluster])")
+    common.add_argument("--quiet", action="store_true", help="no progress line")
+    r = sub.add_parser("run", parents=[common], help="run trials of one agent on one domain")
+    r.add_argument("domain", choices=DOMAIN_NAMES)
+    r.add_argument("agent", choices=AGENT_NAMES)
+    r.add_argument("--steps", type=_positive, default=2000, help="steps per trial (default 2000)")
+    r.add_argument("--trials", type=_positive, default=100, help="trials (seeds seed..seed+trials-1)")
+    r.add_argument("--rho-tp", type=_rho, default=1.0, help="trainer true-positive rate (default 1)")
+    r.add_argument("--rho-tn", type=_rho, default=1.0, help="trainer true-negative rate (default 1)")
+    r.add_argument("--seed", type=_nonneg, default=0, help="first trial seed")
+    r.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    q = sub.add_parser("reproduce", parents=[common], help="Table 2, Figure 2, Figure 3 with the paper's beside")
+    q.add_argument("what", choices=("table2", "figure2", "figure3", "all"))
+    q.add_argument("--out", type=pathlib.Path, required=True, help="directory for table2.md, PNGs and CSVs")
+    q.add_argument("--domains", nargs="+", choices=DOMAIN_NAMES, default=list(DOMAIN_NAMES))
+    q.add_argument("--trials", type=_positive, default=None, help="trials per setting (default 100; --quick: 4)")
+    q.add_argument("--quick", action="store_true", help="few trials and rhos: minutes, not hours")
+    return p
+
+
+def _open_store(path):
+    from .experiments.store import Store, StoreError
+
+    if path is None:
+        return None
+    try:
+        return Store(path)
+    except StoreError as e:
+        raise SystemExit(f"ktdfb: error: {e}") from None
+
+
+def _check_writable_dir(path: pathlib.Path):
+    if path.exists() and not path.is_dir():
+        raise SystemExit(f"ktdfb: error: --out {path} exists and is not a directory")
+    parent = path if path.exists() else path.parent
+    if not os.access(parent if str(parent) else ".", os.W_OK):
+        raise SystemExit(f"ktdfb: error: --out {path} is not writable")
+
+
+def _check_store_path(path):
+    if path is None:
+        return
+    parent = path.parent if str(path.parent) else pathlib.Path(".")
+    if not parent.is_dir() or not os.access(parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise SystemExit(f"ktdfb: error: store {path} is not writable")
+
+
+def cmd_run(args) -> int:
+    from .experiments.backends import run_sweep
+    from .experiments.runner import TrialConfig
+
+    _check_store_path(args.store)
+    cfgs = [TrialConfig(args.domain, args.agent, args.rho_tp, args.rho_tn, args.seed + i, args.steps)
+            for i in range(args.trials)]
+    store = _open_store(args.store)
+    t0 = time.time()
+    try:
+        res = run_sweep(cfgs, store=store, jobs=args.jobs, address=args.address, quiet=args.quiet)
+    finally:
+        if store is not None:
+            store.close()
+    per = [res[c.key]["finished"] for c in cfgs]
+    m = sum(per) / len(per)
+    se = (math.sqrt(sum((x - m) ** 2 for x in per) / (len(per) - 1) / len(per)) if len(per) > 1 else float("nan"))
+    what = "failures" if args.domain == "pendulum" else "successes"
+    print(f"{args.domain} {args.agent} rho=({args.rho_tp}, {args.rho_tn}): finished episodes ({what}) "
+          f"in {args.steps} steps: {m:.2f} +- {se:.2f} (s.e., {len(per)} trials)")
+    if args.json:
+        print(json.dumps({"domain": args.domain, "agent": args.agent, "steps": args.steps, "trials": args.trials,
+                          "rho_tp": args.rho_tp, "rho_tn": args.rho_tn, "seed": args.seed, "finished_mean": m,
+                          "finished_se": se, "per_trial": per, "wall_s": round(time.time() - t0, 3)}))
+    return 0
+
+
+def _write_csv(path, rows):
+    with open(path, "w", newline="") as f:
+        csv.writer(f).writerows(rows)
+
+
+def cmd_reproduce(args) -> int:
+    from .experiments.analysis import table2_markdown
+    from .experiments.backends import run_sweep
+    from .experiments.runner import TrialConfig
+
+    _check_writable_dir(args.out)
+    _check_store_path(args.store)
+    trials = args.trials or (4 if args.quick else 100)
+    fig2_steps = 2000 if args.quick else 5000
+    rhos = (0.0, 0.5, 1.0) if args.quick else FIG3_RHOS
+    want_t2 = args.what in ("table2", "all")
+    want_f2 = args.what in ("figure2", "all")
+    want_f3 = args.what in ("figure3", "all")
+    steps = fig2_steps if want_f2 else 2000
+    cfgs = []
+    if want_t2 or want_f2:
+        cfgs += [TrialConfig(d, a, 1.0, 1.0, s, steps) for d in args.domains for a in AGENT_NAMES
+                 for s in range(trials)]
+    if want_f3:
+        cfgs += [TrialConfig(d, "ktd-fb", r, r, s, 2000) for d in args.domains for r in rhos for s in range(trials)
+                 if not (r == 1.0 and steps == 2000 and (want_t2 or want_f2))]
+    args.out.mkdir(parents=True, exist_ok=True)
+    store = _open_store(args.store)
+    t0 = time.time()
+    try:
+        res = run_sweep(cfgs, store=store, jobs=args.jobs, address=args.address, quiet=args.quiet)
+    finally:
+        if store is not None:
+            store.close()
+    records = list(res.values())
+    wall = time.time() - t0
+    written = []
+    if want_t2:
+        md, rows = table2_markdown(records, args.domains, {d: 2000 for d in args.domains})
+        head = (f"# Table 2 (reproduced)\n\n`ktdfb reproduce {args.what} --trials {trials}"
+                f"{' --quick' if args.quick else ''} --domains {' '.join(args.domains)}`: "
+                f"{len(cfgs)} trials, {wall:.0f} s on this machine.\n\n")
+        (args.out / "table2.md").write_text(head + md)
+        _write_csv(args.out / "table2.csv", rows)
+        written += ["table2.md", "table2.csv"]
+        print(md)
+    try:
+        if want_f2:
+            from .experiments.plots import figure2
+
+            rows = figure2(records, args.domains, fig2_steps, args.out / "figure2.png")
+            _write_csv(args.out / "figure2.csv", rows)
+            written += ["figure2.png", "figure2.csv"]
+        if want_f3:
+            from .experiments.plots import figure3
+
+            rows = figure3(records, args.domains, rhos, 2000, args.out / "figure3.png")
+            _write_csv(args.out / "figure3.csv", rows)
+            written += ["figure3.png", "figure3.csv"]
+    except ImportError as e:
+        print(f"ktdfb: figures skipped: {e}", file=sys.stderr)
+    print(f"wrote {', '.join(written)} to {args.out} ({wall:.0f} s)")
+    return 0
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    if args.cmd == "run":
+        return cmd_run(args)
+    return cmd_reproduce(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,92 @@
+"""Summaries of stored trials: Table 2, the curves of Figures 2-3, significance tests."""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+
+import numpy as np
+from scipy import stats
+
+__all__ = ["PAPER_TABLE2", "finished_at", "curves", "group", "mean_se", "table2_markdown", "welch"]
+
+# Table 2 of the paper: finished episodes after 2000 steps (octopus: 4000), perfect trainer
+PAPER_TABLE2 = {
+    "pendulum": {"ktd-fb": (4.09, 0.14), "ktd-fb-unknown": (4.73, 0.13), "ktd": (104.70, 1.33)},
+    "mountain-car": {"ktd-fb": (26.68, 0.33), "ktd-fb-unknown": (27.03, 0.30), "ktd": (6.62, 0.19)},
+    "acrobot": {"ktd-fb": (13.11, 0.18), "ktd-fb-unknown": (13.35, 0.12), "ktd": (1.48, 0.06)},
+    "octopus": {"ktd-fb": (5.55, 0.43), "ktd-fb-unknown": (2.38, 0.36), "ktd": (1.43, 0.26)},
+}
+TABLE2_AGENTS = ("ktd-fb", "ktd-fb-unknown", "ktd")
+
+
+def finished_at(record: dict, step: int) -> int:
+    """Episodes finished within the first ``step`` steps of a trial."""
+    return int(np.searchsorted(np.asarray(record["episode_ends"], int), step, side="right"))
+
+
+def curves(records, steps: int) -> np.ndarray:
+    """(n_trials, steps) cumulative finished episodes at steps 1..steps."""
+    out = np.zeros((len(records), steps), dtype=np.int32)
+    for i, r in enumerate(records):
+        ends = np.asarray([e for e in r["episode_ends"] if e <= steps], int)
+        np.add.at(out[i], ends - 1, 1)
+    return np.cumsum(out, axis=1)
+
+
+def group(records, *, rho=None):
+    """{(domain, agent, rho_tp, rho_tn): [records sorted by seed]}."""
+    g = defaultdict(list)
+    for r in records:
+        c = r["config"]
+        g[(c["domain"], c["agent"], c["rho_tp"], c["rho_tn"])].append(r)
+    for k in g:
+        g[k].sort(key=lambda r: r["config"]["seed"])
+    return g
+
+
+def mean_se(x) -> tuple[float, float]:
+    x = np.asarray(x, float)
+    if x.size == 0:
+        return math.nan, math.nan
+    return float(x.mean()), float(x.std(ddof=1) / math.sqrt(x.size)) if x.size > 1 else math.nan
+
+
+def welch(a, b) -> float:
+    """Two-sided p-value of Welch's t-test of equal means."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if a.size < 2 or b.size < 2 or (a.std() == 0 and b.std() == 0):
+        return 0.0 if a.mean() != b.mean() else 1.0
+    return float(stats.ttest_ind(a, b, equal_var=False).pvalue)
+
+
+def table2_markdown(records, domains, step_of: dict) -> tuple[str, list[list]]:
+    """Markdown of Table 2 (ours, the paper's, the ratio) and the tests; also CSV rows."""
+    g = group(records)
+    lines = ["| domain | agent | ours (mean +- s.e.) | trials | paper | ours / paper |",
+             "|---|---|---|---|---|---|"]
+    rows = [["domain", "agent", "mean", "se", "trials", "paper_mean", "paper_se", "ratio"]]
+    tests = ["", "| domain | KTD+FB vs BQL+PS: p (means) | KTD+FB vs KTD: p (means) |", "|---|---|---|"]
+    for d in domains:
+        step = step_of[d]
+        vals = {}
+        for agent in TABLE2_AGENTS + ("bql-ps",):
+            recs = g.get((d, agent, 1.0, 1.0), [])
+            vals[agent] = [finished_at(r, step) for r in recs]
+        for agent in TABLE2_AGENTS + ("bql-ps",):
+            m, se = mean_se(vals[agent])
+            pm, pse = PAPER_TABLE2.get(d, {}).get(agent, (math.nan, math.nan))
+            ratio = m / pm if pm and not math.isnan(pm) else math.nan
+            paper = f"{pm:.2f} +- {pse:.2f}" if not math.isnan(pm) else "-"
+            lines.append(f"| {d} | {agent} | {m:.2f} +- {se:.2f} | {len(vals[agent])} | {paper} | "
+                         f"{'-' if math.isnan(ratio) else f'{ratio:.2f}'} |")
+            rows.append([d, agent, m, se, len(vals[agent]), pm, pse, ratio])
+        fb = vals["ktd-fb"]
+        p_b = welch(fb, vals["bql-ps"]) if vals["bql-ps"] else math.nan
+        p_k = welch(fb, vals["ktd"])
+        mb, mk, mf = (np.mean(v) if v else math.nan for v in (vals["bql-ps"], vals["ktd"], fb))
+        tests.append(f"| {d} | {p_b:.2g} ({mf:.2f} vs {mb:.2f}) | {p_k:.2g} ({mf:.2f} vs {mk:.2f}) |")
+    note = ("\nCounts: pendulum failures (fewer is better), other domains successes (more is better); "
+            "finished episodes after the first 2000 steps with a perfect trainer "
+            "(rho_tp = rho_tn = 1). p: Welch's two-sided t-test.")
+    return "\n".join(lines + tests) + "\n" + note + "\n", rows

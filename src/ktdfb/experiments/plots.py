@@ -1,0 +1,80 @@
+"""Figures 2 and 3 in the paper's style (matplotlib, the ``plot`` extra, imported lazily)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .analysis import curves, finished_at, group, mean_se
+
+__all__ = ["figure2", "figure3"]
+
+AGENT_STYLE = {"ktd-fb": ("KTD+FB", "tab:red"), "ktd-fb-unknown": ("KTD+FB (unknown rho)", "tab:orange"),
+               "bql-ps": ("BQL+PS", "tab:blue"), "ktd": ("KTD", "tab:gray")}
+TITLES = {"pendulum": "Inverted pendulum (failures)", "mountain-car": "Mountain car (successes)",
+          "acrobot": "Acrobot (successes)", "octopus": "Octopus arm (successes)"}
+
+
+def _plt():
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        raise ImportError("figures need matplotlib: pip install 'ktdfb[plot]'") from None
+    return plt
+
+
+def figure2(records, domains, steps, path):
+    """Finished episodes over time steps, mean and s.e. band per agent; returns CSV rows."""
+    plt = _plt()
+    g = group(records)
+    fig, axes = plt.subplots(1, len(domains), figsize=(4.2 * len(domains), 3.4), squeeze=False)
+    rows = [["domain", "agent", "step", "mean", "se", "trials"]]
+    t = np.arange(1, steps + 1)
+    for ax, d in zip(axes[0], domains):
+        for agent, (label, color) in AGENT_STYLE.items():
+            recs = [r for r in g.get((d, agent, 1.0, 1.0), []) if r["config"]["steps"] >= steps]
+            if not recs:
+                continue
+            c = curves(recs, steps)
+            m = c.mean(axis=0)
+            se = c.std(axis=0, ddof=1) / np.sqrt(len(recs)) if len(recs) > 1 else np.zeros(steps)
+            ax.plot(t, m, color=color, label=label, lw=1.5)
+            ax.fill_between(t, m - se, m + se, color=color, alpha=0.25, lw=0)
+            for s in range(99, steps, max(steps // 50, 1)):
+                rows.append([d, agent, s + 1, float(m[s]), float(se[s]), len(recs)])
+        ax.set_title(TITLES.get(d, d))
+        ax.set_xlabel("time step")
+        ax.set_ylabel("finished episodes")
+        ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=8, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return rows
+
+
+def figure3(records, domains, rhos, steps, path):
+    """KTD+FB finished episodes after ``steps`` against rho_tp = rho_tn (incl. rho < 0.5)."""
+    plt = _plt()
+    g = group(records)
+    fig, axes = plt.subplots(1, len(domains), figsize=(4.2 * len(domains), 3.4), squeeze=False)
+    rows = [["domain", "rho", "mean", "se", "trials"]]
+    for ax, d in zip(axes[0], domains):
+        ms, ses = [], []
+        for rho in rhos:
+            v = [finished_at(r, steps) for r in g.get((d, "ktd-fb", rho, rho), [])]
+            m, se = mean_se(v)
+            ms.append(m)
+            ses.append(se if se == se else 0.0)
+            rows.append([d, rho, m, se, len(v)])
+        ax.errorbar(rhos, ms, yerr=ses, marker="o", color="tab:red", capsize=3, lw=1.5)
+        ax.axvline(0.5, color="gray", lw=0.8, ls=":")
+        ax.set_title(TITLES.get(d, d))
+        ax.set_xlabel("rho_TP = rho_TN (< 0.5: adversarial)")
+        ax.set_ylabel(f"finished episodes in {steps} steps")
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return rows

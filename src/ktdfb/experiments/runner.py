@@ -1,0 +1,93 @@
+"""One trial: a continuous run of T steps of one agent on one domain (Sec. 5).
+
+A trial is a pure function of its :class:`TrialConfig`: the environment, the agent and
+the trainer draw from independent streams spawned from the trial's seed, so the same
+configuration gives the same record bit for bit, whichever process or machine runs it.
+After each episode end the environment is reset at once; finished episodes are
+counted as the paper does (pendulum: failures; the other domains: successes).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass
+
+import gymnasium as gym
+import numpy as np
+
+from .. import __version__
+from ..agents import AGENTS, make_agent
+from ..feedback import check_rho
+from ..presets import PRESETS
+from ..references import reference_policy
+from ..trainers import SimulatedTrainer
+
+__all__ = ["TrialConfig", "run_trial", "DOMAINS"]
+
+DOMAINS = tuple(PRESETS)
+
+
+@dataclass(frozen=True)
+class TrialConfig:
+    """What defines a trial (its key in the store)."""
+
+    domain: str
+    """'pendulum', 'mountain-car' or 'acrobot'"""
+    agent: str
+    """'ktd', 'ktd-fb', 'ktd-fb-unknown' or 'bql-ps'"""
+    rho_tp: float = 1.0
+    """trainer true-positive rate (the known-rho agents are told it)"""
+    rho_tn: float = 1.0
+    """trainer true-negative rate"""
+    seed: int = 0
+    """trial seed"""
+    steps: int = 2000
+    """length of the continuous run"""
+
+    def validate(self) -> "TrialConfig":
+        if self.domain not in PRESETS:
+            raise ValueError(f"domain must be one of {', '.join(PRESETS)}, got {self.domain!r}")
+        if self.agent not in AGENTS:
+            raise ValueError(f"agent must be one of {', '.join(sorted(AGENTS))}, got {self.agent!r}")
+        check_rho(self.rho_tp, self.rho_tn)
+        if not (isinstance(self.steps, int) and self.steps > 0):
+            raise ValueError(f"steps must be a positive integer, got {self.steps!r}")
+        if not (isinstance(self.seed, int) and self.seed >= 0):
+            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+        return self
+
+    @property
+    def key(self) -> str:
+        return json.dumps(asdict(self), sort_keys=True)
+
+
+def run_trial(cfg: TrialConfig) -> dict:
+    """Run one trial; returns its record (JSON-serialisable)."""
+    cfg.validate()
+    preset = PRESETS[cfg.domain]
+    env_seed, agent_seed, trainer_seed = (int(x) for x in np.random.SeedSequence(cfg.seed).generate_state(3))
+    env = gym.make(preset.env_id, **preset.env_kwargs)
+    feats = preset.features()
+    agent = make_agent(cfg.agent, feats, gamma=preset.gamma, sigma_r=preset.sigma_r,
+                       prior_var=preset.prior_var, rho_tp=cfg.rho_tp, rho_tn=cfg.rho_tn, seed=agent_seed)
+    trainer = (SimulatedTrainer(reference_policy(cfg.domain), cfg.rho_tp, cfg.rho_tn, seed=trainer_seed)
+               if agent.uses_feedback else None)
+    t0 = time.perf_counter()
+    s, _ = env.reset(seed=env_seed)
+    a = agent.act(s)
+    ends = []
+    for t in range(cfg.steps):
+        s2, r, term, _, _ = env.step(a)
+        f = trainer(s, a) if trainer is not None else None
+        if term:
+            agent.observe(s, a, r, s2, None, True, f)
+            ends.append(t + 1)
+            s, _ = env.reset()
+            a = agent.act(s)
+        else:
+            a2 = agent.act(s2)
+            agent.observe(s, a, r, s2, a2, False, f)
+            s, a = s2, a2
+    return {"key": cfg.key, "config": asdict(cfg), "finished": len(ends), "episode_ends": ends,
+            "wall_s": time.perf_counter() - t0, "counts": preset.counts, "version": __version__}

@@ -1,0 +1,113 @@
+"""An embedded SQLite store of finished trials (WAL; the driver is the only writer).
+
+One row per finished trial, written in one transaction, keyed by the trial's
+configuration: a sweep that is killed (SIGKILL included) and restarted finds exactly
+the trials that finished, and never a half-written one.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import pathlib
+import sqlite3
+
+__all__ = ["Store", "StoreError"]
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS trials (
+    key TEXT PRIMARY KEY,
+    domain TEXT NOT NULL, agent TEXT NOT NULL, rho_tp REAL NOT NULL, rho_tn REAL NOT NULL,
+    seed INTEGER NOT NULL, steps INTEGER NOT NULL,
+    finished INTEGER NOT NULL, episode_ends TEXT NOT NULL, wall_s REAL NOT NULL,
+    counts TEXT NOT NULL, version TEXT NOT NULL
+)
+"""
+_COLUMNS = ("domain", "agent", "rho_tp", "rho_tn", "seed", "steps", "finished", "wall_s", "counts", "version")
+
+
+class StoreError(ValueError):
+    """The store cannot be opened or written."""
+
+
+class Store:
+    """Trials on disk at ``path`` (created if absent)."""
+
+    def __init__(self, path):
+        self.path = pathlib.Path(path)
+        parent = self.path.parent if str(self.path.parent) else pathlib.Path(".")
+        if self.path.exists() and not self.path.is_file():
+            raise StoreError(f"store path {self.path} exists and is not a file")
+        if not parent.is_dir():
+            raise StoreError(f"store directory {parent} does not exist")
+        if not os.access(parent, os.W_OK) or (self.path.exists() and not os.access(self.path, os.W_OK)):
+            raise StoreError(f"store {self.path} is not writable")
+        try:
+            self.conn = sqlite3.connect(self.path, timeout=30.0)
+            self.conn.execute("PRAGMA journal_mode=WAL")
+            self.conn.execute(_SCHEMA)
+            self.conn.commit()
+        except sqlite3.DatabaseError as e:
+            raise StoreError(f"store {self.path} cannot be used: {e}") from None
+
+    def close(self) -> None:
+        self.conn.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def keys(self) -> set[str]:
+        return {k for (k,) in self.conn.execute("SELECT key FROM trials")}
+
+    def put(self, record: dict) -> None:
+        """Write one finished trial atomically (one transaction)."""
+        c = record["config"]
+        with self.conn:
+            self.conn.execute(
+                "INSERT OR REPLACE INTO trials VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
+                (record["key"], c["domain"], c["agent"], c["rho_tp"], c["rho_tn"], c["seed"], c["steps"],
+                 record["finished"], json.dumps(record["episode_ends"]), record["wall_s"], record["counts"],
+                 record["version"]))
+
+    def get(self, key: str) -> dict | None:
+        row = self.conn.execute("SELECT * FROM trials WHERE key = ?", (key,)).fetchone()
+        return None if row is None else self._record(row)
+
+    def records(self) -> list[dict]:
+        return [self._record(r) for r in self.conn.execute("SELECT * FROM trials ORDER BY key")]
+
+    @staticmethod
+    def _record(row) -> dict:
+        key, domain, agent, rho_tp, rho_tn, seed, steps, finished, ends, wall_s, counts, version = row
+        config = {"domain": domain, "agent": agent, "rho_tp": rho_tp, "rho_tn": rho_tn, "seed": seed, "steps": steps}
+        return {"key": key, "config": config, "finished": finished, "episode_ends": json.loads(ends),
+                "wall_s": wall_s, "counts": counts, "version": version}
+
+    def export_csv(self, path) -> int:
+        """One row per trial (episode ends as a JSON list); returns the row count."""
+        rows = self.records()
+        with open(path, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(_COLUMNS + ("episode_ends",))
+            for r in rows:
+                c = r["config"]
+                w.writerow([c["domain"], c["agent"], c["rho_tp"], c["rho_tn"], c["seed"], c["steps"], r["finished"],
+                            r["wall_s"], r["counts"], r["version"], json.dumps(r["episode_ends"])])
+        return len(rows)
+
+    def export_parquet(self, path) -> int:
+        """The same table as Parquet (needs pyarrow: pip install pyarrow)."""
+        try:
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+        except ImportError:
+            raise ImportError("Parquet export needs pyarrow: pip install pyarrow") from None
+        rows = self.records()
+        cols = {k: [r["config"][k] if k in r["config"] else r[k] for r in rows] for k in _COLUMNS}
+        cols["episode_ends"] = [r["episode_ends"] for r in rows]
+        pq.write_table(pa.table(cols), path)
+        return len(rows)

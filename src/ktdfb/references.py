@@ -1,0 +1,181 @@
+"""Reference (trainer) policies: the paper's pendulum heuristic and KTD-trained policies.
+
+The paper's trainers for mountain car and acrobot are "KTD run for sufficiently many
+steps".  ``python -m ktdfb.references train DOMAIN`` trains one reproducibly (seeded)
+with the project's KTD agent and writes the greedy policy's weights; the shipped
+files live in ``ktdfb/data/`` and load with :func:`load_reference` through
+``importlib.resources``.  ``python -m ktdfb.references evaluate DOMAIN`` measures a
+policy over 100 episodes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.resources
+import json
+import pathlib
+import sys
+import time
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+
+from .agents import KTDAgent
+from .envs import pendulum_heuristic
+from .features import ActionBlockedRBF
+from .presets import PRESETS
+
+__all__ = ["REFERENCE_FEATURES", "LinearGreedyPolicy", "load_reference", "train_reference",
+           "evaluate_policy", "reference_policy"]
+
+# Features of the KTD-trained references: finer grids than Table 1's (the reference
+# only has to be good; the learning agents keep the Table 1 features).
+REFERENCE_FEATURES = {
+    "mountain-car": dict(low=(-1.2, -0.07), high=(0.5, 0.07), n_centres=(10, 10), periodic=(False, False)),
+    "acrobot": dict(low=(-np.pi, -np.pi, -4 * np.pi, -9 * np.pi), high=(np.pi, np.pi, 4 * np.pi, 9 * np.pi),
+                    n_centres=(5, 5, 4, 4), periodic=(True, True, False, False)),
+}
+REFERENCE_GAMMA = {"mountain-car": 0.99, "acrobot": 0.99}
+# The shipped files were made by (train_seconds and quality are stored in each file):
+#   python -m ktdfb.references train mountain-car --steps 100000 --seed 0 --out ...
+#   python -m ktdfb.references train acrobot --steps 30000 --seed 0 --forgetting 0.001 --out ...
+# (acrobot without forgetting froze a cycling policy after ~12000 steps; gamma = 0.95
+# gave 874 steps per episode.)
+MAX_EPISODE_STEPS = 5000
+
+
+@dataclass
+class LinearGreedyPolicy:
+    """argmax_a phi(s, a)' w for action-blocked RBF features."""
+
+    features: ActionBlockedRBF
+    w: np.ndarray
+
+    def __call__(self, state) -> int:
+        return int(np.argmax(self.features(state) @ self.w))
+
+
+def _features(domain: str) -> ActionBlockedRBF:
+    spec = REFERENCE_FEATURES[domain]
+    return ActionBlockedRBF(spec["low"], spec["high"], spec["n_centres"], PRESETS[domain].n_actions,
+                            periodic=spec["periodic"])
+
+
+def _make_env(domain: str):
+    p = PRESETS[domain]
+    return gym.make(p.env_id, **p.env_kwargs)
+
+
+def train_reference(domain: str, steps: int, seed: int = 0, *, gamma: float | None = None,
+                    forgetting: float = 0.0, progress: bool = True) -> LinearGreedyPolicy:
+    """Train KTD (UCB, c = 2) for ``steps`` continuous steps; return its greedy policy.
+
+    ``forgetting`` > 0 adds process noise Sigma_w = forgetting * Sigma (keeps the
+    posterior from freezing a policy that cycles without reaching the goal).
+    """
+    if domain not in REFERENCE_FEATURES:
+        raise ValueError(f"domain must be one of {sorted(REFERENCE_FEATURES)}, got {domain!r}")
+    feats = _features(domain)
+    gamma = REFERENCE_GAMMA[domain] if gamma is None else gamma
+    noise = dict(noise_kind="forgetting", noise_value=forgetting) if forgetting > 0 else {}
+    agent = KTDAgent(feats, gamma=gamma, sigma_r=0.5, prior_var=1.0, seed=seed, **noise)
+    env = _make_env(domain)
+    s, _ = env.reset(seed=seed)
+    a = agent.act(s)
+    episodes = 0
+    t0 = time.time()
+    for t in range(steps):
+        s2, r, term, _, _ = env.step(a)
+        a2 = agent.act(s2)
+        agent.observe(s, a, r, s2, a2, term)
+        s, a = s2, a2
+        if term:
+            episodes += 1
+            s, _ = env.reset()
+            a = agent.act(s)
+        if progress and (t + 1) % max(steps // 20, 1) == 0:
+            print(f"  {domain}: step {t + 1}/{steps}, {episodes} episodes, {time.time() - t0:.0f}s",
+                  file=sys.stderr, flush=True)
+    return LinearGreedyPolicy(feats, agent.mu)
+
+
+def evaluate_policy(policy, domain: str, episodes: int = 100, seed: int = 1000) -> dict:
+    """Mean, s.e. and max of steps per episode (capped at MAX_EPISODE_STEPS)."""
+    env = _make_env(domain)
+    lengths = []
+    for e in range(episodes):
+        s, _ = env.reset(seed=seed + e)
+        for n in range(1, MAX_EPISODE_STEPS + 1):
+            s, _, term, _, _ = env.step(policy(s))
+            if term:
+                break
+        lengths.append(n)
+    x = np.array(lengths, float)
+    return {"episodes": episodes, "mean_steps": float(x.mean()), "se": float(x.std(ddof=1) / np.sqrt(len(x))),
+            "max_steps": int(x.max()), "capped": int((x >= MAX_EPISODE_STEPS).sum())}
+
+
+def _data_file(domain: str):
+    return importlib.resources.files("ktdfb") / "data" / f"reference_{domain}.npz"
+
+
+def load_reference(domain: str) -> LinearGreedyPolicy:
+    """The shipped KTD-trained reference policy of ``domain``."""
+    if domain not in REFERENCE_FEATURES:
+        raise ValueError(f"no trained reference for {domain!r} (have {sorted(REFERENCE_FEATURES)})")
+    with importlib.resources.as_file(_data_file(domain)) as path, np.load(path) as f:
+        return LinearGreedyPolicy(_features(domain), np.array(f["w"]))
+
+
+def reference_policy(domain: str):
+    """The trainer's policy of a domain: the pendulum heuristic or a shipped KTD policy."""
+    if domain == "pendulum":
+        return pendulum_heuristic
+    return load_reference(domain)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m ktdfb.references", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="cmd", required=True)
+    t = sub.add_parser("train", help="train a KTD reference policy and write its weights")
+    t.add_argument("domain", choices=sorted(REFERENCE_FEATURES))
+    t.add_argument("--steps", type=int, default=200_000, help="continuous training steps")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--gamma", type=float, default=None, help="discount (default: per domain)")
+    t.add_argument("--forgetting", type=float, default=0.0, help="process noise eta (Sigma_w = eta Sigma)")
+    t.add_argument("--out", type=pathlib.Path, required=True, help="the .npz file to write")
+    e = sub.add_parser("evaluate", help="mean steps per episode of a reference over 100 episodes")
+    e.add_argument("domain", choices=sorted(PRESETS))
+    e.add_argument("--weights", type=pathlib.Path, help="an .npz from 'train' (default: the shipped one)")
+    e.add_argument("--episodes", type=int, default=100)
+    args = p.parse_args(argv)
+    if args.cmd == "train":
+        if args.steps <= 0:
+            p.error("--steps must be > 0")
+        t0 = time.time()
+        pol = train_reference(args.domain, args.steps, args.seed, gamma=args.gamma, forgetting=args.forgetting)
+        quality = evaluate_policy(pol, args.domain)
+        gamma = REFERENCE_GAMMA[args.domain] if args.gamma is None else args.gamma
+        meta = {"domain": args.domain, "steps": args.steps, "seed": args.seed, "gamma": gamma,
+                "forgetting": args.forgetting,
+                "features": {k: list(map(float, v)) if k in ("low", "high") else list(v)
+                             for k, v in REFERENCE_FEATURES[args.domain].items()},
+                "quality": quality, "train_seconds": round(time.time() - t0, 1)}
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        np.savez(args.out, w=pol.w, meta=np.array(json.dumps(meta)))
+        print(json.dumps(meta))
+        return 0
+    if args.domain == "pendulum":
+        pol = pendulum_heuristic
+    elif args.weights:
+        with np.load(args.weights) as f:
+            pol = LinearGreedyPolicy(_features(args.domain), np.array(f["w"]))
+    else:
+        pol = load_reference(args.domain)
+    print(json.dumps(evaluate_policy(pol, args.domain, args.episodes)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,132 @@
+"""Runner, store, backends and CLI: determinism, resumption, the Dask path, errors."""
+
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+
+import pytest
+
+from ktdfb.cli import main
+from ktdfb.experiments import Store, TrialConfig, run_trial
+from ktdfb.experiments.analysis import curves, finished_at, table2_markdown
+from ktdfb.experiments.backends import run_sweep
+
+SMALL = dict(steps=60)
+
+
+@pytest.mark.parametrize("domain", ["pendulum", "mountain-car", "acrobot"])
+@pytest.mark.parametrize("agent", ["ktd", "ktd-fb", "ktd-fb-unknown", "bql-ps"])
+def test_smoke_each_domain_and_agent(domain, agent):
+    rec = run_trial(TrialConfig(domain, agent, 0.9, 0.8, seed=1, steps=40))
+    assert rec["finished"] == len(rec["episode_ends"]) and all(1 <= e <= 40 for e in rec["episode_ends"])
+
+
+def test_trials_are_deterministic_and_seed_dependent():
+    a = run_trial(TrialConfig("pendulum", "ktd-fb", seed=3, steps=300))
+    b = run_trial(TrialConfig("pendulum", "ktd-fb", seed=3, steps=300))
+    c = run_trial(TrialConfig("pendulum", "ktd-fb", seed=4, steps=300))
+    assert a["episode_ends"] == b["episode_ends"] and a["key"] == b["key"]
+    assert a["episode_ends"] != c["episode_ends"]
+
+
+def test_store_roundtrip_and_export(tmp_path):
+    rec = run_trial(TrialConfig("pendulum", "ktd", seed=0, steps=200))
+    with Store(tmp_path / "s.sqlite") as st:
+        st.put(rec)
+        got = st.get(rec["key"])
+        assert got["episode_ends"] == rec["episode_ends"] and got["config"] == rec["config"]
+        assert st.export_csv(tmp_path / "t.csv") == 1
+    assert (tmp_path / "t.csv").read_text().splitlines()[0].startswith("domain,agent")
+
+
+def test_analysis_helpers():
+    rec = {"episode_ends": [3, 7, 7, 10], "config": {}}
+    assert finished_at(rec, 7) == 3 and finished_at(rec, 2) == 0
+    c = curves([rec], 10)
+    assert c[0].tolist() == [0, 0, 1, 1, 1, 1, 3, 3, 3, 4]
+
+
+def test_local_parallel_equals_serial(tmp_path):
+    cfgs = [TrialConfig("pendulum", a, seed=s, **SMALL) for a in ("ktd", "ktd-fb") for s in range(2)]
+    serial = run_sweep(cfgs, jobs=1, quiet=True)
+    par = run_sweep(cfgs, jobs=2, quiet=True)
+    assert {k: v["episode_ends"] for k, v in serial.items()} == {k: v["episode_ends"] for k, v in par.items()}
+
+
+def test_killed_and_resumed_sweep_equals_uninterrupted(tmp_path):
+    store = tmp_path / "sweep.sqlite"
+    args = ["run", "pendulum", "ktd-fb", "--trials", "6", "--steps", "400", "--jobs", "1", "--quiet",
+            "--store", str(store), "--json"]
+    proc = subprocess.Popen([sys.executable, "-m", "ktdfb.cli", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL)
+    # kill it (SIGKILL) once some but not all trials are stored
+    deadline = time.time() + 300
+    n = 0
+    while time.time() < deadline:
+        time.sleep(0.2)
+        if store.exists():
+            try:
+                n = sqlite3.connect(store).execute("SELECT COUNT(*) FROM trials").fetchone()[0]
+            except sqlite3.OperationalError:
+                n = 0
+            if n >= 2:
+                break
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    partial = sqlite3.connect(store).execute("SELECT COUNT(*) FROM trials").fetchone()[0]
+    assert 1 <= partial < 6
+    out = subprocess.run([sys.executable, "-m", "ktdfb.cli", *args], capture_output=True, text=True, check=True)
+    resumed = json.loads(out.stdout.strip().splitlines()[-1])
+    fresh = subprocess.run([sys.executable, "-m", "ktdfb.cli", *args[:-3], "--json"], capture_output=True,
+                           text=True, check=True)
+    assert resumed["per_trial"] == json.loads(fresh.stdout.strip().splitlines()[-1])["per_trial"]
+    with Store(store) as st:
+        assert len(st.keys()) == 6
+
+
+def test_dask_path_equals_local():
+    distributed = pytest.importorskip("distributed")
+    cfgs = [TrialConfig("mountain-car", "ktd-fb", seed=s, **SMALL) for s in range(3)]
+    local = run_sweep(cfgs, jobs=1, quiet=True)
+    with distributed.Client(processes=False, n_workers=1, threads_per_worker=2, dashboard_address=None) as client:
+        remote = run_sweep(cfgs, address=client, quiet=True)
+    assert {k: v["episode_ends"] for k, v in local.items()} == {k: v["episode_ends"] for k, v in remote.items()}
+
+
+@pytest.mark.parametrize("argv,match", [
+    (["run", "cartpole", "ktd"], "invalid choice"),
+    (["run", "pendulum", "dqn"], "invalid choice"),
+    (["run", "pendulum", "ktd", "--rho-tp", "1.5"], "must be in"),
+    (["run", "pendulum", "ktd", "--steps", "0"], "must be > 0"),
+    (["run", "pendulum", "ktd", "--store", "/nonexistent/dir/s.sqlite"], "not writable"),
+])
+def test_cli_bad_arguments(argv, match, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    code = e.value.code
+    err = capsys.readouterr().err if isinstance(code, int) else str(code)
+    assert code != 0 and match in err and len(err.strip().splitlines()) == 1
+
+
+def test_bad_arguments_never_touch_an_existing_store(tmp_path):
+    store = tmp_path / "keep.sqlite"
+    main(["run", "pendulum", "ktd", "--trials", "1", "--steps", "50", "--jobs", "1", "--quiet", "--store", str(store)])
+    before = store.read_bytes()
+    with pytest.raises(SystemExit):
+        main(["run", "pendulum", "ktd", "--rho-tn", "-1", "--store", str(store)])
+    assert store.read_bytes() == before
+
+
+def test_reproduce_quick_writes_table_and_figures(tmp_path):
+    pytest.importorskip("matplotlib")
+    out = tmp_path / "out"
+    assert main(["reproduce", "all", "--quick", "--trials", "2", "--domains", "pendulum", "--jobs", "2",
+                 "--quiet", "--out", str(out)]) == 0
+    md = (out / "table2.md").read_text()
+    assert "| pendulum | ktd-fb |" in md and "4.09" in md and "Welch" in md
+    for f in ("table2.csv", "figure2.png", "figure2.csv", "figure3.png", "figure3.csv"):
+        assert (out / f).stat().st_size > 0
