@@ -200,9 +200,12 @@ def test_fused_agent_equals_pure_functions(noise):
     assert np.abs(agent.Sigma - Sigma).max() < 1e-10
 
 
-def test_unknown_rho_weights_equal_direct_posterior_over_the_grid():
+@pytest.mark.parametrize("stacked", [True, False])
+def test_unknown_rho_weights_equal_direct_posterior_over_the_grid(stacked, monkeypatch):
+    monkeypatch.setattr(ag.UnknownRhoKTDFBAgent, "STACK_MAX_DIM", 256 if stacked else 0)
     feats = TableFeatures(3, 2)
     agent = ag.UnknownRhoKTDFBAgent(feats, seed=0, rho_grid=(0.6, 0.8, 1.0), gamma=0.9)
+    assert agent._stacked is stacked
     grid = [(tp, tn) for tp in (0.6, 0.8, 1.0) for tn in (0.6, 0.8, 1.0)]
     posts = [(agent.posts[0].mu.copy(), agent.posts[0].full()) for _ in grid]
     logZ = np.zeros(len(grid))
@@ -223,7 +226,9 @@ def test_unknown_rho_weights_equal_direct_posterior_over_the_grid():
     assert agent.rho_posterior().shape == (3, 3)
 
 
-def test_unknown_rho_learns_the_trainers_accuracy():
+@pytest.mark.parametrize("stacked", [True, False])
+def test_unknown_rho_learns_the_trainers_accuracy(stacked, monkeypatch):
+    monkeypatch.setattr(ag.UnknownRhoKTDFBAgent, "STACK_MAX_DIM", 256 if stacked else 0)
     feats = TableFeatures(3, 2)
     agent = ag.UnknownRhoKTDFBAgent(feats, seed=0, rho_grid=(0.5, 0.75, 1.0))
     rng = np.random.default_rng(5)
@@ -351,3 +356,22 @@ def test_bqlps_gradient_and_learned_feedback_policy():
         a = agent.act(s)
         agent.observe(s, a, 0.0, s, a, True, feedback=(a == 2))
     assert agent.feedback_policy(feats(s)).argmax() == 2
+
+
+@pytest.mark.parametrize("noise", [("none", 0.0), ("isotropic", 0.01), ("forgetting", 0.02)])
+def test_stacked_and_per_posterior_unknown_rho_agents_agree(noise, monkeypatch):
+    feats = TableFeatures(3, 2)
+    kw = dict(seed=0, rho_grid=(0.5, 0.8, 1.0), gamma=0.9, noise_kind=noise[0], noise_value=noise[1])
+    stacked = ag.UnknownRhoKTDFBAgent(feats, **kw)
+    monkeypatch.setattr(ag.UnknownRhoKTDFBAgent, "STACK_MAX_DIM", 0)
+    listed = ag.UnknownRhoKTDFBAgent(feats, **kw)
+    assert stacked._stacked and not listed._stacked
+    for s, a, r, s2, a2, term, f in _transitions(40, np.random.default_rng(9)):
+        for agent in (stacked, listed):
+            agent.observe(s, a, r, s2, a2, term, f)
+    assert np.abs(stacked.weights - listed.weights).max() < 1e-10
+    assert np.abs(stacked.mu - listed.mu).max() < 1e-10
+    assert np.abs(stacked.Sigma - listed.Sigma).max() < 1e-10
+    s = np.array([0.3, 0.1])
+    for x, y in zip(stacked.q_posterior(s), listed.q_posterior(s)):
+        assert np.abs(x - y).max() < 1e-10

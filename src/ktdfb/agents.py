@@ -239,13 +239,22 @@ def _y_problem(A, P1, mu1, post):
     """m = A mu_1, S = A Sigma_1 A' and its Cholesky factor."""
     S = A @ P1
     S = 0.5 * (S + S.T)
-    level = S_JITTER * np.linalg.norm(A) ** 2 * np.abs(np.diag(post.L)).max()
+    try:
+        return A @ mu1, S, scipy.linalg.cho_factor(S, lower=True, check_finite=False)
+    except np.linalg.LinAlgError:
+        S = _y_problem_jitter(S, S_JITTER * np.linalg.norm(A) ** 2 * np.abs(np.diag(post.L)).max())
+        return A @ mu1, S, scipy.linalg.cho_factor(S, lower=True, check_finite=False)
+
+
+def _y_problem_jitter(S, level):
+    """S plus the smallest of level * 100^j I (j = 0..3) that makes it positive definite."""
     for attempt in range(4):
+        Sj = S + level * 100.0**attempt * np.eye(S.shape[0])
         try:
-            cS = scipy.linalg.cho_factor(S, lower=True, check_finite=False)
-            return A @ mu1, S, cS
+            np.linalg.cholesky(Sj)
+            return Sj
         except np.linalg.LinAlgError:
-            S = S + level * 100.0**attempt * np.eye(S.shape[0])
+            pass
     raise ValueError("the posterior covariance has lost positive definiteness beyond rounding")
 
 
@@ -463,6 +472,20 @@ def _prob_optimal(q_mean, q_cov, rng):
     return tmvn.upper_orthant_prob(means, covs, np.zeros(M - 1), rng=rng)
 
 
+class _StackView:
+    """Read-only view of grid posterior i of a stacked unknown-rho agent (tests, inspection)."""
+
+    def __init__(self, agent, i):
+        self._a, self._i = agent, i
+
+    @property
+    def mu(self):
+        return self._a._mus[self._i]
+
+    def full(self):
+        return self._a._Sigmas[self._i].copy()
+
+
 class UnknownRhoKTDFBAgent(KTDAgent):
     """KTD+FB with unknown trainer accuracy: the N x N grid filter of Sec. 4.
 
@@ -471,18 +494,36 @@ class UnknownRhoKTDFBAgent(KTDAgent):
     uses the moment-matched mixture of the grid posteriors (mean sum omega_i mu_i,
     covariance sum omega_i (Sigma_i + mu_i mu_i') - mu mu'): the paper does not say
     how it acts; this is the principled default of ``algorithms.md`` Sec. 5.
+
+    For d <= STACK_MAX_DIM the N*N posteriors are one (N*N, d, d) array updated with
+    batched products (one numpy call per quantity instead of one per grid point);
+    above it, one triangle-stored posterior per grid point with the BLAS hot path.
+    Both compute the same posteriors (tests).
     """
 
     name = "ktd-fb-unknown"
     uses_feedback = True
+    STACK_MAX_DIM = 256
 
     def _init_state(self):
         g = np.asarray(self.config.rho_grid, dtype=float)
         self.rho_tp_grid, self.rho_tn_grid = (a.ravel() for a in np.meshgrid(g, g, indexing="ij"))
         n = self.rho_tp_grid.size
-        self.posts = [self._prior() for _ in range(n)]
+        self._stacked = self.dim <= self.STACK_MAX_DIM
+        if self._stacked:
+            self._mus = np.full((n, self.dim), self.config.prior_mean)
+            self._Sigmas = np.broadcast_to(self.config.prior_var * np.eye(self.dim), (n, self.dim, self.dim)).copy()
+        else:
+            self._posts = [self._prior() for _ in range(n)]
         self.log_weights = np.full(n, -math.log(n))
         self.t = 0
+
+    @property
+    def posts(self):
+        """The grid posteriors (objects with ``mu`` and ``full()``), aligned with the grid."""
+        if self._stacked:
+            return [_StackView(self, i) for i in range(self._mus.shape[0])]
+        return self._posts
 
     @property
     def weights(self) -> np.ndarray:
@@ -494,39 +535,52 @@ class UnknownRhoKTDFBAgent(KTDAgent):
         n = len(self.config.rho_grid)
         return self.weights.reshape(n, n)
 
+    def _all_moments(self):
+        if self._stacked:
+            return self._mus, self._Sigmas
+        return np.stack([p.mu for p in self._posts]), np.stack([p.full() for p in self._posts])
+
     @property
     def mu(self):
-        w = self.weights
-        return sum(wi * p.mu for wi, p in zip(w, self.posts))
+        return self.weights @ self._all_moments()[0]
 
     @property
     def Sigma(self):
         w = self.weights
-        m = self.mu
-        S = sum(wi * (p.full() + np.outer(p.mu, p.mu)) for wi, p in zip(w, self.posts)) - np.outer(m, m)
+        mus, Sigmas = self._all_moments()
+        m = w @ mus
+        S = np.einsum("n,nij->ij", w, Sigmas) + (mus.T * w) @ mus - np.outer(m, m)
         return 0.5 * (S + S.T)
 
     def q_posterior(self, state):
         Phi = self._phi(state)
         w = self.weights
-        qs = [self._q_of(p, Phi) for p in self.posts]
-        q_mean = sum(wi * q[0] for wi, q in zip(w, qs))
-        q_cov = sum(wi * (q[1] + np.outer(q[0], q[0])) for wi, q in zip(w, qs)) - np.outer(q_mean, q_mean)
+        if self._stacked:
+            qm = self._mus @ Phi.T                                   # (n, M)
+            qc = Phi @ (self._Sigmas @ Phi.T)                        # (n, M, M)
+        else:
+            qs = [self._q_of(p, Phi) for p in self._posts]
+            qm = np.stack([q[0] for q in qs])
+            qc = np.stack([q[1] for q in qs])
+        q_mean = w @ qm
+        q_cov = np.einsum("n,nij->ij", w, qc) + (qm.T * w) @ qm - np.outer(q_mean, q_mean)
         return q_mean, 0.5 * (q_cov + q_cov.T)
 
     def _update(self, Phi, action, reward, h, feedback):
-        cfg = self.config
         A = None if feedback is None else difference_matrix(self.n_actions, action) @ Phi
         if A is not None:
             _check_rank(A)
+        if self._stacked:
+            return self._update_stacked(A, reward, h, feedback)
+        cfg = self.config
         terms = [_fused_terms(p, self.noise, h, reward, cfg.sigma_r, A, Phi, action, self._next_cols(p))
-                 for p in self.posts]
+                 for p in self._posts]
         if feedback is None:
-            for p, (beta, diag_add, mu1, Ph, s, _) in zip(self.posts, terms):
+            for p, (beta, diag_add, mu1, Ph, s, _) in zip(self._posts, terms):
                 p.mu = mu1
                 p.update_rank1(beta, -1.0 / s, Ph, diag_add)
             return
-        probs = [_y_problem(A, t[5], t[2], p) for t, p in zip(terms, self.posts)]
+        probs = [_y_problem(A, t[5], t[2], p) for t, p in zip(terms, self._posts)]
         ms = np.stack([pr[0] for pr in probs])
         Ss = np.stack([pr[1] for pr in probs])
         Ey, Cy, logZ = feedback_y_posterior(ms, Ss, bool(feedback), self.rho_tp_grid, self.rho_tn_grid,
@@ -538,18 +592,66 @@ class UnknownRhoKTDFBAgent(KTDAgent):
             m, S, cS = probs[i]
             mu2, G, D = _feedback_terms(A, P1, mu1, Ey[i], Cy[i], S, cS)
             updates.append((mu2, np.column_stack([-Ph / s, G @ D]), np.column_stack([Ph, G]), beta, diag_add))
-        for p, (mu2, U, W, beta, diag_add) in zip(self.posts, updates):
+        for p, (mu2, U, W, beta, diag_add) in zip(self._posts, updates):
             p.mu = mu2
             p.update(beta, U, W, diag_add)
         self.log_weights = lw
 
+    def _update_stacked(self, A, reward, h, feedback):
+        """Alg. 1 (+ Alg. 2) for all grid points at once, in batched numpy."""
+        cfg = self.config
+        n, d = self._mus.shape
+        beta, q = 1.0, 0.0
+        if self.noise.kind == "forgetting":
+            beta = 1.0 + self.noise.value
+        elif self.noise.kind == "isotropic":
+            q = self.noise.value
+        X = h[:, None] if A is None else np.column_stack([h, A.T])
+        B = beta * (self._Sigmas @ X) + q * X                        # Sigma_bar [h, A'], (n, d, c)
+        Ph = B[:, :, 0]
+        s = cfg.sigma_r**2 + Ph @ h                                  # (n,)
+        mu1 = self._mus + Ph * ((reward - self._mus @ h) / s)[:, None]
+        if A is None:
+            Sig = beta * self._Sigmas - (Ph[:, :, None] * Ph[:, None, :]) / s[:, None, None]
+        else:
+            BA = B[:, :, 1:]
+            P1 = BA - Ph[:, :, None] * (h @ BA)[:, None, :] / s[:, None, None]   # Sigma_1 A'
+            S = np.einsum("kd,ndj->nkj", A, P1)
+            S = 0.5 * (S + np.swapaxes(S, 1, 2))
+            m = mu1 @ A.T
+            for i in range(n):  # jitter only where a collapsed grid posterior needs it
+                try:
+                    np.linalg.cholesky(S[i])
+                except np.linalg.LinAlgError:
+                    level = S_JITTER * np.linalg.norm(A) ** 2 * np.abs(np.diag(self._Sigmas[i])).max()
+                    S[i] = _y_problem_jitter(S[i], level)
+            Ey, Cy, logZ = feedback_y_posterior(m, S, bool(feedback), self.rho_tp_grid, self.rho_tn_grid,
+                                                rng=self.rng)
+            Gt = np.linalg.solve(S, np.swapaxes(P1, 1, 2))           # G' = S^-1 P1', (n, k, d)
+            mu1 = mu1 + np.einsum("nkd,nk->nd", Gt, Ey - m)
+            W = np.concatenate([Ph[:, :, None], np.swapaxes(Gt, 1, 2)], axis=2)   # (n, d, 1 + k)
+            k = A.shape[0]
+            D = np.zeros((n, k + 1, k + 1))
+            D[:, 0, 0] = -1.0 / s
+            D[:, 1:, 1:] = Cy - S
+            Sig = beta * self._Sigmas + (W @ D) @ np.swapaxes(W, 1, 2)
+            lw = self.log_weights + logZ
+            self.log_weights = lw - np.logaddexp.reduce(lw)
+        if q:
+            Sig[:, np.arange(d), np.arange(d)] += q
+        self._Sigmas = 0.5 * (Sig + np.swapaxes(Sig, 1, 2))
+        self._mus = mu1
+
     def _arrays(self):
-        return {"mus": np.stack([p.mu for p in self.posts]),
-                "Sigmas": np.stack([p.full() for p in self.posts]),
-                "log_weights": self.log_weights}
+        mus, Sigmas = self._all_moments()
+        return {"mus": mus, "Sigmas": Sigmas, "log_weights": self.log_weights}
 
     def _set_arrays(self, arrays):
-        self.posts = [_Posterior(m, S) for m, S in zip(arrays["mus"], arrays["Sigmas"])]
+        if self._stacked:
+            self._mus = np.array(arrays["mus"], dtype=float)
+            self._Sigmas = np.array(arrays["Sigmas"], dtype=float)
+        else:
+            self._posts = [_Posterior(m, S) for m, S in zip(arrays["mus"], arrays["Sigmas"])]
         self.log_weights = np.array(arrays["log_weights"], dtype=float)
 
 
