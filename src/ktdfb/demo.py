@@ -1,7 +1,7 @@
 """`make demo`: the main job on embedded defaults.
 
 The quick reproduction of Table 2 (and Figures 2-3) for the three classic domains:
-few trials, 2000 steps, a few minutes on 2 cores.  Prints our numbers beside the
+two trials per setting, 2000 steps, about five minutes on 2 cores.  Prints our numbers beside the
 paper's and where it wrote the table, the figures and the CSVs.  The full run is
 ``ktdfb reproduce all --out DIR --store DIR/store.sqlite`` (100 trials).
 """
@@ -18,7 +18,7 @@ from .cli import main as cli_main
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m ktdfb.demo", description=__doc__.splitlines()[0])
     p.add_argument("--out", type=pathlib.Path, required=True, help="output directory")
-    p.add_argument("--trials", type=int, default=3, help="trials per setting (default 3)")
+    p.add_argument("--trials", type=int, default=2, help="trials per setting (default 2)")
     args = p.parse_args(argv)
     print("ktdfb demo: quick reproduction of Table 2 and Figures 2-3 "
           f"(pendulum, mountain car, acrobot; {args.trials} trials per setting)\n", flush=True)

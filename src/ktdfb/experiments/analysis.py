@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 from collections import defaultdict
 
 import numpy as np
@@ -57,7 +58,9 @@ def welch(a, b) -> float:
     a, b = np.asarray(a, float), np.asarray(b, float)
     if a.size < 2 or b.size < 2 or (a.std() == 0 and b.std() == 0):
         return 0.0 if a.mean() != b.mean() else 1.0
-    return float(stats.ttest_ind(a, b, equal_var=False).pvalue)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # one constant group is fine for Welch
+        return float(stats.ttest_ind(a, b, equal_var=False).pvalue)
 
 
 def table2_markdown(records, domains, step_of: dict) -> tuple[str, list[list]]:

@@ -27,6 +27,17 @@ def _progress(done, total, t0, quiet):
         print(file=sys.stderr)
 
 
+_AGENT_COST = {"ktd": 1.0, "ktd-fb": 3.0, "bql-ps": 10.0, "ktd-fb-unknown": 40.0}
+
+
+def _cost(cfg: TrialConfig) -> float:
+    """Relative run time of a trial: steps x agent factor x feature dimension."""
+    from ..presets import PRESETS
+
+    dim = PRESETS[cfg.domain].features().dim
+    return cfg.steps * _AGENT_COST.get(cfg.agent, 1.0) * (dim / 75.0) ** 0.7
+
+
 def run_sweep(configs, *, store=None, jobs=None, address=None, quiet=False) -> dict:
     """Run every config not already in ``store``; returns {key: record} for all configs."""
     configs = [c.validate() for c in configs]
@@ -36,7 +47,8 @@ def run_sweep(configs, *, store=None, jobs=None, address=None, quiet=False) -> d
         for c in configs:
             if c.key in have:
                 results[c.key] = store.get(c.key)
-    todo = [c for c in configs if c.key not in results]
+    # longest first (a rough per-step cost model), so the last trial to start is a short one
+    todo = sorted((c for c in configs if c.key not in results), key=_cost, reverse=True)
     total = len(todo)
     t0 = time.time()
 
