@@ -21,7 +21,7 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
-from oracles import one_factor_corr, one_factor_moments  # noqa: E402
+from oracles import one_factor_corr, random_one_factor_problems  # noqa: E402
 
 from ktdfb import tmvn  # noqa: E402
 
@@ -50,12 +50,7 @@ def main() -> None:
         ts = []
         pmin = 1.0
         n = 0
-        while n < 20:
-            lam = rng.uniform(-0.9, 0.9, size=k)
-            h = rng.normal(size=k) + rng.uniform(0, 1.5)
-            p, lp, mean, cov = one_factor_moments(lam, h)
-            if p < 1e-6:
-                continue
+        for lam, h, p, lp, mean, cov in random_one_factor_problems(k, 20, rng):
             t = time.perf_counter()
             m = tmvn.truncated_moments(np.zeros(k), one_factor_corr(lam), h, rng=n)
             ts.append(time.perf_counter() - t)

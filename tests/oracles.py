@@ -58,3 +58,16 @@ def one_factor_moments(lam, h):
     M2[np.diag_indices(k)] = (base * ratioB).sum(1) / P
     cov = M2 - np.outer(mean, mean)
     return np.exp(ref) * P, ref + np.log(P), mean, cov
+
+
+def random_one_factor_problems(k, n, rng, prob_min=1e-6):
+    """Yield n random one-factor problems (lam, h, prob, log_prob, mean, cov) with prob >= prob_min."""
+    made = 0
+    while made < n:
+        lam = rng.uniform(-0.9, 0.9, size=k)
+        h = rng.normal(size=k) + rng.uniform(0, 1.5)
+        p, lp, mean, cov = one_factor_moments(lam, h)
+        if p < prob_min:
+            continue
+        made += 1
+        yield lam, h, p, lp, mean, cov

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from scipy.stats import norm, truncnorm
 
 from ktdfb import tmvn
-from oracles import one_factor_corr, one_factor_moments
+from oracles import one_factor_corr, one_factor_moments, random_one_factor_problems
 
 DATA = pathlib.Path(__file__).parent / "data"
 
@@ -96,20 +96,12 @@ def test_diagonal_covariance_factorises(k):
 
 @pytest.mark.parametrize("k", [4, 5, 6, 7])
 def test_qmc_within_1e3_of_one_factor_oracle(k):
-    rng = np.random.default_rng(100 + k)
-    checked = 0
-    while checked < 4:
-        lam = rng.uniform(-0.9, 0.9, size=k)
-        h = rng.normal(size=k) + rng.uniform(0, 1.5)
-        p, lp, ref_m, ref_c = one_factor_moments(lam, h)
-        if p < 1e-6:
-            continue
+    for lam, h, p, lp, ref_m, ref_c in random_one_factor_problems(k, 4, np.random.default_rng(100 + k)):
         m = tmvn.truncated_moments(np.zeros(k), one_factor_corr(lam), h)
         assert abs(m.prob - p) <= 1e-3 * p
         assert np.abs(m.mean - ref_m).max() <= 1e-3
         assert np.abs(m.cov - ref_c).max() <= 1e-3
         _assert_psd(m.cov)
-        checked += 1
 
 
 def _mc(mean, cov, lower, n, seed):

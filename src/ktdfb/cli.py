@@ -111,20 +111,26 @@ def _check_store_path(path):
         raise SystemExit(f"ktdfb: error: store {path} is not writable")
 
 
-def cmd_run(args) -> int:
+def _sweep(cfgs, args) -> dict:
+    """Run the configs (skipping stored ones) with the store opened and closed around it."""
     from .experiments.backends import run_sweep
+
+    store = _open_store(args.store)
+    try:
+        return run_sweep(cfgs, store=store, jobs=args.jobs, address=args.address, quiet=args.quiet)
+    finally:
+        if store is not None:
+            store.close()
+
+
+def cmd_run(args) -> int:
     from .experiments.runner import TrialConfig
 
     _check_store_path(args.store)
     cfgs = [TrialConfig(args.domain, args.agent, args.rho_tp, args.rho_tn, args.seed + i, args.steps)
             for i in range(args.trials)]
-    store = _open_store(args.store)
     t0 = time.time()
-    try:
-        res = run_sweep(cfgs, store=store, jobs=args.jobs, address=args.address, quiet=args.quiet)
-    finally:
-        if store is not None:
-            store.close()
+    res = _sweep(cfgs, args)
     per = [res[c.key]["finished"] for c in cfgs]
     m = sum(per) / len(per)
     se = (math.sqrt(sum((x - m) ** 2 for x in per) / (len(per) - 1) / len(per)) if len(per) > 1 else float("nan"))
@@ -145,7 +151,6 @@ def _write_csv(path, rows):
 
 def cmd_reproduce(args) -> int:
     from .experiments.analysis import table2_markdown
-    from .experiments.backends import run_sweep
     from .experiments.runner import TrialConfig
 
     _check_writable_dir(args.out)
@@ -165,14 +170,8 @@ def cmd_reproduce(args) -> int:
         cfgs += [TrialConfig(d, "ktd-fb", r, r, s, 2000) for d in args.domains for r in rhos for s in range(trials)
                  if not (r == 1.0 and steps == 2000 and (want_t2 or want_f2))]
     args.out.mkdir(parents=True, exist_ok=True)
-    store = _open_store(args.store)
     t0 = time.time()
-    try:
-        res = run_sweep(cfgs, store=store, jobs=args.jobs, address=args.address, quiet=args.quiet)
-    finally:
-        if store is not None:
-            store.close()
-    records = list(res.values())
+    records = list(_sweep(cfgs, args).values())
     wall = time.time() - t0
     written = []
     if want_t2:
