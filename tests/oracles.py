@@ -11,7 +11,7 @@ This shares no code with ktdfb.tmvn.
 from __future__ import annotations
 
 import numpy as np
-from scipy.special import log_ndtr, ndtr
+from scipy.special import log_ndtr
 
 _X, _W = np.polynomial.legendre.leggauss(40)
 

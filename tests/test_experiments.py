@@ -1,7 +1,6 @@
 """Runner, store, backends and CLI: determinism, resumption, the Dask path, errors."""
 
 import json
-import os
 import signal
 import sqlite3
 import subprocess
@@ -12,7 +11,7 @@ import pytest
 
 from ktdfb.cli import main
 from ktdfb.experiments import Store, TrialConfig, run_trial
-from ktdfb.experiments.analysis import curves, finished_at, table2_markdown
+from ktdfb.experiments.analysis import curves, finished_at
 from ktdfb.experiments.backends import run_sweep
 
 SMALL = dict(steps=60)

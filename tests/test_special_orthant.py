@@ -1,6 +1,5 @@
 """The compiled building blocks against independent references (mpmath, scipy, closed forms)."""
 
-import math
 
 import mpmath as mp
 import numpy as np

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from scipy.stats import norm, truncnorm
 
 from ktdfb import tmvn
-from oracles import one_factor_corr, one_factor_moments, random_one_factor_problems
+from oracles import one_factor_corr, random_one_factor_problems
 
 DATA = pathlib.Path(__file__).parent / "data"
 

@@ -35,10 +35,6 @@ from .ktd import _check_moments
 
 __all__ = ["difference_matrix", "label_weights", "feedback_update", "feedback_y_posterior"]
 
-# rho inside (0, 1) where a log is taken (``algorithms.md`` Sec. 5)
-RHO_CLAMP = 1e-12
-
-
 def difference_matrix(n_actions: int, action: int) -> np.ndarray:
     """D_a, (M - 1, M): row b is e_a - e_b for each b != a (``algorithms.md`` Sec. 1)."""
     if n_actions < 2:

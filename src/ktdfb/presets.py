@@ -7,7 +7,7 @@ domain uses the same preset (nothing is tuned per agent).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from .features import ActionBlockedRBF
 
@@ -38,12 +38,10 @@ class DomainPreset:
     """reward noise standard deviation (Table 1)"""
     gamma: float = 0.95
     """discount: the paper gives 0.95 for the pendulum only; the same is used everywhere"""
-    steps: int = 5000
-    """run length of Table 2 (Fig. 3: 2000)"""
     counts: str = "successes"
-    """what Table 2 counts: 'failures' (pendulum) or 'successes' (goal reached)"""
-    paper: dict = field(default_factory=dict)
-    """the paper's Table 2 values for this domain, by agent"""
+    """what Table 2 counts: 'failures' (pendulum) or 'successes' (goal reached); run lengths
+    (Table 2: 2000 steps, Fig. 2: 5000, Fig. 3: 2000) and the paper's values live in
+    :mod:`ktdfb.experiments`"""
 
     def features(self) -> ActionBlockedRBF:
         """The Table 1 features: Gaussian RBF grid per action, width = centre spacing."""
