@@ -619,12 +619,15 @@ class UnknownRhoKTDFBAgent(KTDAgent):
             S = np.einsum("kd,ndj->nkj", A, P1)
             S = 0.5 * (S + np.swapaxes(S, 1, 2))
             m = mu1 @ A.T
-            for i in range(n):  # jitter only where a collapsed grid posterior needs it
-                try:
-                    np.linalg.cholesky(S[i])
-                except np.linalg.LinAlgError:
-                    level = S_JITTER * np.linalg.norm(A) ** 2 * np.abs(np.diag(self._Sigmas[i])).max()
-                    S[i] = _y_problem_jitter(S[i], level)
+            try:
+                np.linalg.cholesky(S)  # all grid points at once; per point only on failure
+            except np.linalg.LinAlgError:
+                for i in range(n):  # jitter only where a collapsed grid posterior needs it
+                    try:
+                        np.linalg.cholesky(S[i])
+                    except np.linalg.LinAlgError:
+                        level = S_JITTER * np.linalg.norm(A) ** 2 * np.abs(np.diag(self._Sigmas[i])).max()
+                        S[i] = _y_problem_jitter(S[i], level)
             Ey, Cy, logZ = feedback_y_posterior(m, S, bool(feedback), self.rho_tp_grid, self.rho_tn_grid,
                                                 rng=self.rng)
             Gt = np.linalg.solve(S, np.swapaxes(P1, 1, 2))           # G' = S^-1 P1', (n, k, d)
