@@ -203,3 +203,16 @@ def test_trainer_silence_logging_and_checks():
         SimulatedTrainer(lambda s: 0, 1.5, 0.9)
     with pytest.raises(ValueError, match="silence"):
         SimulatedTrainer(lambda s: 0, 0.9, 0.9, silence=1.0)
+
+
+@pytest.mark.slow
+def test_reference_quality_over_100_episodes():
+    """The documented reference qualities (docs/environments.md), re-measured."""
+    from ktdfb.references import evaluate_policy, load_reference
+
+    pend = evaluate_policy(pendulum_heuristic, "pendulum", episodes=100)
+    steps = pend["mean_steps"] * 100
+    failures = 100 - pend["capped"]
+    assert failures / steps * 5000 < 1.0
+    assert evaluate_policy(load_reference("mountain-car"), "mountain-car")["mean_steps"] <= 60
+    assert evaluate_policy(load_reference("acrobot"), "acrobot")["mean_steps"] <= 110
