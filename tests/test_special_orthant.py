@@ -41,11 +41,12 @@ def test_ndtri_exp_inverts_log_ndtr(lp):
     assert abs(sp.log_ndtr(x) - lp) <= 1e-14 * abs(lp)
 
 
-@pytest.mark.parametrize("p", [1e-300, 1e-20, 1e-5, 0.01, 0.3, 0.5, 0.8, 0.999999])
-def test_ndtri_fast_is_accurate_to_1e9(p):
+@pytest.mark.parametrize("p", [1e-300, 1e-50, 1e-20, 1e-5, 0.01, 0.03, 0.3, 0.5, 0.8, 0.98, 0.999999])
+def test_ndtri_fast_is_accurate_to_acklams_bound(p):
     x = sp.ndtri_fast(p)
-    ref = float(mp.sqrt(2) * mp.erfinv(2 * mp.mpf(p) - 1))
-    assert abs(x - ref) <= 1e-9 * max(1.0, abs(ref))
+    with mp.workdps(400):  # 2p - 1 must not round to -1
+        ref = float(mp.sqrt(2) * mp.erfinv(2 * mp.mpf(p) - 1))
+    assert abs(x - ref) <= 1.2e-9 * max(1.0, abs(ref))
 
 
 def test_gauss_kronrod_constants_integrate_polynomials_exactly():

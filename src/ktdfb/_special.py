@@ -162,24 +162,39 @@ def ndtri_exp(lp):
     return -_ndtri_lower(math.log(-math.expm1(lp)))
 
 
+# Acklam's rational approximation of the inverse normal CDF (relative error < 1.15e-9)
+_AK_A = (-3.969683028665376e+01, 2.209460984245205e+02, -2.759285104469687e+02,
+         1.383577518672690e+02, -3.066479806614716e+01, 2.506628277459239e+00)
+_AK_B = (-5.447609879822406e+01, 1.615858368580409e+02, -1.556989798598866e+02,
+         6.680131188771972e+01, -1.328068155288572e+01)
+_AK_C = (-7.784894002430293e-03, -3.223964580411365e-01, -2.400758277161838e+00,
+         -2.549732539343734e+00, 4.374664141464968e+00, 2.938163982698783e+00)
+_AK_D = (7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e+00,
+         3.754408661907416e+00)
+_AK_PLOW = 0.02425
+
+
+@jit
+def _acklam_tail(q):
+    c, d = _AK_C, _AK_D
+    return (((((c[0] * q + c[1]) * q + c[2]) * q + c[3]) * q + c[4]) * q + c[5]) / \
+        ((((d[0] * q + d[1]) * q + d[2]) * q + d[3]) * q + 1.0)
+
+
 @jit
 def ndtri_fast(p):
-    """x with ndtr(x) = p for 1e-300 < p < 1, to ~1e-10 absolute.
+    """x with ndtr(x) = p for 0 < p < 1, to 1.15e-9 relative (Acklam's approximation).
 
-    One Halley step from Abramowitz & Stegun 26.2.23: accurate enough for the
-    quasi-Monte Carlo inverse transform (its bias is far below the QMC error), at
-    about a third of the cost of the fully converged :func:`ndtri_exp`.
+    No refinement step: in the quasi-Monte Carlo inverse transform its bias is six
+    orders below the sampling error, and the central region needs no log, sqrt, erfc
+    or exp (about 5x cheaper than one Newton-refined inverse).
     """
-    if p > 0.5:
-        q = 1.0 - p
-        sign = -1.0
-    else:
-        q = p
-        sign = 1.0
-    t = math.sqrt(-2.0 * math.log(q))
-    x = -(t - (_AS_C0 + _AS_C1 * t + _AS_C2 * t * t)
-          / (1.0 + _AS_D1 * t + _AS_D2 * t * t + _AS_D3 * t * t * t))
-    e = 0.5 * math.erfc(-x * _SQRT1_2) - q
-    u = e * _SQRT_2PI * math.exp(0.5 * x * x)
-    x = x - u / (1.0 + 0.5 * x * u)
-    return sign * x
+    if p < _AK_PLOW:
+        return _acklam_tail(math.sqrt(-2.0 * math.log(p)))
+    if p > 1.0 - _AK_PLOW:
+        return -_acklam_tail(math.sqrt(-2.0 * math.log1p(-p)))
+    a, b = _AK_A, _AK_B
+    q = p - 0.5
+    r = q * q
+    return (((((a[0] * r + a[1]) * r + a[2]) * r + a[3]) * r + a[4]) * r + a[5]) * q / \
+        (((((b[0] * r + b[1]) * r + b[2]) * r + b[3]) * r + b[4]) * r + 1.0)
