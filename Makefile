@@ -3,7 +3,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv install test test-slow demo bench clean
+.PHONY: venv install test test-slow demo bench clean clean-cache
 
 venv: $(BIN)/python
 
@@ -32,3 +32,8 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) build *.egg-info src/*.egg-info
+
+# numba caches compiled kernels beside the sources and does not notice edits to a
+# function in another module that a cached kernel inlines: clear after such edits
+clean-cache:
+	find src -name '*.nbi' -delete -o -name '*.nbc' -delete

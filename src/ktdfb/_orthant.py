@@ -932,12 +932,16 @@ def moments_qmc(h, R, mean, cov, sv, sd, rel_tol, n_min, n_max):
                 for a in range(k):
                     dz[a] = zhat[a] - mu[s, a]
                     mu[s, a] += dz[a] * wt / Wn
-                for a in range(k):
-                    for b in range(k):
+                for a in range(k):  # lower triangle only; mirrored once per batch
+                    for b in range(a + 1):
                         M2[s, a, b] += wt * dz[a] * (zhat[b] - mu[s, b])
                 W[s] = Wn
                 Wv[s] += wt * v
         n_done = n_target
+        for s in range(ns):
+            for a in range(k):
+                for b in range(a):
+                    M2[s, b, a] = M2[s, a, b]
         # per-shift estimates and their spread
         lmax = ref.max()
         if lmax == -math.inf:
