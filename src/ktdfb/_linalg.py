@@ -59,11 +59,6 @@ def sym_update(S, U, V, out):
     return out
 
 
-def symv(S, x):
-    """S @ x for symmetric C-ordered S, reading one triangle (dsymv)."""
-    return blas.dsymv(1.0, S.T, x, lower=0)
-
-
 @jit
 def is_symmetric_finite(S, rtol):
     """(all finite, max |S - S'| if it exceeds rtol * max |S| else 0) in tiles."""

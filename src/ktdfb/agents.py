@@ -208,7 +208,7 @@ def _fused_terms(post, noise, h, r, sigma_r, A, Phi_s, action, phi_next_cols):
     P1 = None
     if A is not None:
         # Sigma_bar A' = Sigma_bar Phi_s' D_a';  Sigma_1 A' = Sigma_bar A' - Ph (h' Sigma_bar A') / s
-        BA = beta * (Cs[:, [action]] - np.delete(Cs, action, axis=1)) + diag_add * A.T
+        BA = beta * (Cs @ difference_matrix(Cs.shape[1], action).T) + diag_add * A.T
         P1 = BA - np.outer(Ph, h @ BA) / s
     return beta, diag_add, mu1, Ph, s, P1
 

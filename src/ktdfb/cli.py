@@ -104,11 +104,15 @@ def _check_writable_dir(path: pathlib.Path):
 
 
 def _check_store_path(path):
+    """Validate --store before any work (the store's own check, without opening it)."""
+    from .experiments.store import StoreError, check_store_path
+
     if path is None:
         return
-    parent = path.parent if str(path.parent) else pathlib.Path(".")
-    if not parent.is_dir() or not os.access(parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
-        raise SystemExit(f"ktdfb: error: store {path} is not writable")
+    try:
+        check_store_path(path)
+    except StoreError as e:
+        raise SystemExit(f"ktdfb: error: {e}") from None
 
 
 def _sweep(cfgs, args) -> dict:

@@ -13,7 +13,7 @@ import os
 import pathlib
 import sqlite3
 
-__all__ = ["Store", "StoreError"]
+__all__ = ["Store", "StoreError", "check_store_path"]
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS trials (
@@ -31,18 +31,24 @@ class StoreError(ValueError):
     """The store cannot be opened or written."""
 
 
+def check_store_path(path) -> pathlib.Path:
+    """Raise StoreError unless ``path`` can hold a store; touches nothing on disk."""
+    path = pathlib.Path(path)
+    parent = path.parent if str(path.parent) else pathlib.Path(".")
+    if path.exists() and not path.is_file():
+        raise StoreError(f"store path {path} exists and is not a file")
+    if not parent.is_dir():
+        raise StoreError(f"store {path} is not writable (directory {parent} does not exist)")
+    if not os.access(parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise StoreError(f"store {path} is not writable")
+    return path
+
+
 class Store:
     """Trials on disk at ``path`` (created if absent)."""
 
     def __init__(self, path):
-        self.path = pathlib.Path(path)
-        parent = self.path.parent if str(self.path.parent) else pathlib.Path(".")
-        if self.path.exists() and not self.path.is_file():
-            raise StoreError(f"store path {self.path} exists and is not a file")
-        if not parent.is_dir():
-            raise StoreError(f"store directory {parent} does not exist")
-        if not os.access(parent, os.W_OK) or (self.path.exists() and not os.access(self.path, os.W_OK)):
-            raise StoreError(f"store {self.path} is not writable")
+        self.path = check_store_path(path)
         try:
             self.conn = sqlite3.connect(self.path, timeout=30.0)
             self.conn.execute("PRAGMA journal_mode=WAL")
