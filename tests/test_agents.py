@@ -94,7 +94,7 @@ def _exact_feedback_mc(mu, Sigma, Phi, a, good, rho_tp, rho_tn, n, seed):
     return m, C, np.log(lik.mean()), se_m, w, wt
 
 
-@pytest.mark.parametrize("M", [3, 4])
+@pytest.mark.parametrize("M", [3, 4, 6])
 @pytest.mark.parametrize("good", [True, False])
 @pytest.mark.parametrize("rho", [(1.0, 1.0), (0.8, 0.7), (0.2, 0.3)])
 def test_feedback_update_equals_exact_posterior_moments(M, good, rho):
@@ -116,6 +116,30 @@ def test_feedback_update_equals_exact_posterior_moments(M, good, rho):
     assert np.all(np.abs(C - C_mc) <= 5 * np.outer(sd, sd) * np.sqrt(2.0 / ess))
     assert abs(logZ - logZ_mc) <= 5 * np.sqrt(np.var(np.where(wt > 0, wt * n, 0)) / n) + 1e-3
     assert np.array_equal(C, C.T) and np.linalg.eigvalsh(C).min() > 0
+
+
+@pytest.mark.parametrize("k", [4, 7])
+def test_complement_by_the_mixture_identity_equals_the_disjoint_decomposition(k):
+    # k >= 4 with alpha <= 1/2: the bad-label posterior of y uses the orthant moments
+    # and the mixture identity instead of k more QMC problems; compare with the
+    # decomposition of tmvn.complement_moments (each side has QMC error ~3e-4)
+    from ktdfb import tmvn
+    from ktdfb.feedback import feedback_y_posterior
+
+    rng = np.random.default_rng(k)
+    for _ in range(3):
+        B = rng.normal(size=(k, k))
+        S = B @ B.T / k + 0.5 * np.eye(k)
+        m = rng.normal(size=k) * 0.5
+        alpha = tmvn.upper_orthant_prob(m, S, np.zeros(k))
+        assert alpha <= 0.5
+        Ey, Cy, logZ = feedback_y_posterior(m, S, False, 1.0, 1.0)
+        ref = tmvn.complement_moments(m, S, np.zeros(k))
+        assert logZ == pytest.approx(ref.log_prob, abs=1e-3)
+        scale = np.sqrt(np.outer(np.diag(S), np.diag(S)))
+        assert np.abs(Ey - ref.mean).max() <= 3e-3 * np.sqrt(np.diag(S)).max()
+        assert np.abs(Cy - ref.cov).max() <= 3e-3 * scale.max()
+        assert np.linalg.eigvalsh(Cy).min() > 0
 
 
 def test_uninformative_trainer_leaves_the_posterior_unchanged():

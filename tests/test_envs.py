@@ -172,7 +172,7 @@ def test_rbf_features_shape_periodicity_and_presets():
     assert np.allclose(f([-np.pi + 1e-9, 0.2]), Phi, atol=1e-6)  # theta = +-pi is one point
     assert np.array_equal(Phi[1, 12:24], Phi[0, :12]) and not Phi[1, :12].any()
     sizes = {k: (p.features().n_features, p.features().dim) for k, p in PRESETS.items()}
-    assert sizes == {"pendulum": (25, 75), "mountain-car": (25, 75), "acrobot": (256, 768)}
+    assert sizes == {"pendulum": (25, 75), "mountain-car": (25, 75), "acrobot": (256, 768), "octopus": (332, 2656)}
     with pytest.raises(ValueError, match="high > low"):
         ActionBlockedRBF([0.0], [0.0], 3, 2)
 

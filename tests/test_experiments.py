@@ -129,3 +129,21 @@ def test_reproduce_quick_writes_table_and_figures(tmp_path):
     assert "| pendulum | ktd-fb |" in md and "4.09" in md and "Welch" in md
     for f in ("table2.csv", "figure2.png", "figure2.csv", "figure3.png", "figure3.csv"):
         assert (out / f).stat().st_size > 0
+
+
+def test_reproduce_plan_uses_each_domains_horizons_and_trials():
+    from ktdfb.cli import FIG3_RHOS, reproduce_plan
+
+    cfgs, hz, trials, rhos = reproduce_plan("all", ["pendulum", "octopus"])
+    assert trials == {"pendulum": 100, "octopus": 40} and rhos == FIG3_RHOS
+    by = {}
+    for c in cfgs:
+        by.setdefault((c.domain, c.agent, c.rho_tp), set()).add(c.steps)
+    # Table 2 and Figure 2 share one run per seed at Figure 2's horizon
+    assert by[("pendulum", "ktd", 1.0)] == {5000} and by[("octopus", "bql-ps", 1.0)] == {12000}
+    # Figure 3: pendulum at 2000 steps reuses the 5000-step rho = 1 runs; octopus at 12000
+    assert by[("pendulum", "ktd-fb", 0.3)] == {2000} and by[("octopus", "ktd-fb", 0.3)] == {12000}
+    assert by[("pendulum", "ktd-fb", 1.0)] == {5000} and by[("octopus", "ktd-fb", 1.0)] == {12000}
+    assert len(cfgs) == 4 * 100 + 10 * 100 + 4 * 40 + 10 * 40
+    t2, hz2, _, _ = reproduce_plan("table2", ["octopus"], n_trials=3)
+    assert {c.steps for c in t2} == {4000} and len(t2) == 4 * 3 and hz2["octopus"]["table2"] == 4000

@@ -22,7 +22,8 @@ import time
 __all__ = ["main"]
 
 AGENT_NAMES = ("ktd", "ktd-fb", "ktd-fb-unknown", "bql-ps")
-DOMAIN_NAMES = ("pendulum", "mountain-car", "acrobot")
+DOMAIN_NAMES = ("pendulum", "mountain-car", "acrobot", "octopus")
+CLASSIC_DOMAINS = ("pendulum", "mountain-car", "acrobot")   # reproduce's default (octopus: hours)
 FIG3_RHOS = tuple(round(0.1 * i, 1) for i in range(11))
 
 
@@ -78,8 +79,10 @@ def _parser():
     q = sub.add_parser("reproduce", parents=[common], help="Table 2, Figure 2, Figure 3 with the paper's beside")
     q.add_argument("what", choices=("table2", "figure2", "figure3", "all"))
     q.add_argument("--out", type=pathlib.Path, required=True, help="directory for table2.md, PNGs and CSVs")
-    q.add_argument("--domains", nargs="+", choices=DOMAIN_NAMES, default=list(DOMAIN_NAMES))
-    q.add_argument("--trials", type=_positive, default=None, help="trials per setting (default 100; --quick: 4)")
+    q.add_argument("--domains", nargs="+", choices=DOMAIN_NAMES, default=list(CLASSIC_DOMAINS),
+                   help="default: the three classic domains; add octopus for the fourth row (hours per trial set)")
+    q.add_argument("--trials", type=_positive, default=None,
+                   help="trials per setting (default: the paper's 100, octopus 40; --quick: 4)")
     q.add_argument("--quick", action="store_true", help="few trials and rhos: minutes, not hours")
     return p
 
@@ -153,36 +156,57 @@ def _write_csv(path, rows):
         csv.writer(f).writerows(rows)
 
 
+def reproduce_plan(what: str, domains, n_trials=None, quick=False):
+    """The trials ``ktdfb reproduce`` runs: (configs, horizons per domain, trials per
+    domain, the rhos of Figure 3).  One run per (domain, agent, seed) serves Table 2
+    and Figure 2 (at Figure 2's horizon when both are wanted); Figure 3 reuses the
+    rho = 1 runs when they are at least as long as its horizon."""
+    from .experiments.analysis import horizons
+    from .experiments.runner import TrialConfig
+
+    rhos = (0.0, 0.5, 1.0) if quick else FIG3_RHOS
+    want_t2 = what in ("table2", "all")
+    want_f2 = what in ("figure2", "all")
+    want_f3 = what in ("figure3", "all")
+    hz = {d: horizons(d) for d in domains}
+    if quick:   # Figure 2 cut to Table 2's horizon
+        for h in hz.values():
+            h["figure2"] = h["table2"]
+    trials = {d: n_trials or (4 if quick else hz[d]["trials"]) for d in domains}
+    # one run per (domain, agent, seed) serves Table 2 and Figure 2 (the longer horizon)
+    steps = {d: hz[d]["figure2"] if want_f2 else hz[d]["table2"] for d in domains}
+    cfgs = []
+    if want_t2 or want_f2:
+        cfgs += [TrialConfig(d, a, 1.0, 1.0, s, steps[d]) for d in domains for a in AGENT_NAMES
+                 for s in range(trials[d])]
+    if want_f3:
+        cfgs += [TrialConfig(d, "ktd-fb", r, r, s, hz[d]["figure3"]) for d in domains for r in rhos
+                 for s in range(trials[d])
+                 if not (r == 1.0 and steps[d] >= hz[d]["figure3"] and (want_t2 or want_f2))]
+    return cfgs, hz, trials, rhos
+
+
 def cmd_reproduce(args) -> int:
     from .experiments.analysis import table2_markdown
-    from .experiments.runner import TrialConfig
 
     _check_writable_dir(args.out)
     _check_store_path(args.store)
-    trials = args.trials or (4 if args.quick else 100)
-    fig2_steps = 2000 if args.quick else 5000
-    rhos = (0.0, 0.5, 1.0) if args.quick else FIG3_RHOS
+    cfgs, hz, trials, rhos = reproduce_plan(args.what, args.domains, args.trials, args.quick)
     want_t2 = args.what in ("table2", "all")
     want_f2 = args.what in ("figure2", "all")
     want_f3 = args.what in ("figure3", "all")
-    steps = fig2_steps if want_f2 else 2000
-    cfgs = []
-    if want_t2 or want_f2:
-        cfgs += [TrialConfig(d, a, 1.0, 1.0, s, steps) for d in args.domains for a in AGENT_NAMES
-                 for s in range(trials)]
-    if want_f3:
-        cfgs += [TrialConfig(d, "ktd-fb", r, r, s, 2000) for d in args.domains for r in rhos for s in range(trials)
-                 if not (r == 1.0 and steps == 2000 and (want_t2 or want_f2))]
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     records = list(_sweep(cfgs, args).values())
     wall = time.time() - t0
     written = []
     if want_t2:
-        md, rows = table2_markdown(records, args.domains, {d: 2000 for d in args.domains})
-        head = (f"# Table 2 (reproduced)\n\n`ktdfb reproduce {args.what} --trials {trials}"
-                f"{' --quick' if args.quick else ''} --domains {' '.join(args.domains)}`: "
-                f"{len(cfgs)} trials, {wall:.0f} s on this machine.\n\n")
+        md, rows = table2_markdown(records, args.domains, {d: hz[d]["table2"] for d in args.domains})
+        per = ", ".join(f"{d} {trials[d]}" for d in args.domains)
+        head = (f"# Table 2 (reproduced)\n\n`ktdfb reproduce {args.what}"
+                f"{f' --trials {args.trials}' if args.trials else ''}{' --quick' if args.quick else ''}"
+                f" --domains {' '.join(args.domains)}`: {len(cfgs)} trials ({per} per setting), "
+                f"{wall:.0f} s on this machine.\n\n")
         (args.out / "table2.md").write_text(head + md)
         _write_csv(args.out / "table2.csv", rows)
         written += ["table2.md", "table2.csv"]
@@ -191,13 +215,15 @@ def cmd_reproduce(args) -> int:
         if want_f2:
             from .experiments.plots import figure2
 
-            rows = figure2(records, args.domains, fig2_steps, args.out / "figure2.png")
+            rows = figure2(records, args.domains, {d: hz[d]["figure2"] for d in args.domains},
+                           args.out / "figure2.png")
             _write_csv(args.out / "figure2.csv", rows)
             written += ["figure2.png", "figure2.csv"]
         if want_f3:
             from .experiments.plots import figure3
 
-            rows = figure3(records, args.domains, rhos, 2000, args.out / "figure3.png")
+            rows = figure3(records, args.domains, rhos, {d: hz[d]["figure3"] for d in args.domains},
+                           args.out / "figure3.png")
             _write_csv(args.out / "figure3.csv", rows)
             written += ["figure3.png", "figure3.csv"]
     except ImportError as e:

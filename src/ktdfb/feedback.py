@@ -14,7 +14,10 @@ posterior of y is then a two-piece mixture, moment-matched to one Gaussian
 * w_in >= w_out: N(m, S) with weight w_out plus the orthant-truncated part with
   weight (w_in - w_out) alpha;
 * w_in < w_out: the orthant part with weight w_in alpha plus the complement part
-  (``complement_moments``) with weight w_out (1 - alpha), never a subtraction.
+  with weight w_out (1 - alpha): by the disjoint decomposition (``complement_moments``,
+  never a subtraction), except for M - 1 >= 4 with alpha <= 1/2, where it comes from the
+  orthant moments by the mixture identity (errors times alpha / (1 - alpha) <= 1,
+  checked positive definite; k times cheaper).
 
 Z = w_out + (w_in - w_out) alpha is the evidence (the eta of Sec. 4, used by the
 unknown-accuracy filter).  The moments of y go back to w exactly through
@@ -60,6 +63,55 @@ def label_weights(good: bool, rho_tp: float, rho_tn: float) -> tuple[float, floa
     return 1.0 - rho_tp, rho_tn
 
 
+# In the quasi-Monte Carlo regime (k >= 4) and below this orthant probability the
+# complement's moments come from the orthant's by the mixture identity (its errors are
+# multiplied by alpha / (1 - alpha) <= 1, and the result is checked positive definite);
+# otherwise by the disjoint decomposition, which never subtracts but costs k more
+# orthant problems (7 QMC runs for the octopus).  k <= 3 is closed form: always exact.
+_SUBTRACT_BELOW = 0.5
+_SUBTRACT_MIN_K = 4
+
+
+@jit
+def _is_pd(C):
+    """Cholesky succeeds (C symmetric k x k)."""
+    k = C.shape[0]
+    L = np.zeros((k, k))
+    for j in range(k):
+        s = C[j, j]
+        for t in range(j):
+            s -= L[j, t] * L[j, t]
+        if not s > 0.0:
+            return False
+        L[j, j] = math.sqrt(s)
+        for i in range(j + 1, k):
+            s = C[i, j]
+            for t in range(j):
+                s -= L[i, t] * L[j, t]
+            L[i, j] = s / L[j, j]
+    return True
+
+
+@jit
+def _complement_from_orthant(m, S, log_alpha, m_in, C_in, out_m, out_C):
+    """Moments of N(m, S) off the orthant from those on it; returns log(1 - alpha).
+
+    S = alpha C_in + (1 - alpha) C_out + alpha (1 - alpha) dd', d = m_in - m_out
+    = (m_in - m) / (1 - alpha), so C_out = (S - alpha C_in) / (1 - alpha) - alpha dd'.
+    """
+    alpha = math.exp(log_alpha)
+    beta = 1.0 - alpha
+    k = m.shape[0]
+    for a in range(k):
+        out_m[a] = (m[a] - alpha * m_in[a]) / beta
+    for a in range(k):
+        da = (m_in[a] - m[a]) / beta
+        for b in range(k):
+            db = (m_in[b] - m[b]) / beta
+            out_C[a, b] = (S[a, b] - alpha * C_in[a, b]) / beta - alpha * da * db
+    return math.log1p(-alpha)
+
+
 @jit
 def _mixture_kernel(ms, Ss, w_in, w_out, sob_v, sob_s, rtol, nmax, Ey, Cy, logZ):
     """Per item: the two positive-weight pieces, moment-matched (compiled; no checks).
@@ -83,7 +135,13 @@ def _mixture_kernel(ms, Ss, w_in, w_out, sob_v, sob_s, rtol, nmax, Ey, Cy, logZ)
         else:
             # the orthant part with weight w_in alpha;  the complement with w_out (1 - alpha)
             logw[1] = math.log(w_in[i]) + la if w_in[i] > 0.0 else -math.inf
-            st, lc, _ = tmvn._item_complement(ms[i], Ss[i], zero, sob_v, sob_s, rtol, nmax, pm[0], pc[0])
+            lc = math.nan
+            if k >= _SUBTRACT_MIN_K and la <= math.log(_SUBTRACT_BELOW):
+                lc = _complement_from_orthant(ms[i], Ss[i], la, pm[1], pc[1], pm[0], pc[0])
+                if not _is_pd(pc[0]):
+                    lc = math.nan
+            if math.isnan(lc):
+                st, lc, _ = tmvn._item_complement(ms[i], Ss[i], zero, sob_v, sob_s, rtol, nmax, pm[0], pc[0])
             logw[0] = math.log(w_out[i]) + lc
         if logw.max() == -math.inf:
             return i

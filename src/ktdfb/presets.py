@@ -7,9 +7,11 @@ domain uses the same preset (nothing is tuned per agent).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
-from .features import ActionBlockedRBF
+from .envs.octopus import OCTOPUS_INPUT_HIGH, OCTOPUS_INPUT_LOW, octopus_inputs
+from .features import ActionBlockedAdditiveRBF, ActionBlockedRBF
 
 __all__ = ["DomainPreset", "PRESETS"]
 
@@ -29,11 +31,13 @@ class DomainPreset:
     rbf_high: tuple
     """upper bounds"""
     rbf_centres: tuple
-    """centres per state variable (Table 1: 5x5 = 25, 5x5 = 25, 4^4 = 256)"""
+    """centres per state variable (Table 1: 5x5 = 25, 5x5 = 25, 4^4 = 256; octopus 4 per input)"""
     periodic: tuple
     """state variables that are angles (wrapped distances)"""
     prior_var: float
-    """prior N(0, prior_var I) (Table 1)"""
+    """prior N(prior_mean, prior_var I) (Table 1)"""
+    prior_mean: float = 0.0
+    """Table 1: 0, except -20 for the octopus"""
     sigma_r: float = 0.5
     """reward noise standard deviation (Table 1)"""
     gamma: float = 0.95
@@ -42,9 +46,17 @@ class DomainPreset:
     """what Table 2 counts: 'failures' (pendulum) or 'successes' (goal reached); run lengths
     (Table 2: 2000 steps, Fig. 2: 5000, Fig. 3: 2000) and the paper's values live in
     :mod:`ktdfb.experiments`"""
+    rbf_inputs: Callable | None = None
+    """None: a full RBF grid over the state; else the octopus' additive 1-D RBFs over
+    ``rbf_inputs(state)`` (normalised to sum 1)"""
+    episode_limit: int | None = None
+    """forced restart (a failure) after this many steps without finishing (octopus: 1500)"""
 
-    def features(self) -> ActionBlockedRBF:
-        """The Table 1 features: Gaussian RBF grid per action, width = centre spacing."""
+    def features(self) -> ActionBlockedRBF | ActionBlockedAdditiveRBF:
+        """The Table 1 features: Gaussian RBFs per action, width = centre spacing."""
+        if self.rbf_inputs is not None:
+            return ActionBlockedAdditiveRBF(self.rbf_low, self.rbf_high, self.rbf_centres[0], self.n_actions,
+                                            inputs=self.rbf_inputs, periodic=self.periodic, width=1.0)
         return ActionBlockedRBF(self.rbf_low, self.rbf_high, self.rbf_centres, self.n_actions,
                                 periodic=self.periodic, width=1.0)
 
@@ -65,4 +77,13 @@ PRESETS = {
         rbf_low=(-math.pi, -math.pi, -4 * math.pi, -9 * math.pi),
         rbf_high=(math.pi, math.pi, 4 * math.pi, 9 * math.pi), rbf_centres=(4, 4, 4, 4),
         periodic=(True, True, False, False), prior_var=1.0),
+    # Table 1: 332 features per action, N(-20, I), sigma_r = sqrt(10).  332 = 4 x 83: four
+    # 1-D RBFs on each of the 82 observations (theta wrapped, periodic) and the tip-to-target
+    # distance (octopus_inputs; ranges in envs/octopus.py), normalised to sum 1 (GUESS,
+    # specs/octopus.md Sec. 12).  Fig. 2 caption: restart with a failure after 1500 steps.
+    "octopus": DomainPreset(
+        env_id="ktdfb/OctopusArm-v0", env_kwargs={}, n_actions=8,
+        rbf_low=tuple(OCTOPUS_INPUT_LOW), rbf_high=tuple(OCTOPUS_INPUT_HIGH), rbf_centres=(4,),
+        periodic=(True,) + (False,) * 82, prior_var=1.0, prior_mean=-20.0, sigma_r=math.sqrt(10.0),
+        rbf_inputs=octopus_inputs, episode_limit=1500),
 }

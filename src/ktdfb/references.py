@@ -22,7 +22,7 @@ import gymnasium as gym
 import numpy as np
 
 from .agents import KTDAgent
-from .envs import pendulum_heuristic
+from .envs import octopus_heuristic, pendulum_heuristic
 from .features import ActionBlockedRBF
 from .presets import PRESETS
 
@@ -129,9 +129,11 @@ def load_reference(domain: str) -> LinearGreedyPolicy:
 
 
 def reference_policy(domain: str):
-    """The trainer's policy of a domain: the pendulum heuristic or a shipped KTD policy."""
+    """The trainer's policy of a domain: the pendulum or octopus heuristic, or a shipped KTD policy."""
     if domain == "pendulum":
         return pendulum_heuristic
+    if domain == "octopus":
+        return octopus_heuristic
     return load_reference(domain)
 
 
@@ -166,8 +168,8 @@ def main(argv=None) -> int:
         np.savez(args.out, w=pol.w, meta=np.array(json.dumps(meta)))
         print(json.dumps(meta))
         return 0
-    if args.domain == "pendulum":
-        pol = pendulum_heuristic
+    if args.domain in ("pendulum", "octopus"):
+        pol = reference_policy(args.domain)
     elif args.weights:
         with np.load(args.weights) as f:
             pol = LinearGreedyPolicy(_features(args.domain), np.array(f["w"]))

@@ -6,14 +6,17 @@ import gymnasium as gym
 
 from .acrobot import AcrobotEnv
 from .mountain_car import MountainCarEnv
+from .octopus import OctopusArmEnv, octopus_heuristic
 from .pendulum import InvertedPendulumEnv, pendulum_heuristic
 
-__all__ = ["AcrobotEnv", "MountainCarEnv", "InvertedPendulumEnv", "pendulum_heuristic", "register_envs"]
+__all__ = ["AcrobotEnv", "MountainCarEnv", "InvertedPendulumEnv", "OctopusArmEnv", "octopus_heuristic",
+           "pendulum_heuristic", "register_envs"]
 
 ENV_IDS = {
     "ktdfb/InvertedPendulum-v0": "ktdfb.envs.pendulum:InvertedPendulumEnv",
     "ktdfb/MountainCar-v0": "ktdfb.envs.mountain_car:MountainCarEnv",
     "ktdfb/Acrobot-v0": "ktdfb.envs.acrobot:AcrobotEnv",
+    "ktdfb/OctopusArm-v0": "ktdfb.envs.octopus:OctopusArmEnv",
 }
 
 

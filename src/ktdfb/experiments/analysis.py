@@ -9,7 +9,7 @@ from collections import defaultdict
 import numpy as np
 from scipy import stats
 
-__all__ = ["PAPER_TABLE2", "finished_at", "curves", "group", "mean_se", "table2_markdown", "welch"]
+__all__ = ["PAPER_TABLE2", "PAPER_HORIZONS", "horizons", "finished_at", "curves", "group", "mean_se", "table2_markdown", "welch"]
 
 # Table 2 of the paper: finished episodes after 2000 steps (octopus: 4000), perfect trainer
 PAPER_TABLE2 = {
@@ -19,6 +19,16 @@ PAPER_TABLE2 = {
     "octopus": {"ktd-fb": (5.55, 0.43), "ktd-fb-unknown": (2.38, 0.36), "ktd": (1.43, 0.26)},
 }
 TABLE2_AGENTS = ("ktd-fb", "ktd-fb-unknown", "ktd")
+
+# The paper's run lengths and trial counts: Table 2 caption (2000 steps, octopus 4000),
+# Fig. 2 (5000 steps, octopus 12000; 100 trials, octopus 40), Fig. 3 (2000, octopus 12000)
+PAPER_HORIZONS = {"table2": 2000, "figure2": 5000, "figure3": 2000, "trials": 100}
+_OCTOPUS_HORIZONS = {"table2": 4000, "figure2": 12000, "figure3": 12000, "trials": 40}
+
+
+def horizons(domain: str) -> dict:
+    """{'table2', 'figure2', 'figure3': steps, 'trials': n} of the paper for ``domain``."""
+    return dict(_OCTOPUS_HORIZONS if domain == "octopus" else PAPER_HORIZONS)
 
 
 def finished_at(record: dict, step: int) -> int:
@@ -89,7 +99,8 @@ def table2_markdown(records, domains, step_of: dict) -> tuple[str, list[list]]:
         p_k = welch(fb, vals["ktd"])
         mb, mk, mf = (np.mean(v) if v else math.nan for v in (vals["bql-ps"], vals["ktd"], fb))
         tests.append(f"| {d} | {p_b:.2g} ({mf:.2f} vs {mb:.2f}) | {p_k:.2g} ({mf:.2f} vs {mk:.2f}) |")
+    at = ", ".join(f"{d} {step_of[d]}" for d in domains)
     note = ("\nCounts: pendulum failures (fewer is better), other domains successes (more is better); "
-            "finished episodes after the first 2000 steps with a perfect trainer "
+            f"finished episodes after the first steps ({at}) with a perfect trainer "
             "(rho_tp = rho_tn = 1). p: Welch's two-sided t-test.")
     return "\n".join(lines + tests) + "\n" + note + "\n", rows

@@ -24,14 +24,23 @@ def _plt():
     return plt
 
 
+def _steps(steps, domain) -> int:
+    """``steps`` is one horizon for all domains or a {domain: horizon} mapping."""
+    return int(steps[domain]) if isinstance(steps, dict) else int(steps)
+
+
 def figure2(records, domains, steps, path):
-    """Finished episodes over time steps, mean and s.e. band per agent; returns CSV rows."""
+    """Finished episodes over time steps, mean and s.e. band per agent; returns CSV rows.
+
+    ``steps``: the horizon, one int or {domain: int} (the octopus runs 12000)."""
     plt = _plt()
     g = group(records)
     fig, axes = plt.subplots(1, len(domains), figsize=(4.2 * len(domains), 3.4), squeeze=False)
     rows = [["domain", "agent", "step", "mean", "se", "trials"]]
-    t = np.arange(1, steps + 1)
+    all_steps = steps
     for ax, d in zip(axes[0], domains):
+        steps = _steps(all_steps, d)
+        t = np.arange(1, steps + 1)
         for agent, (label, color) in AGENT_STYLE.items():
             recs = [r for r in g.get((d, agent, 1.0, 1.0), []) if r["config"]["steps"] >= steps]
             if not recs:
@@ -55,12 +64,15 @@ def figure2(records, domains, steps, path):
 
 
 def figure3(records, domains, rhos, steps, path):
-    """KTD+FB finished episodes after ``steps`` against rho_tp = rho_tn (incl. rho < 0.5)."""
+    """KTD+FB finished episodes after ``steps`` (int or {domain: int}) against
+    rho_tp = rho_tn (incl. rho < 0.5)."""
     plt = _plt()
     g = group(records)
     fig, axes = plt.subplots(1, len(domains), figsize=(4.2 * len(domains), 3.4), squeeze=False)
     rows = [["domain", "rho", "mean", "se", "trials"]]
+    all_steps = steps
     for ax, d in zip(axes[0], domains):
+        steps = _steps(all_steps, d)
         ms, ses = [], []
         for rho in rhos:
             v = [finished_at(r, steps) for r in g.get((d, "ktd-fb", rho, rho), [])]

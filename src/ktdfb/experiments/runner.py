@@ -4,7 +4,10 @@ A trial is a pure function of its :class:`TrialConfig`: the environment, the age
 the trainer draw from independent streams spawned from the trial's seed, so the same
 configuration gives the same record bit for bit, whichever process or machine runs it.
 After each episode end the environment is reset at once; finished episodes are
-counted as the paper does (pendulum: failures; the other domains: successes).
+counted as the paper does (pendulum: failures; the other domains: successes).  Where
+the preset has an ``episode_limit`` (octopus: 1500 steps, Fig. 2 caption) an episode
+that reaches it is restarted as a failure: not counted as finished, and its last
+transition is not terminal for the agent (the arm did not reach a terminal state).
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ class TrialConfig:
     """What defines a trial (its key in the store)."""
 
     domain: str
-    """'pendulum', 'mountain-car' or 'acrobot'"""
+    """'pendulum', 'mountain-car', 'acrobot' or 'octopus'"""
     agent: str
     """'ktd', 'ktd-fb', 'ktd-fb-unknown' or 'bql-ps'"""
     rho_tp: float = 1.0
@@ -70,24 +73,33 @@ def run_trial(cfg: TrialConfig) -> dict:
     env = gym.make(preset.env_id, **preset.env_kwargs)
     feats = preset.features()
     agent = make_agent(cfg.agent, feats, gamma=preset.gamma, sigma_r=preset.sigma_r,
-                       prior_var=preset.prior_var, rho_tp=cfg.rho_tp, rho_tn=cfg.rho_tn, seed=agent_seed)
+                       prior_mean=preset.prior_mean, prior_var=preset.prior_var,
+                       rho_tp=cfg.rho_tp, rho_tn=cfg.rho_tn, seed=agent_seed)
     trainer = (SimulatedTrainer(reference_policy(cfg.domain), cfg.rho_tp, cfg.rho_tn, seed=trainer_seed)
                if agent.uses_feedback else None)
     t0 = time.perf_counter()
     s, _ = env.reset(seed=env_seed)
     a = agent.act(s)
-    ends = []
+    ends, restarts = [], []
+    limit = preset.episode_limit
+    episode_len = 0
     for t in range(cfg.steps):
         s2, r, term, _, _ = env.step(a)
+        episode_len += 1
         f = trainer(s, a) if trainer is not None else None
         if term:
             agent.observe(s, a, r, s2, None, True, f)
             ends.append(t + 1)
-            s, _ = env.reset()
-            a = agent.act(s)
         else:
             a2 = agent.act(s2)
             agent.observe(s, a, r, s2, a2, False, f)
             s, a = s2, a2
+            if limit is None or episode_len < limit:
+                continue
+            restarts.append(t + 1)
+        s, _ = env.reset()
+        a = agent.act(s)
+        episode_len = 0
     return {"key": cfg.key, "config": asdict(cfg), "finished": len(ends), "episode_ends": ends,
-            "wall_s": time.perf_counter() - t0, "counts": preset.counts, "version": __version__}
+            "restarts": restarts, "wall_s": time.perf_counter() - t0, "counts": preset.counts,
+            "version": __version__}
