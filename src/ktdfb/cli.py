@@ -4,6 +4,8 @@
               [--jobs J] [--store PATH] [--address tcp://HOST:PORT] [--json]
     ktdfb reproduce {table2,figure2,figure3,all} --out DIR [--domains ...] [--trials N]
               [--quick] [--jobs J] [--store PATH] [--address A]
+    ktdfb live DOMAIN [--agent A] [--port P] [--store PATH] [--steps-per-second N] [--window W]
+    ktdfb replay SESSION --store PATH
 
 Bad arguments give a one-line error and exit status 2 before any store is opened.
 """
@@ -84,7 +86,44 @@ def _parser():
     q.add_argument("--trials", type=_positive, default=None,
                    help="trials per setting (default: the paper's 100, octopus 40; --quick: 4)")
     q.add_argument("--quick", action="store_true", help="few trials and rhos: minutes, not hours")
+    lv = sub.add_parser("live", help="a person gives the feedback in the browser (needs ktdfb[live])")
+    lv.add_argument("domain", choices=DOMAIN_NAMES)
+    lv.add_argument("--agent", choices=AGENT_NAMES, default="ktd-fb-unknown")
+    lv.add_argument("--host", default="127.0.0.1", help="bind address (default loopback only)")
+    lv.add_argument("--port", type=_port, default=8000)
+    lv.add_argument("--store", type=pathlib.Path, default=pathlib.Path("ktdfb-live.sqlite"),
+                    help="SQLite store for the session log (default ktdfb-live.sqlite)")
+    lv.add_argument("--steps-per-second", type=_sps, default=5.0, help="initial speed (default 5)")
+    lv.add_argument("--window", type=_nonneg, default=10,
+                    help="steps a label may come late and still reach its step's update (default 10)")
+    lv.add_argument("--seed", type=_nonneg, default=0)
+    lv.add_argument("--rho-tp", type=_rho, default=1.0, help="accuracy the known-rho agent assumes")
+    lv.add_argument("--rho-tn", type=_rho, default=1.0)
+    lv.add_argument("--max-steps", type=_positive, default=None, help="end the session after N steps")
+    rp = sub.add_parser("replay", help="re-run a logged live session and compare its final posterior")
+    rp.add_argument("session")
+    rp.add_argument("--store", type=pathlib.Path, required=True)
     return p
+
+
+def _port(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer port, got {text!r}") from None
+    if not 0 < v < 65536:
+        raise argparse.ArgumentTypeError(f"must be in 1..65535, got {v}")
+    return v
+
+
+def _sps(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not 0.2 <= v <= 60.0:
+        raise argparse.ArgumentTypeError(f"must be in [0.2, 60], got {v}")
+    return v
 
 
 def _open_store(path):
@@ -232,10 +271,67 @@ def cmd_reproduce(args) -> int:
     return 0
 
 
+def cmd_live(args) -> int:
+    try:
+        from .live.server import LiveRunner, latency_summary, serve
+    except ImportError as e:
+        raise SystemExit(f"ktdfb: error: {e}") from None
+    from .session import SessionConfig
+
+    _check_store_path(args.store)
+    store = _open_store(args.store)
+    try:
+        cfg = SessionConfig(args.domain, args.agent, args.rho_tp, args.rho_tn, args.seed, args.window)
+        runner = LiveRunner(cfg, steps_per_second=args.steps_per_second, store=store, max_steps=args.max_steps)
+        try:
+            serve(runner, args.host, args.port)
+        except ImportError as e:
+            raise SystemExit(f"ktdfb: error: {e}") from None
+        except KeyboardInterrupt:
+            runner.finish()
+        print(f"session {runner.session_id}: {runner.session.t} steps, {runner.session.finished} finished "
+              f"episodes, {len(runner.latencies)} labels, latency {latency_summary(runner)}; "
+              f"replay with: ktdfb replay {runner.session_id} --store {args.store}")
+    finally:
+        store.close()
+    return 0
+
+
+def cmd_replay(args) -> int:
+    import numpy as np
+
+    from .experiments.store import StoreError
+    from .session import replay_session
+
+    if not args.store.is_file():
+        raise SystemExit(f"ktdfb: error: no store at {args.store}")
+    store = _open_store(args.store)
+    try:
+        try:
+            rec = store.session(args.session)
+        except StoreError as e:
+            raise SystemExit(f"ktdfb: error: {e}") from None
+    finally:
+        store.close()
+    if rec["final"] is None or rec["steps"] is None:
+        raise SystemExit(f"ktdfb: error: session {args.session} did not finish (no final posterior logged)")
+    sess = replay_session(rec)
+    mine = sess.posterior_arrays()
+    same = set(mine) == set(rec["final"]) and all(np.array_equal(mine[k], rec["final"][k]) for k in mine)
+    print(f"session {args.session}: replayed {sess.t} steps with {len(rec['labels'])} labels, "
+          f"{sess.finished} finished episodes (logged {rec['finished']}); final posterior "
+          f"{'identical bit for bit' if same else 'DIFFERS'}")
+    return 0 if same else 1
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     if args.cmd == "run":
         return cmd_run(args)
+    if args.cmd == "live":
+        return cmd_live(args)
+    if args.cmd == "replay":
+        return cmd_replay(args)
     return cmd_reproduce(args)
 
 

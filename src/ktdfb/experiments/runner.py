@@ -16,14 +16,12 @@ import json
 import time
 from dataclasses import asdict, dataclass
 
-import gymnasium as gym
-import numpy as np
-
 from .. import __version__
-from ..agents import AGENTS, make_agent
+from ..agents import AGENTS
 from ..feedback import check_rho
 from ..presets import PRESETS
 from ..references import reference_policy
+from ..session import Session, SessionConfig
 from ..trainers import SimulatedTrainer
 
 __all__ = ["TrialConfig", "run_trial", "DOMAINS"]
@@ -66,40 +64,18 @@ class TrialConfig:
 
 
 def run_trial(cfg: TrialConfig) -> dict:
-    """Run one trial; returns its record (JSON-serialisable)."""
+    """Run one trial; returns its record (JSON-serialisable).
+
+    A trial is a :class:`ktdfb.session.Session` (window 0) whose labels come from the
+    simulated trainer: the same code as a person's live session.
+    """
     cfg.validate()
-    preset = PRESETS[cfg.domain]
-    env_seed, agent_seed, trainer_seed = (int(x) for x in np.random.SeedSequence(cfg.seed).generate_state(3))
-    env = gym.make(preset.env_id, **preset.env_kwargs)
-    feats = preset.features()
-    agent = make_agent(cfg.agent, feats, gamma=preset.gamma, sigma_r=preset.sigma_r,
-                       prior_mean=preset.prior_mean, prior_var=preset.prior_var,
-                       rho_tp=cfg.rho_tp, rho_tn=cfg.rho_tn, seed=agent_seed)
-    trainer = (SimulatedTrainer(reference_policy(cfg.domain), cfg.rho_tp, cfg.rho_tn, seed=trainer_seed)
-               if agent.uses_feedback else None)
+    sess = Session(SessionConfig(cfg.domain, cfg.agent, cfg.rho_tp, cfg.rho_tn, cfg.seed, window=0))
+    trainer = (SimulatedTrainer(reference_policy(cfg.domain), cfg.rho_tp, cfg.rho_tn, seed=sess.trainer_seed)
+               if sess.agent.uses_feedback else None)
     t0 = time.perf_counter()
-    s, _ = env.reset(seed=env_seed)
-    a = agent.act(s)
-    ends, restarts = [], []
-    limit = preset.episode_limit
-    episode_len = 0
-    for t in range(cfg.steps):
-        s2, r, term, _, _ = env.step(a)
-        episode_len += 1
-        f = trainer(s, a) if trainer is not None else None
-        if term:
-            agent.observe(s, a, r, s2, None, True, f)
-            ends.append(t + 1)
-        else:
-            a2 = agent.act(s2)
-            agent.observe(s, a, r, s2, a2, False, f)
-            s, a = s2, a2
-            if limit is None or episode_len < limit:
-                continue
-            restarts.append(t + 1)
-        s, _ = env.reset()
-        a = agent.act(s)
-        episode_len = 0
-    return {"key": cfg.key, "config": asdict(cfg), "finished": len(ends), "episode_ends": ends,
-            "restarts": restarts, "wall_s": time.perf_counter() - t0, "counts": preset.counts,
+    for _ in range(cfg.steps):
+        sess.step(trainer)
+    return {"key": cfg.key, "config": asdict(cfg), "finished": sess.finished, "episode_ends": sess.episode_ends,
+            "restarts": sess.restarts, "wall_s": time.perf_counter() - t0, "counts": sess.preset.counts,
             "version": __version__}

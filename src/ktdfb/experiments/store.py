@@ -1,17 +1,25 @@
-"""An embedded SQLite store of finished trials (WAL; the driver is the only writer).
+"""An embedded SQLite store of finished trials and live sessions (WAL; one writer).
 
 One row per finished trial, written in one transaction, keyed by the trial's
 configuration: a sweep that is killed (SIGKILL included) and restarted finds exactly
 the trials that finished, and never a half-written one.
+
+Live sessions (:mod:`ktdfb.live`): one row per session (its configuration, and at the
+end its step count and final posterior), one row per labelled step (step, state,
+action, label, wall-clock times), written as each step closes.
 """
 
 from __future__ import annotations
 
 import csv
+import io
 import json
 import os
 import pathlib
 import sqlite3
+import time
+
+import numpy as np
 
 __all__ = ["Store", "StoreError", "check_store_path"]
 
@@ -24,6 +32,15 @@ CREATE TABLE IF NOT EXISTS trials (
     counts TEXT NOT NULL, version TEXT NOT NULL
 )
 """
+_SESSION_SCHEMA = (
+    """CREATE TABLE IF NOT EXISTS sessions (
+        id TEXT PRIMARY KEY, config TEXT NOT NULL, created REAL NOT NULL,
+        steps INTEGER, finished INTEGER, final BLOB, version TEXT NOT NULL)""",
+    """CREATE TABLE IF NOT EXISTS session_labels (
+        session TEXT NOT NULL, step INTEGER NOT NULL, state TEXT NOT NULL, action INTEGER NOT NULL,
+        label INTEGER NOT NULL, label_wall REAL NOT NULL, closed_wall REAL,
+        PRIMARY KEY (session, step))""",
+)
 _COLUMNS = ("domain", "agent", "rho_tp", "rho_tn", "seed", "steps", "finished", "wall_s", "counts", "version")
 
 
@@ -50,9 +67,13 @@ class Store:
     def __init__(self, path):
         self.path = check_store_path(path)
         try:
-            self.conn = sqlite3.connect(self.path, timeout=30.0)
+            # one writer at a time, but not always on the creating thread (the live
+            # server writes from its event loop's thread)
+            self.conn = sqlite3.connect(self.path, timeout=30.0, check_same_thread=False)
             self.conn.execute("PRAGMA journal_mode=WAL")
             self.conn.execute(_SCHEMA)
+            for stmt in _SESSION_SCHEMA:
+                self.conn.execute(stmt)
             self.conn.commit()
         except sqlite3.DatabaseError as e:
             raise StoreError(f"store {self.path} cannot be used: {e}") from None
@@ -92,6 +113,57 @@ class Store:
         config = {"domain": domain, "agent": agent, "rho_tp": rho_tp, "rho_tn": rho_tn, "seed": seed, "steps": steps}
         return {"key": key, "config": config, "finished": finished, "episode_ends": json.loads(ends),
                 "wall_s": wall_s, "counts": counts, "version": version}
+
+    # ------------------------------------------------------------ sessions
+    def put_session(self, session_id: str, config: dict, version: str) -> None:
+        """Register a new live session (its id must be new)."""
+        with self.conn:
+            try:
+                self.conn.execute("INSERT INTO sessions VALUES (?,?,?,?,?,?,?)",
+                                  (session_id, json.dumps(config, sort_keys=True), time.time(), None, None, None,
+                                   version))
+            except sqlite3.IntegrityError:
+                raise StoreError(f"session {session_id!r} already exists in {self.path}") from None
+
+    def add_labels(self, session_id: str, records) -> None:
+        """Write labelled steps (``ktdfb.session.StepRecord``) of a session in one transaction."""
+        rows = [(session_id, r.step, json.dumps([float(x) for x in r.state]), r.action, int(r.label), r.label_wall,
+                 r.closed_wall) for r in records if r.label is not None]
+        if rows:
+            with self.conn:
+                self.conn.executemany("INSERT INTO session_labels VALUES (?,?,?,?,?,?,?)", rows)
+
+    def finish_session(self, session_id: str, steps: int, finished: int, final: dict) -> None:
+        """Record the session's length and final posterior (arrays, stored as .npz bytes)."""
+        buf = io.BytesIO()
+        np.savez(buf, **final)
+        with self.conn:
+            self.conn.execute("UPDATE sessions SET steps = ?, finished = ?, final = ? WHERE id = ?",
+                              (steps, finished, buf.getvalue(), session_id))
+
+    def session(self, session_id: str) -> dict:
+        """{'id', 'config', 'created', 'steps', 'finished', 'final' (arrays or None), 'labels'
+        ({step: bool}), 'label_rows' (dicts)}; StoreError if absent."""
+        row = self.conn.execute("SELECT * FROM sessions WHERE id = ?", (session_id,)).fetchone()
+        if row is None:
+            known = ", ".join(self.session_ids()) or "none"
+            raise StoreError(f"no session {session_id!r} in {self.path} (sessions: {known})")
+        sid, config, created, steps, finished, final, version = row
+        arrays = None
+        if final is not None:
+            with np.load(io.BytesIO(final), allow_pickle=False) as f:
+                arrays = {k: f[k] for k in f.files}
+        rows = [{"step": s, "state": json.loads(st), "action": a, "label": bool(lab), "label_wall": lw,
+                 "closed_wall": cw}
+                for s, st, a, lab, lw, cw in self.conn.execute(
+                    "SELECT step, state, action, label, label_wall, closed_wall FROM session_labels "
+                    "WHERE session = ? ORDER BY step", (sid,))]
+        return {"id": sid, "config": json.loads(config), "created": created, "steps": steps, "finished": finished,
+                "final": arrays, "labels": {r["step"]: r["label"] for r in rows}, "label_rows": rows,
+                "version": version}
+
+    def session_ids(self) -> list[str]:
+        return [s for (s,) in self.conn.execute("SELECT id FROM sessions ORDER BY created")]
 
     def export_csv(self, path) -> int:
         """One row per trial (episode ends as a JSON list); returns the row count."""

@@ -1,0 +1,339 @@
+"""The live-trainer web server: one page, one websocket, one session.
+
+Protocol (JSON over ``/ws?token=T``; every message from the page carries ``token``):
+
+* server -> page: ``{"type": "frame", "step", "state", "action", "action_name",
+  "reward", "finished", "t", "open": [first, last], "paused", "sps", "image"
+  (PNG data URL), "rho" (N x N posterior or null), "rho_grid"}`` after every step;
+  ``{"type": "ack", "step", "label"}`` for an accepted label; ``{"type": "error",
+  "message"}`` for a refused message (which changes nothing); ``{"type": "ended"}``.
+* page -> server: ``{"type": "label", "step": int, "good": bool, "token"}``,
+  ``{"type": "pause" | "resume", "token"}``, ``{"type": "speed", "sps": number, "token"}``.
+  Nothing else is accepted: no paths, no code, no unknown fields.
+
+The label rule is :class:`ktdfb.session.Session`'s: a label names the step the page
+showed (``step``) and is accepted while that step is open (``window`` steps).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import base64
+import contextlib
+import importlib.resources
+import json
+import math
+import secrets
+import struct
+import sys
+import time
+import zlib
+
+import numpy as np
+
+from .. import __version__
+from ..session import LabelRefused, Session, SessionConfig
+
+__all__ = ["LiveRunner", "make_app", "serve", "png_bytes"]
+
+MAX_MESSAGE = 512          # bytes: every valid message is far smaller
+MIN_SPS, MAX_SPS = 0.2, 60.0
+ACTION_NAMES = {
+    "pendulum": ("push left", "no push", "push right"),
+    "mountain-car": ("throttle left", "coast", "throttle right"),
+    "acrobot": ("torque -1", "torque 0", "torque +1"),
+    "octopus": ("rotate CCW", "rotate CW", "dorsal base half", "transverse base half", "ventral base half",
+                "dorsal tip half", "transverse tip half", "ventral tip half"),
+}
+
+
+def _install_hint(e):
+    return ImportError(f"the live trainer needs the 'live' extra: pip install 'ktdfb[live]' ({e})")
+
+
+def png_bytes(img: np.ndarray) -> bytes:
+    """A PNG of an H x W x 3 uint8 image (no imaging library needed)."""
+    h, w, _ = img.shape
+    raw = b"".join(b"\x00" + img[i].tobytes() for i in range(h))
+
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
+            + chunk(b"IDAT", zlib.compress(raw, 3)) + chunk(b"IEND", b""))
+
+
+class MessageError(ValueError):
+    """A message the server refuses."""
+
+
+def parse_message(text: str, token: str) -> dict:
+    """Validate one page message; returns it or raises :class:`MessageError`."""
+    if len(text) > MAX_MESSAGE:
+        raise MessageError(f"message too long ({len(text)} > {MAX_MESSAGE} bytes)")
+    try:
+        msg = json.loads(text)
+    except (json.JSONDecodeError, RecursionError):
+        raise MessageError("message is not JSON") from None
+    if not isinstance(msg, dict):
+        raise MessageError("message must be a JSON object")
+    if not isinstance(msg.get("token"), str) or not secrets.compare_digest(msg["token"], token):
+        raise MessageError("missing or wrong session token")
+    kind = msg.get("type")
+    fields = {"label": {"step", "good"}, "pause": set(), "resume": set(), "speed": {"sps"}}
+    if kind not in fields:
+        raise MessageError(f"unknown message type {kind!r} (label, pause, resume, speed)")
+    extra = set(msg) - fields[kind] - {"type", "token", "sent"}
+    missing = fields[kind] - set(msg)
+    if extra or missing:
+        raise MessageError(f"{kind} message: unexpected fields {sorted(extra)}, missing {sorted(missing)}")
+    if kind == "label":
+        if isinstance(msg["step"], bool) or not isinstance(msg["step"], int):
+            raise MessageError(f"label step must be an integer, got {msg['step']!r}")
+        if not isinstance(msg["good"], bool):
+            raise MessageError(f"label good must be true or false, got {msg['good']!r}")
+    if kind == "speed":
+        v = msg["sps"]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (MIN_SPS <= v <= MAX_SPS):
+            raise MessageError(f"speed sps must be a number in [{MIN_SPS}, {MAX_SPS}], got {v!r}")
+    if "sent" in msg and (isinstance(msg["sent"], bool) or not isinstance(msg["sent"], (int, float))):
+        raise MessageError("sent must be a number (the page's clock, ms)")
+    return msg
+
+
+class LiveRunner:
+    """A session stepped in real time, with labels from the page and a log in the store.
+
+    ``max_steps``: end the session after so many steps (None: until stopped).
+    ``keep_history``: keep every closed :class:`ktdfb.session.StepRecord` in ``history``.
+    """
+
+    def __init__(self, config: SessionConfig, *, steps_per_second: float = 5.0, store=None, session_id=None,
+                 token: str | None = None, max_steps: int | None = None, render: bool = True,
+                 keep_history: bool = False):
+        if not (isinstance(steps_per_second, (int, float)) and MIN_SPS <= steps_per_second <= MAX_SPS):
+            raise ValueError(f"steps_per_second must be in [{MIN_SPS}, {MAX_SPS}], got {steps_per_second!r}")
+        if max_steps is not None and not (isinstance(max_steps, int) and max_steps > 0):
+            raise ValueError(f"max_steps must be a positive integer or None, got {max_steps!r}")
+        self._closed: list = []
+        self.history = [] if keep_history else None
+        self.session = Session(config, render_mode="rgb_array" if render else None, on_close=self._closed.append)
+        self.sps = float(steps_per_second)
+        self.store = store
+        self.token = token or secrets.token_urlsafe(16)
+        self.session_id = session_id or time.strftime("%Y%m%d-%H%M%S-") + secrets.token_hex(3)
+        self.max_steps = max_steps
+        self.paused = False
+        self.ended = False
+        self.clients: set = set()
+        self.latencies: list[tuple[int, float, float]] = []   # (step, label received, update applied)
+        self.refused = 0
+        self.page_delays: list[float] = []   # key press on the page -> label received (s)
+        self.error = None
+        if store is not None:
+            store.put_session(self.session_id, self.session.config_dict(), __version__)
+
+    # ------------------------------------------------------------------ state
+    def frame(self, rec) -> dict:
+        s = self.session
+        img = s.env.render() if s.env.render_mode == "rgb_array" else None
+        rho = None
+        if hasattr(s.agent, "rho_posterior"):
+            rho = s.agent.rho_posterior().round(6).tolist()
+        names = ACTION_NAMES.get(s.config.domain, ())
+        opened = s.open_steps
+        return {"type": "frame", "step": rec.step, "state": [float(x) for x in rec.state], "action": rec.action,
+                "action_name": names[rec.action] if rec.action < len(names) else str(rec.action),
+                "reward": rec.reward, "finished": s.finished, "t": s.t,
+                "open": [opened[0], opened[-1]] if opened else [rec.step, rec.step],
+                "paused": self.paused, "sps": self.sps, "window": s.config.window,
+                "counts": s.preset.counts,
+                "image": None if img is None else "data:image/png;base64," + base64.b64encode(png_bytes(img)).decode(),
+                "rho": rho, "rho_grid": list(s.agent.config.rho_grid) if rho is not None else None}
+
+    def advance(self) -> dict:
+        """One step, its closed steps logged; returns the frame to show."""
+        rec = self.session.step()
+        self._log_closed()
+        return self.frame(rec)
+
+    @property
+    def done_stepping(self) -> bool:
+        return self.max_steps is not None and self.session.t >= self.max_steps
+
+    def _log_closed(self):
+        done, self._closed[:] = list(self._closed), []
+        if self.history is not None:
+            self.history.extend(done)
+        for r in done:
+            if r.label is not None:
+                self.latencies.append((r.step, r.label_wall, r.closed_wall))
+        if self.store is not None:
+            self.store.add_labels(self.session_id, done)
+
+    def finish(self):
+        """Close every open step and record the final posterior (idempotent)."""
+        if self.ended:
+            return
+        self.session.flush()
+        self._log_closed()
+        self.ended = True
+        if self.store is not None:
+            self.store.finish_session(self.session_id, self.session.t, self.session.finished,
+                                      self.session.posterior_arrays())
+
+    def handle(self, text: str) -> dict | None:
+        """Apply one page message; returns the reply (ack or error)."""
+        try:
+            msg = parse_message(text, self.token)
+            if self.ended:
+                raise MessageError("the session has ended")
+            kind = msg["type"]
+            if kind == "label":
+                rec = self.session.label(msg["step"], msg["good"])
+                if "sent" in msg:
+                    self.page_delays.append(rec.label_wall - msg["sent"] / 1000.0)
+                return {"type": "ack", "step": rec.step, "label": rec.label}
+            if kind == "pause":
+                self.paused = True
+            elif kind == "resume":
+                self.paused = False
+            elif kind == "speed":
+                self.sps = float(msg["sps"])
+            return {"type": "ack", "state": {"paused": self.paused, "sps": self.sps}}
+        except (MessageError, LabelRefused) as e:
+            self.refused += 1
+            return {"type": "error", "message": str(e)}
+
+    # ------------------------------------------------------------------ loop
+    async def run(self):
+        """Step at ``sps`` from the moment a page connects until ended (pauses hold the
+        clock); an error ends the session."""
+        try:
+            await self._run()
+        except asyncio.CancelledError:
+            raise
+        except Exception as e:
+            self.error = f"{type(e).__name__}: {e}"
+            print(f"ktdfb live: the session stopped: {self.error}", file=sys.stderr, flush=True)
+            self.ended = True
+            await self.broadcast({"type": "error", "message": f"the session stopped: {self.error}"})
+
+    async def _run(self):
+        while not self.clients and not self.ended:    # the first step waits for the page
+            await asyncio.sleep(0.02)
+        next_t = time.perf_counter()
+        while not self.ended:
+            if self.done_stepping:
+                # the last steps stay open for late labels, as any step does
+                await asyncio.sleep((self.session.config.window + 1) / self.sps)
+                self.finish()
+                break
+            if self.paused:
+                await asyncio.sleep(0.05)
+                next_t = time.perf_counter()
+                continue
+            frame = self.advance()
+            await self.broadcast(frame)
+            next_t += 1.0 / self.sps
+            delay = next_t - time.perf_counter()
+            if delay < -1.0:            # far behind (a slow step): do not try to catch up
+                next_t = time.perf_counter()
+            await asyncio.sleep(max(delay, 0.0))
+        await self.broadcast({"type": "ended", "t": self.session.t, "finished": self.session.finished})
+
+    async def broadcast(self, msg: dict):
+        text = json.dumps(msg)
+        for ws in list(self.clients):
+            try:
+                await ws.send_text(text)
+            except Exception:   # a closed page: forget it
+                self.clients.discard(ws)
+
+
+def _page() -> str:
+    return (importlib.resources.files("ktdfb") / "live" / "page.html").read_text(encoding="utf-8")
+
+
+def make_app(runner: LiveRunner):
+    """The Starlette application serving ``runner``."""
+    try:
+        from starlette.applications import Starlette
+        from starlette.responses import HTMLResponse, PlainTextResponse
+        from starlette.routing import Route, WebSocketRoute
+        from starlette.websockets import WebSocketDisconnect
+    except ImportError as e:
+        raise _install_hint(e) from None
+
+    async def page(request):
+        return HTMLResponse(_page(), headers={"Cache-Control": "no-store", "X-Frame-Options": "DENY",
+                                              "Content-Security-Policy": "default-src 'self' 'unsafe-inline' data:; "
+                                                                         "connect-src 'self' ws: ; img-src data:"})
+
+    async def health(request):
+        return PlainTextResponse("ok")
+
+    async def ws_endpoint(websocket):
+        token = websocket.query_params.get("token", "")
+        if not secrets.compare_digest(token, runner.token):
+            await websocket.close(code=4401)
+            return
+        await websocket.accept()
+        runner.clients.add(websocket)
+        try:
+            if runner.session.current is not None:
+                await websocket.send_text(json.dumps(runner.frame(runner.session.current)))
+            while True:
+                text = await websocket.receive_text()
+                reply = runner.handle(text)
+                await websocket.send_text(json.dumps(reply))
+        except WebSocketDisconnect:
+            pass
+        finally:
+            runner.clients.discard(websocket)
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app):
+        task = asyncio.create_task(runner.run())
+        try:
+            yield
+        finally:
+            runner.finish()
+            task.cancel()
+
+    return Starlette(routes=[Route("/", page), Route("/health", health), WebSocketRoute("/ws", ws_endpoint)],
+                     lifespan=lifespan)
+
+
+def serve(runner: LiveRunner, host: str = "127.0.0.1", port: int = 8000, *, quiet: bool = False):
+    """Run the server until interrupted (or ``max_steps``); prints the page's address."""
+    try:
+        import uvicorn
+    except ImportError as e:
+        raise _install_hint(e) from None
+    if not quiet:
+        print(f"ktdfb live: session {runner.session_id} ({runner.session.config.domain}, "
+              f"{runner.session.config.agent}); open http://{host}:{port}/?token={runner.token}", flush=True)
+    config = uvicorn.Config(make_app(runner), host=host, port=port, log_level="warning", lifespan="on")
+    server = uvicorn.Server(config)
+
+    async def main():
+        serve_task = asyncio.create_task(server.serve())
+        while not runner.ended and not serve_task.done():
+            await asyncio.sleep(0.1)
+        server.should_exit = True
+        await serve_task
+
+    asyncio.run(main())
+    runner.finish()
+    return runner
+
+
+def latency_summary(runner: LiveRunner) -> dict:
+    """Label-received to update-applied latency over the session's labels (seconds)."""
+    lat = np.array([c - r for _, r, c in runner.latencies if c is not None and r is not None])
+    if lat.size == 0:
+        return {"labels": 0}
+    return {"labels": int(lat.size), "median_s": float(np.median(lat)), "p95_s": float(np.percentile(lat, 95)),
+            "max_s": float(lat.max()), "expected_s": runner.session.config.window / runner.sps
+            if math.isfinite(runner.sps) else None}

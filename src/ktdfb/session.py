@@ -1,0 +1,219 @@
+"""One continuous run of an agent on a domain, step by step, with labels from any source.
+
+The same code serves the simulated trainer (:func:`ktdfb.experiments.runner.run_trial`)
+and a person in the browser (:mod:`ktdfb.live`): a label is just a call to
+:meth:`Session.label`.
+
+The label rule.  Step t is the action a_t taken in state s_t.  A label about step t
+may arrive while the step is *open*: the agent absorbs transition t (reward and
+label together, one ``observe``) only when ``window`` newer steps exist, so a label
+given up to ``window`` steps late still reaches the update of its own step (a credit
+window, like TAMER's, but assigning the label to exactly the step the trainer saw,
+never spreading it).  ``window=0``: a label must come before the next step (the
+simulated trainer answers at once).  A step that closes without a label is a
+no-feedback step.  A label for a closed, unknown or already labelled step is refused
+(:class:`LabelRefused`) and changes nothing.  The agent acts with the posterior it
+has: with ``window = W`` it lags its labels by W steps.
+
+Everything random (environment, agent, trainer) draws from streams spawned from the
+seed, so a session is a pure function of (config, labels per step): replaying the
+labels gives the same posterior bit for bit.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import asdict, dataclass, field
+
+import gymnasium as gym
+import numpy as np
+
+from .agents import AGENTS, make_agent
+from .feedback import check_rho
+from .presets import PRESETS
+
+__all__ = ["SessionConfig", "Session", "StepRecord", "LabelRefused", "replay_session"]
+
+
+class LabelRefused(ValueError):
+    """A label that cannot be applied (closed, unknown or already labelled step)."""
+
+
+@dataclass(frozen=True)
+class SessionConfig:
+    """What defines a session (a trial is a session with a simulated trainer)."""
+
+    domain: str
+    """a key of :data:`ktdfb.presets.PRESETS`"""
+    agent: str
+    """'ktd', 'ktd-fb', 'ktd-fb-unknown' or 'bql-ps'"""
+    rho_tp: float = 1.0
+    """trainer accuracy the known-rho agents are told (a person: a guess)"""
+    rho_tn: float = 1.0
+    seed: int = 0
+    window: int = 0
+    """steps a label may come late (see the module docstring)"""
+
+    def validate(self) -> "SessionConfig":
+        if self.domain not in PRESETS:
+            raise ValueError(f"domain must be one of {', '.join(PRESETS)}, got {self.domain!r}")
+        if self.agent not in AGENTS:
+            raise ValueError(f"agent must be one of {', '.join(sorted(AGENTS))}, got {self.agent!r}")
+        check_rho(self.rho_tp, self.rho_tn)
+        if not (isinstance(self.seed, int) and not isinstance(self.seed, bool) and self.seed >= 0):
+            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+        if not (isinstance(self.window, int) and not isinstance(self.window, bool) and self.window >= 0):
+            raise ValueError(f"window must be a non-negative integer, got {self.window!r}")
+        return self
+
+
+@dataclass
+class StepRecord:
+    """One step: action ``action`` in ``state`` (the thing a label judges) and what followed."""
+
+    step: int
+    state: np.ndarray
+    action: int
+    reward: float
+    next_state: np.ndarray
+    terminal: bool
+    restart: bool
+    """forced restart after the preset's episode limit (not terminal for the agent)"""
+    next_action: int | None = None
+    label: bool | None = None
+    label_wall: float | None = None
+    """wall-clock time the label arrived (time.time())"""
+    closed_wall: float | None = None
+    """wall-clock time the agent absorbed the step"""
+    extra: dict = field(default_factory=dict)
+
+
+class Session:
+    """Step an agent through a domain; labels arrive through :meth:`label`.
+
+    Attributes: ``config``, ``agent``, ``env``, ``t`` (steps taken), ``finished``
+    (episode ends: the preset's count), ``episode_ends`` and ``restarts`` (step numbers,
+    1-based), ``current`` (the latest :class:`StepRecord`), ``on_close`` (optional
+    callback receiving each step as the agent absorbs it).
+    """
+
+    def __init__(self, config: SessionConfig, *, render_mode: str | None = None, on_close=None):
+        self.config = config.validate()
+        self.preset = PRESETS[config.domain]
+        env_seed, agent_seed, self.trainer_seed = (
+            int(x) for x in np.random.SeedSequence(config.seed).generate_state(3))
+        self.env = gym.make(self.preset.env_id, render_mode=render_mode, **self.preset.env_kwargs)
+        self.agent = make_agent(config.agent, self.preset.features(), gamma=self.preset.gamma,
+                                sigma_r=self.preset.sigma_r, prior_mean=self.preset.prior_mean,
+                                prior_var=self.preset.prior_var, rho_tp=config.rho_tp, rho_tn=config.rho_tn,
+                                seed=agent_seed)
+        self.on_close = on_close
+        self.t = 0
+        self.episode_ends: list[int] = []
+        self.restarts: list[int] = []
+        self.current: StepRecord | None = None
+        self._open: deque[StepRecord] = deque()
+        self._episode_len = 0
+        self._state, _ = self.env.reset(seed=env_seed)
+        self._action = self.agent.act(self._state)
+
+    @property
+    def finished(self) -> int:
+        return len(self.episode_ends)
+
+    @property
+    def open_steps(self) -> list[int]:
+        """Steps that still accept a label."""
+        return [r.step for r in self._open]
+
+    def step(self, trainer=None) -> StepRecord:
+        """Take the next action; returns its record (open for labels for ``window`` steps).
+
+        ``trainer``: optional callable (state, action) -> True / False / None asked at
+        once about this step (the simulated trainer); a person uses :meth:`label`.
+        """
+        s, a = self._state, self._action
+        s2, r, term, _, _ = self.env.step(a)
+        self.t += 1
+        self._episode_len += 1
+        limit = self.preset.episode_limit
+        restart = (not term) and limit is not None and self._episode_len >= limit
+        rec = StepRecord(self.t, np.asarray(s, float).copy(), int(a), float(r), np.asarray(s2, float).copy(),
+                         bool(term), bool(restart))
+        if trainer is not None:
+            verdict = trainer(s, a)
+            if verdict is not None:
+                rec.label, rec.label_wall = bool(verdict), time.time()
+        if term:
+            self.episode_ends.append(self.t)
+        else:
+            rec.next_action = int(self.agent.act(s2))
+        if restart:
+            self.restarts.append(self.t)
+        if term or restart:
+            self._state, _ = self.env.reset()
+            self._episode_len = 0
+            self._action = None
+        else:
+            self._state, self._action = s2, rec.next_action
+        self._open.append(rec)
+        self.current = rec
+        self._close(self.config.window)
+        if self._action is None:
+            # the new episode's first action waits until the agent has absorbed what it can
+            self._action = int(self.agent.act(self._state))
+        return rec
+
+    def label(self, step: int, good: bool, wall: float | None = None) -> StepRecord:
+        """Attach a label to open step ``step``; raises :class:`LabelRefused` otherwise."""
+        if isinstance(good, (bool, np.bool_)) is False:
+            raise LabelRefused(f"label must be True (good) or False (bad), got {good!r}")
+        if isinstance(step, bool) or not isinstance(step, (int, np.integer)):
+            raise LabelRefused(f"step must be an integer, got {step!r}")
+        for rec in self._open:
+            if rec.step == step:
+                if rec.label is not None:
+                    raise LabelRefused(f"step {step} is already labelled")
+                rec.label = bool(good)
+                rec.label_wall = time.time() if wall is None else float(wall)
+                return rec
+        if 1 <= step <= self.t:
+            raise LabelRefused(f"step {step} is closed (the agent has absorbed it; window = {self.config.window})")
+        raise LabelRefused(f"step {step} does not exist (latest step {self.t})")
+
+    def flush(self) -> None:
+        """Close every open step (the end of a session)."""
+        self._close(0)
+
+    def _close(self, keep: int) -> None:
+        while len(self._open) > keep:
+            rec = self._open.popleft()
+            self.agent.observe(rec.state, rec.action, rec.reward, rec.next_state, rec.next_action,
+                               rec.terminal, rec.label)
+            rec.closed_wall = time.time()
+            if self.on_close is not None:
+                self.on_close(rec)
+
+    def posterior_arrays(self) -> dict:
+        """The agent's posterior as arrays (what replay compares bit for bit)."""
+        return {k: np.array(v) for k, v in self.agent._arrays().items()}
+
+    def config_dict(self) -> dict:
+        return asdict(self.config)
+
+
+def replay_session(record: dict) -> "Session":
+    """Re-run a logged session (``Store.session(id)``): the same configuration, the same
+    labels on the same steps, the same number of steps; returns the finished session."""
+    cfg = SessionConfig(**record["config"])
+    labels = record["labels"]
+    sess = Session(cfg)
+
+    def logged(_state, _action):
+        return labels.get(sess.t)      # step() has already counted the step it asks about
+
+    for _ in range(int(record["steps"])):
+        sess.step(logged)
+    sess.flush()
+    return sess

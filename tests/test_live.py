@@ -1,0 +1,311 @@
+"""The live trainer (issue 7): the label rule, message validation, the store, replay,
+and a real headless Chromium driving the page with the keyboard."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import shutil
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from ktdfb.envs import pendulum_heuristic
+from ktdfb.experiments.store import Store
+from ktdfb.feedback import feedback_update
+from ktdfb.ktd import ktd_update
+from ktdfb.session import LabelRefused, Session, SessionConfig, replay_session
+from ktdfb.trainers import SimulatedTrainer
+
+pytest.importorskip("starlette", reason="the live trainer needs the 'live' extra: pip install 'ktdfb[live]'")
+from ktdfb.live.server import LiveRunner, make_app, parse_message, png_bytes  # noqa: E402
+
+
+def _pure_replay(cfg: SessionConfig, history):
+    """The posterior from the prior by the pure functions ktd_update then feedback_update,
+    over the closed steps in order (an oracle independent of the fused agent)."""
+    sess = Session(cfg)
+    feats, p = sess.agent.features, sess.preset
+    mu = np.full(feats.dim, p.prior_mean)
+    Sigma = p.prior_var * np.eye(feats.dim)
+    for r in history:
+        h = feats(r.state)[r.action] - (0.0 if r.terminal else p.gamma * feats(r.next_state)[r.next_action])
+        mu, Sigma = ktd_update(mu, Sigma, h, r.reward, p.sigma_r)
+        if r.label is not None:
+            mu, Sigma, _ = feedback_update(mu, Sigma, feats(r.state), r.action, r.label, cfg.rho_tp, cfg.rho_tn)
+    return mu, Sigma
+
+
+# ------------------------------------------------------------ the label rule
+
+
+def test_labels_reach_their_own_step_within_the_window_and_are_refused_after():
+    cfg = SessionConfig("pendulum", "ktd-fb", 0.9, 0.8, seed=1, window=3)
+    sess = Session(cfg)
+    closed = []
+    sess.on_close = closed.append
+    for _ in range(5):
+        sess.step()
+    assert sess.open_steps == [3, 4, 5] and [r.step for r in closed] == [1, 2]
+    sess.label(3, True)
+    sess.label(5, False)
+    before = sess.posterior_arrays()
+    for bad, match in [((2, True), "closed"), ((6, True), "does not exist"), ((3, False), "already labelled"),
+                       ((0, True), "does not exist"), (("4", True), "integer"), ((4, 1), "True")]:
+        with pytest.raises(LabelRefused, match=match):
+            sess.label(*bad)
+    after = sess.posterior_arrays()
+    assert all(np.array_equal(before[k], after[k]) for k in before)     # refusals change nothing
+    sess.step()
+    sess.step()
+    sess.flush()
+    labels = {r.step: r.label for r in closed}
+    assert labels == {1: None, 2: None, 3: True, 4: None, 5: False, 6: None, 7: None}
+    mu, Sigma = _pure_replay(cfg, closed)
+    assert np.abs(sess.agent.mu - mu).max() < 1e-10 and np.abs(sess.agent.Sigma - Sigma).max() < 1e-10
+
+
+def test_a_trial_is_a_session_with_the_simulated_trainer():
+    from ktdfb.experiments.runner import TrialConfig, run_trial
+
+    rec = run_trial(TrialConfig("pendulum", "ktd-fb", 1.0, 1.0, seed=4, steps=300))
+    sess = Session(SessionConfig("pendulum", "ktd-fb", seed=4))
+    trainer = SimulatedTrainer(pendulum_heuristic, 1.0, 1.0, seed=sess.trainer_seed)
+    for _ in range(300):
+        sess.step(trainer)
+    assert sess.episode_ends == rec["episode_ends"]
+
+
+# ------------------------------------------------------------ messages
+
+
+def _runner(**kw):
+    cfg = SessionConfig("pendulum", kw.pop("agent", "ktd-fb-unknown"), seed=0, window=kw.pop("window", 4))
+    return LiveRunner(cfg, token="secret-token", render=kw.pop("render", False), **kw)
+
+
+@pytest.mark.parametrize("text,match", [
+    ("not json", "not JSON"),
+    ("[1, 2]", "JSON object"),
+    (json.dumps({"type": "label", "step": 1, "good": True}), "token"),
+    (json.dumps({"type": "label", "step": 1, "good": True, "token": "wrong"}), "token"),
+    (json.dumps({"type": "shutdown", "token": "secret-token"}), "unknown message type"),
+    (json.dumps({"type": "label", "step": 1, "good": True, "path": "/etc/passwd", "token": "secret-token"}),
+     "unexpected fields"),
+    (json.dumps({"type": "label", "step": 1, "token": "secret-token"}), "missing"),
+    (json.dumps({"type": "label", "step": "1", "good": True, "token": "secret-token"}), "integer"),
+    (json.dumps({"type": "label", "step": 1, "good": 1, "token": "secret-token"}), "true or false"),
+    (json.dumps({"type": "speed", "sps": 1e9, "token": "secret-token"}), "speed"),
+    (json.dumps({"type": "label", "step": 99, "good": True, "token": "secret-token"}), "does not exist"),
+    ("x" * 600, "too long"),
+])
+def test_malformed_or_out_of_order_messages_are_refused_and_change_nothing(text, match):
+    runner = _runner()
+    for _ in range(3):
+        runner.advance()
+    before = runner.session.posterior_arrays()
+    reply = runner.handle(text)
+    assert reply["type"] == "error" and match in reply["message"]
+    assert runner.sps == 5.0 and not runner.paused
+    assert all(rec.label is None for rec in runner.session._open)
+    after = runner.session.posterior_arrays()
+    assert all(np.array_equal(before[k], after[k]) for k in before)
+
+
+def test_valid_messages_and_the_frame():
+    runner = _runner(render=True)
+    frame = runner.advance()
+    assert frame["step"] == 1 and frame["image"].startswith("data:image/png;base64,")
+    assert np.array(frame["rho"]).shape == (6, 6) and frame["action_name"] in ("push left", "no push", "push right")
+    assert runner.handle(json.dumps({"type": "label", "step": 1, "good": False, "token": "secret-token"})) == \
+        {"type": "ack", "step": 1, "label": False}
+    assert runner.handle(json.dumps({"type": "pause", "token": "secret-token"}))["state"]["paused"]
+    assert runner.handle(json.dumps({"type": "speed", "sps": 12.5, "token": "secret-token"}))["state"]["sps"] == 12.5
+    assert parse_message(json.dumps({"type": "resume", "token": "t", "sent": 1.0}), "t")["type"] == "resume"
+
+
+def test_png_encoder_roundtrip():
+    zlib = pytest.importorskip("zlib")
+    img = (np.arange(4 * 5 * 3) % 256).astype(np.uint8).reshape(4, 5, 3)
+    data = png_bytes(img)
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    idat = data[data.index(b"IDAT") + 4:data.index(b"IEND") - 8]
+    raw = zlib.decompress(idat)
+    rows = [raw[i * 16 + 1:(i + 1) * 16] for i in range(4)]
+    assert b"".join(rows) == img.tobytes()
+
+
+# ------------------------------------------------------------ store and replay
+
+
+def test_store_log_and_bit_for_bit_replay(tmp_path):
+    from ktdfb.cli import main
+
+    path = tmp_path / "live.sqlite"
+    with Store(path) as store:
+        runner = _runner(store=store, session_id="s1", keep_history=True)
+        rng = np.random.default_rng(0)
+        for _ in range(120):
+            frame = runner.advance()
+            if rng.random() < 0.7:     # a label on most steps, some of them late
+                step = max(1, frame["step"] - int(rng.integers(0, 4)))
+                runner.handle(json.dumps({"type": "label", "step": step, "good": bool(rng.random() < 0.6),
+                                          "token": "secret-token"}))
+        runner.finish()
+        rec = store.session("s1")
+    assert rec["steps"] == 120 and rec["config"]["agent"] == "ktd-fb-unknown"
+    labelled = [r for r in runner.history if r.label is not None]
+    assert len(rec["labels"]) == len(labelled) > 50
+    for row, r in zip(rec["label_rows"], labelled):
+        assert row["step"] == r.step and row["action"] == r.action and row["label"] == r.label
+        assert np.array_equal(row["state"], r.state) and row["closed_wall"] >= row["label_wall"]
+    again = replay_session(rec)
+    mine = again.posterior_arrays()
+    assert all(np.array_equal(mine[k], rec["final"][k]) for k in mine)
+    assert main(["replay", "s1", "--store", str(path)]) == 0
+    with pytest.raises(SystemExit, match="no session 'nope'"):
+        main(["replay", "nope", "--store", str(path)])
+
+
+# ------------------------------------------------------------ a real browser
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextlib.contextmanager
+def _server(runner):
+    import uvicorn
+
+    port = _free_port()
+    server = uvicorn.Server(uvicorn.Config(make_app(runner), host="127.0.0.1", port=port, log_level="warning"))
+    th = threading.Thread(target=server.run, daemon=True)
+    th.start()
+    t0 = time.time()
+    while not server.started:
+        if time.time() - t0 > 20:
+            raise RuntimeError("the live server did not start")
+        time.sleep(0.05)
+    try:
+        yield f"http://127.0.0.1:{port}/?token={runner.token}", port
+    finally:
+        server.should_exit = True
+        th.join(10)
+
+
+def _chromium():
+    pw = pytest.importorskip("playwright.sync_api", reason="the browser test needs playwright: "
+                             "pip install 'ktdfb[browser-test]'")
+    exe = shutil.which("chromium") or shutil.which("chromium-browser")
+    if exe is None:
+        pytest.skip("the browser test needs a Chromium: apt-get install chromium (Debian)")
+    return pw, exe
+
+
+def test_wrong_token_cannot_open_the_websocket():
+    websockets = pytest.importorskip("websockets.sync.client")
+    runner = _runner()
+    with _server(runner) as (_, port):
+        with pytest.raises(Exception):
+            with websockets.connect(f"ws://127.0.0.1:{port}/ws?token=guess") as ws:
+                ws.recv(timeout=5)
+
+
+def _drive(page, runner, seconds, verdict):
+    """A scripted person: reads the shown step from the page, presses g or b by ``verdict``."""
+    done = set()
+    t_end = time.time() + seconds
+    while time.time() < t_end and not runner.ended:
+        f = page.evaluate("window.ktdfb.frame && {step: window.ktdfb.frame.step, "
+                          "state: window.ktdfb.frame.state, action: window.ktdfb.frame.action}")
+        if f and f["step"] not in done:
+            page.keyboard.press("g" if verdict(np.array(f["state"]), f["action"]) else "b")
+            # the page labels the step it shows at the key press (rarely one later than read)
+            done.add(page.evaluate("window.ktdfb.labels.length ? window.ktdfb.labels.at(-1).step : 0"))
+            done.add(f["step"])
+        else:
+            time.sleep(0.005)
+
+
+def _check_page_labels_reached_store_and_agent(page, runner, rec):
+    sent = page.evaluate("window.ktdfb.labels")
+    replies = page.evaluate("window.ktdfb.replies")     # one per label, in order
+    assert len(replies) == len(sent)
+    # the only refusal a scripted person can cause: a second key press on the same shown step
+    assert all(r["type"] == "ack" or "already labelled" in r["message"] for r in replies), replies
+    sent = [lab for lab, r in zip(sent, replies) if r["type"] == "ack"]
+    assert all(r["step"] == lab["step"] for lab, r in zip(sent, [r for r in replies if r["type"] == "ack"]))
+    # every accepted label is in the store, on the step the page showed, with its state and action
+    rows = {r["step"]: r for r in rec["label_rows"]}
+    assert len(rows) == len(sent)
+    for lab in sent:
+        row = rows[lab["step"]]
+        assert row["label"] == lab["good"] and row["action"] == lab["action"]
+        assert np.array_equal(row["state"], lab["state"])
+    return sent
+
+
+def test_browser_keyboard_labels_reach_the_agent_and_the_store_at_20_steps_per_second(tmp_path):
+    pw, exe = _chromium()
+    path = tmp_path / "live.sqlite"
+    cfg_agent = "ktd-fb"
+    with Store(path) as store:
+        runner = LiveRunner(SessionConfig("pendulum", cfg_agent, 1.0, 1.0, seed=2, window=10),
+                            steps_per_second=20.0, store=store, session_id="browser", max_steps=160,
+                            keep_history=True)
+        with _server(runner) as (url, _), pw.sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=exe, headless=True, args=["--no-sandbox"])
+            page = browser.new_context(bypass_csp=True).new_page()   # the harness evaluates scripts
+            page.goto(url)
+            page.wait_for_function("window.ktdfb.frame !== null", timeout=15000)
+            t0 = time.time()
+            _drive(page, runner, 30, lambda s, a: pendulum_heuristic(s) == a)
+            page.wait_for_function("window.ktdfb.ended !== undefined", timeout=15000)
+            wall = time.time() - t0
+            page.screenshot(path=str(tmp_path / "page.png"))
+            rec = store.session("browser")
+            sent = _check_page_labels_reached_store_and_agent(page, runner, rec)
+            browser.close()
+    # no label lost: the scripted person labelled (nearly) every shown step, all arrived
+    assert len(sent) >= 0.9 * 160 and wall < 30
+    # each label moved the posterior exactly as ktd_update + feedback_update predict
+    mu, Sigma = _pure_replay(runner.session.config, runner.history)
+    assert np.abs(runner.session.agent.mu - mu).max() < 1e-9
+    assert np.abs(runner.session.agent.Sigma - Sigma).max() < 1e-9
+    # and replay from the store gives the final posterior bit for bit
+    again = replay_session(rec).posterior_arrays()
+    assert all(np.array_equal(again[k], rec["final"][k]) for k in again)
+    # label received -> its update applied: the window, 10 steps at 20 steps/s (the
+    # session's last 10 steps close at its end instead)
+    lat = [c - r for s, r, c in runner.latencies if s <= 160 - 10]
+    assert len(lat) > 100 and max(lat) < (10 + 3) / 20.0
+
+
+@pytest.mark.slow
+def test_scripted_person_through_the_page_learns_like_the_simulated_trainer(tmp_path):
+    # the pendulum, 1000 steps at 40 steps/s: the person gives the reference's verdict
+    pw, exe = _chromium()
+    n = 1000
+    runner = LiveRunner(SessionConfig("pendulum", "ktd-fb", 1.0, 1.0, seed=5, window=10),
+                        steps_per_second=40.0, max_steps=n, render=False)
+    with _server(runner) as (url, _), pw.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=exe, headless=True, args=["--no-sandbox"])
+        page = browser.new_context(bypass_csp=True).new_page()
+        page.goto(url)
+        page.wait_for_function("window.ktdfb.frame !== null", timeout=15000)
+        _drive(page, runner, 120, lambda s, a: pendulum_heuristic(s) == a)
+        page.wait_for_function("window.ktdfb.ended !== undefined", timeout=15000)
+        browser.close()
+    sim = Session(SessionConfig("pendulum", "ktd-fb", 1.0, 1.0, seed=5, window=10))
+    trainer = SimulatedTrainer(pendulum_heuristic, 1.0, 1.0, seed=sim.trainer_seed)
+    for _ in range(n):
+        sim.step(trainer)
+    live_failures, sim_failures = runner.session.finished, sim.finished
+    print(f"failures in {n} steps: through the page {live_failures}, simulated trainer {sim_failures}")
+    assert abs(live_failures - sim_failures) <= max(2, 0.3 * sim_failures), (live_failures, sim_failures)
