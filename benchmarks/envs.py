@@ -9,24 +9,13 @@ features / KTD step (the issue asks for features well below a KTD update).
 
 from __future__ import annotations
 
-import time
 
 import gymnasium as gym
-import numpy as np
+from _timing import median_time
 
 import ktdfb  # noqa: F401
 from ktdfb.agents import KTDAgent
 from ktdfb.presets import PRESETS
-
-
-def med(fn, n=400):
-    fn()
-    ts = []
-    for _ in range(n):
-        t = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t)
-    return float(np.median(ts))
 
 
 def main():
@@ -38,8 +27,8 @@ def main():
         agent = KTDAgent(feats, gamma=p.gamma, sigma_r=p.sigma_r, prior_var=p.prior_var, seed=0)
         states = [env.reset(seed=i)[0] for i in range(50)]
         it = iter(range(10**9))
-        tf = med(lambda: feats(states[next(it) % 50]))
-        te = med(lambda: env.step(1) if not env.unwrapped.state is None else None)
+        tf = median_time(lambda: feats(states[next(it) % 50]), 400)
+        te = median_time(lambda: env.step(1), 400)
         k = iter(range(10**9))
 
         def ktd_step():
@@ -48,7 +37,7 @@ def main():
             a2 = agent.act(s2)
             agent.observe(s1, 1, -1.0, s2, a2, False)
 
-        tk = med(ktd_step, 300)
+        tk = median_time(ktd_step, 300)
         print(f"{name:14s} {tf * 1e6:8.1f}us {te * 1e6:8.1f}us {tk * 1e6:8.1f}us {tf / tk:13.2f}")
 
 

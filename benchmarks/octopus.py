@@ -10,22 +10,12 @@ target: at most 1 ms per RL step (the original Java simulator's speed).
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
+from _timing import median_time
 
 from ktdfb.envs import _octopus_model as om
 from ktdfb.envs.octopus import DISCRETE_ACTIONS, OctopusArmEnv
-
-
-def med(fn, n):
-    fn()
-    ts = []
-    for _ in range(n):
-        t = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t)
-    return float(np.median(ts))
 
 
 def reference_step(s, a):
@@ -48,11 +38,11 @@ def main():
         if term:
             env.reset()
 
-    t_env = med(env_step, 3000)
+    t_env = median_time(env_step, 3000)
     s = om.initial_state()
     a = DISCRETE_ACTIONS[3]
-    t_int = med(lambda: om.integrate(s, a), 3000)
-    t_ref = med(lambda: reference_step(s, a), 5)
+    t_int = median_time(lambda: om.integrate(s, a), 3000)
+    t_ref = median_time(lambda: reference_step(s, a), 5)
     print(f"env.step (compiled, Gymnasium API)   {t_env * 1e3:7.3f} ms  (target <= 1 ms)")
     print(f"integrate only (25 RK4 sub-steps)    {t_int * 1e3:7.3f} ms")
     print(f"numpy reference force law, same step {t_ref * 1e3:7.1f} ms  = {t_ref / t_int:.0f} x the compiled path")

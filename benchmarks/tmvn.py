@@ -10,25 +10,15 @@ targets of issue 2, the speed-up of one batched call over a loop of single calls
 
 from __future__ import annotations
 
-import time
 import warnings
 
 import numpy as np
+from _timing import median_time
 from scipy.stats import multivariate_normal
 
 from ktdfb import tmvn
 
 TARGET_US = {2: 50.0, 3: 300.0, 7: 20_000.0}
-
-
-def median_time(fn, reps: int) -> float:
-    fn()
-    ts = []
-    for _ in range(reps):
-        t = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t)
-    return float(np.median(ts))
 
 
 def problem(k: int, seed: int = 0):

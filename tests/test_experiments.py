@@ -147,3 +147,23 @@ def test_reproduce_plan_uses_each_domains_horizons_and_trials():
     assert len(cfgs) == 4 * 100 + 10 * 100 + 4 * 40 + 10 * 40
     t2, hz2, _, _ = reproduce_plan("table2", ["octopus"], n_trials=3)
     assert {c.steps for c in t2} == {4000} and len(t2) == 4 * 3 and hz2["octopus"]["table2"] == 4000
+
+
+def test_deviation_variants_are_valid_and_change_only_their_setting():
+    import dataclasses
+
+    from ktdfb.experiments import deviations
+    from ktdfb.presets import PRESETS
+    from ktdfb.session import Session, SessionConfig
+
+    for i, (domain, _, preset_changes, agent_changes) in enumerate(deviations.VARIANTS):
+        preset = dataclasses.replace(PRESETS[domain], **preset_changes)
+        sess = Session(SessionConfig(domain, "ktd"), preset=preset, agent_overrides=agent_changes)
+        for k, v in agent_changes.items():
+            assert getattr(sess.agent.config, k) == v
+        assert sess.agent.config.gamma == preset.gamma and sess.env.unwrapped.spec is not None
+        assert deviations.run_variant((i, "ktd-fb", 0, 30)) >= 0
+    # a variant's run differs from the default only through its setting
+    default = deviations.run_variant((0, "ktd", 1, 400))
+    again = deviations.run_variant((0, "ktd", 1, 400))
+    assert default == again

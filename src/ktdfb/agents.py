@@ -33,14 +33,13 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
-import scipy.linalg
 import scipy.optimize
 from scipy.linalg import blas
 
 from . import tmvn
 from ._linalg import mirror_lower
 from .exploration import EXPLORATION_RULES
-from .feedback import check_rho, difference_matrix, feedback_y_posterior, label_weights
+from .feedback import _fused_feedback, check_rho, difference_matrix, feedback_y_posterior, label_weights
 from .ktd import ProcessNoise
 
 __all__ = [
@@ -187,12 +186,13 @@ class _Posterior:
         self._bump(beta, diag_add, U, W)
 
 
-def _fused_terms(post, noise, h, r, sigma_r, A, Phi_s, action, phi_next_cols):
-    """Products and the KTD part of one fused step (Alg. 1, and P1 = Sigma_1 A' for Alg. 2).
+def _fused_terms(post, noise, h, r, sigma_r, Phi_s, action, phi_next_cols):
+    """The KTD part of one fused step (Alg. 1), without reading Sigma.
 
-    Sigma h and Sigma A' come from the cached Sigma Phi_s' (columns: Sigma phi(s, a),
-    Sigma phi(s, b)) and ``phi_next_cols`` = gamma Sigma phi(s', a') (or None).
-    Returns (beta, diag_add, mu1, Ph, s, P1) with Sigma_1 = Sigma_bar - Ph Ph' / s.
+    Sigma h comes from the cached Sigma Phi_s' (column a) and ``phi_next_cols`` =
+    gamma Sigma phi(s', a') (or None).  Returns (beta, diag_add, mu1, Ph, s) with
+    Sigma_bar = beta Sigma + diag_add I, Ph = Sigma_bar h, Sigma_1 = Sigma_bar - Ph Ph' / s.
+    The feedback part (Alg. 2) is ``feedback._fused_feedback``.
     """
     Cs = post.prod_phi(Phi_s)
     Sh = Cs[:, action] if phi_next_cols is None else Cs[:, action] - phi_next_cols
@@ -205,19 +205,7 @@ def _fused_terms(post, noise, h, r, sigma_r, A, Phi_s, action, phi_next_cols):
     Ph = beta * Sh + diag_add * h
     s = sigma_r**2 + h @ Ph
     mu1 = post.mu + Ph * ((r - h @ post.mu) / s)
-    P1 = None
-    if A is not None:
-        # Sigma_bar A' = Sigma_bar Phi_s' D_a';  Sigma_1 A' = Sigma_bar A' - Ph (h' Sigma_bar A') / s
-        BA = beta * (Cs @ difference_matrix(Cs.shape[1], action).T) + diag_add * A.T
-        P1 = BA - np.outer(Ph, h @ BA) / s
-    return beta, diag_add, mu1, Ph, s, P1
-
-
-def _feedback_terms(A, P1, mu1, Ey, Cy, S, cS):
-    """mu2 and the factors (G, Cy - S) of Alg. 2's update of Sigma_1."""
-    G = scipy.linalg.cho_solve(cS, P1.T, check_finite=False).T
-    mu2 = mu1 + G @ (Ey - A @ mu1)
-    return mu2, G, Cy - S
+    return beta, diag_add, mu1, Ph, s
 
 
 # Jitter added to S = A Sigma A', relative to its rounding level |A|^2 max diag(Sigma), when a
@@ -233,17 +221,6 @@ def _check_rank(A):
     if np.linalg.eigvalsh(AA).min() <= 1e-12 * np.trace(AA):
         raise ValueError("features(state) must have full row rank across actions "
                          "(D_a Phi_s is numerically rank deficient)")
-
-
-def _y_problem(A, P1, mu1, post):
-    """m = A mu_1, S = A Sigma_1 A' and its Cholesky factor."""
-    S = A @ P1
-    S = 0.5 * (S + S.T)
-    try:
-        return A @ mu1, S, scipy.linalg.cho_factor(S, lower=True, check_finite=False)
-    except np.linalg.LinAlgError:
-        S = _y_problem_jitter(S, S_JITTER * np.linalg.norm(A) ** 2 * np.abs(np.diag(post.L)).max())
-        return A @ mu1, S, scipy.linalg.cho_factor(S, lower=True, check_finite=False)
 
 
 def _y_problem_jitter(S, level):
@@ -292,6 +269,7 @@ class KTDAgent:
         self.rng = np.random.default_rng(seed)
         self._rule = EXPLORATION_RULES[cfg.exploration]
         self._phi_cache: list = []
+        self._rank_checked: list = []
         self._next = None
         self._init_state()
 
@@ -386,6 +364,13 @@ class KTDAgent:
         self._update(Phi, int(action), float(reward), h, feedback)
         self.t += 1
 
+    def _check_rank_once(self, Phi, action):
+        """The full-row-rank check of D_a Phi_s, once per features array (the rank of
+        the differences does not depend on a)."""
+        if not any(P is Phi for P in self._rank_checked):
+            _check_rank(difference_matrix(self.n_actions, action) @ Phi)
+            self._rank_checked = [Phi] + self._rank_checked[:1]
+
     def _next_cols(self, post):
         """gamma Sigma phi(s', a') from the cached product of act(s'), or None if terminal."""
         if self._next is None:
@@ -394,8 +379,8 @@ class KTDAgent:
         return self.config.gamma * post.prod_phi(Phi_next)[:, a2]
 
     def _update(self, Phi, action, reward, h, feedback):
-        beta, diag_add, mu1, Ph, s, _ = _fused_terms(self.post, self.noise, h, reward, self.config.sigma_r,
-                                                     None, Phi, action, self._next_cols(self.post))
+        beta, diag_add, mu1, Ph, s = _fused_terms(self.post, self.noise, h, reward, self.config.sigma_r,
+                                                  Phi, action, self._next_cols(self.post))
         self.post.mu = mu1
         # Sigma = Sigma_bar - Ph Ph' / s
         self.post.update_rank1(beta, -1.0 / s, Ph, diag_add)
@@ -440,20 +425,28 @@ class KTDFBAgent(KTDAgent):
             return super()._update(Phi, action, reward, h, feedback)
         cfg = self.config
         w_in, w_out = label_weights(bool(feedback), cfg.rho_tp, cfg.rho_tn)
-        A = difference_matrix(self.n_actions, action) @ Phi
-        _check_rank(A)
-        beta, diag_add, mu1, Ph, s, P1 = _fused_terms(self.post, self.noise, h, reward, cfg.sigma_r, A,
-                                                      Phi, action, self._next_cols(self.post))
+        self._check_rank_once(Phi, action)
+        beta, diag_add, mu1, Ph, s = _fused_terms(self.post, self.noise, h, reward, cfg.sigma_r,
+                                                     Phi, action, self._next_cols(self.post))
         if w_in == w_out:  # an uninformative label
             self.post.mu = mu1
             self.post.update_rank1(beta, -1.0 / s, Ph, diag_add)
             return
-        m, S, cS = _y_problem(A, P1, mu1, self.post)
-        Ey, Cy, _ = feedback_y_posterior(m, S, bool(feedback), cfg.rho_tp, cfg.rho_tn, rng=self.rng)
-        mu2, G, D = _feedback_terms(A, P1, mu1, Ey, Cy, S, cS)
-        # Sigma_final = beta Sigma + W diag(-1/s, Cy - S) W',  W = [Ph, G]
-        W = np.column_stack([Ph, G])
-        U = np.column_stack([-Ph / s, G @ D])
+        # Alg. 2 on top of Alg. 1, compiled (feedback._fused_feedback): one pass over
+        # (d, M) data, then one rank-(M) update of Sigma's triangle
+        d, k = self.dim, self.n_actions - 1
+        W = np.empty((d, k + 1), order="F")
+        U = np.empty((d, k + 1), order="F")
+        mu2 = np.empty(d)
+        sob_v, sob_s = tmvn.qmc_points(k, self.rng)
+        st, _ = _fused_feedback(np.asfortranarray(self.post.prod_phi(Phi)), Phi, action, h, Ph, s, mu1, beta,
+                                diag_add, self.post.L, w_in, w_out, sob_v, sob_s, tmvn.DEFAULT_QMC_RTOL,
+                                tmvn.DEFAULT_QMC_MAX_POINTS, S_JITTER, W, U, mu2)
+        if st == 1:
+            raise ValueError("the posterior covariance has lost positive definiteness beyond rounding")
+        if st == 2:
+            raise ValueError(f"the label has zero probability under rho_tp={cfg.rho_tp}, rho_tn={cfg.rho_tn} "
+                             f"(good={bool(feedback)})")
         self.post.mu = mu2
         self.post.update(beta, U, W, diag_add)
 
@@ -567,35 +560,46 @@ class UnknownRhoKTDFBAgent(KTDAgent):
         return q_mean, 0.5 * (q_cov + q_cov.T)
 
     def _update(self, Phi, action, reward, h, feedback):
-        A = None if feedback is None else difference_matrix(self.n_actions, action) @ Phi
-        if A is not None:
-            _check_rank(A)
+        if feedback is not None:
+            self._check_rank_once(Phi, action)
         if self._stacked:
+            A = None if feedback is None else difference_matrix(self.n_actions, action) @ Phi
             return self._update_stacked(A, reward, h, feedback)
         cfg = self.config
-        terms = [_fused_terms(p, self.noise, h, reward, cfg.sigma_r, A, Phi, action, self._next_cols(p))
+        terms = [_fused_terms(p, self.noise, h, reward, cfg.sigma_r, Phi, action, self._next_cols(p))
                  for p in self._posts]
         if feedback is None:
-            for p, (beta, diag_add, mu1, Ph, s, _) in zip(self._posts, terms):
+            for p, (beta, diag_add, mu1, Ph, s) in zip(self._posts, terms):
                 p.mu = mu1
                 p.update_rank1(beta, -1.0 / s, Ph, diag_add)
             return
-        probs = [_y_problem(A, t[5], t[2], p) for t, p in zip(terms, self._posts)]
-        ms = np.stack([pr[0] for pr in probs])
-        Ss = np.stack([pr[1] for pr in probs])
-        Ey, Cy, logZ = feedback_y_posterior(ms, Ss, bool(feedback), self.rho_tp_grid, self.rho_tn_grid,
-                                            rng=self.rng)
-        lw = self.log_weights + logZ
-        lw -= np.logaddexp.reduce(lw)
+        # per grid point: the compiled Alg. 2 step (feedback._fused_feedback), one QMC
+        # point set for all; nothing is written until every grid point has succeeded
+        d, k = self.dim, self.n_actions - 1
+        sob_v, sob_s = tmvn.qmc_points(k, self.rng)
+        w_in = np.where(feedback, self.rho_tp_grid, 1.0 - self.rho_tp_grid)
+        w_out = np.where(feedback, 1.0 - self.rho_tn_grid, self.rho_tn_grid)
+        lw = self.log_weights.copy()
         updates = []
-        for i, (beta, diag_add, mu1, Ph, s, P1) in enumerate(terms):
-            m, S, cS = probs[i]
-            mu2, G, D = _feedback_terms(A, P1, mu1, Ey[i], Cy[i], S, cS)
-            updates.append((mu2, np.column_stack([-Ph / s, G @ D]), np.column_stack([Ph, G]), beta, diag_add))
+        for i, (p, (beta, diag_add, mu1, Ph, s)) in enumerate(zip(self._posts, terms)):
+            W = np.empty((d, k + 1), order="F")
+            U = np.empty((d, k + 1), order="F")
+            mu2 = np.empty(d)
+            st, logZ = _fused_feedback(np.asfortranarray(p.prod_phi(Phi)), Phi, action, h, Ph, s, mu1, beta,
+                                       diag_add, p.L, float(w_in[i]), float(w_out[i]), sob_v, sob_s,
+                                       tmvn.DEFAULT_QMC_RTOL, tmvn.DEFAULT_QMC_MAX_POINTS, S_JITTER, W, U, mu2)
+            if st == 1:
+                raise ValueError("the posterior covariance has lost positive definiteness beyond rounding")
+            if st == 2:
+                raise ValueError("the label has zero probability under rho_tp, rho_tn "
+                                 f"(good={bool(feedback)}, rho_tp={self.rho_tp_grid[i]}, "
+                                 f"rho_tn={self.rho_tn_grid[i]})")
+            lw[i] += logZ
+            updates.append((mu2, U, W, beta, diag_add))
         for p, (mu2, U, W, beta, diag_add) in zip(self._posts, updates):
             p.mu = mu2
             p.update(beta, U, W, diag_add)
-        self.log_weights = lw
+        self.log_weights = lw - np.logaddexp.reduce(lw)
 
     def _update_stacked(self, A, reward, h, feedback):
         """Alg. 1 (+ Alg. 2) for all grid points at once, in batched numpy."""

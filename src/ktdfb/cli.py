@@ -34,31 +34,26 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def _rho(text):
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number in [0, 1], got {text!r}") from None
-    if not 0.0 <= v <= 1.0:
-        raise argparse.ArgumentTypeError(f"must be in [0, 1], got {v}")
-    return v
+def _bounded(cast, lo, hi, what):
+    """An argparse type: ``cast(text)`` within [lo, hi] (None: unbounded)."""
+    def parse(text):
+        try:
+            v = cast(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}") from None
+        if (lo is not None and v < lo) or (hi is not None and v > hi):
+            rng = (f"in [{lo}, {hi}]" if hi is not None else f"> {lo - 1}" if cast is int and lo > 0
+                   else f">= {lo}")
+            raise argparse.ArgumentTypeError(f"must be {rng}, got {v}")
+        return v
+    return parse
 
 
-def _positive(text):
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
-    if v <= 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {v}")
-    return v
-
-
-def _nonneg(text):
-    v = int(text)
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {v}")
-    return v
+_rho = _bounded(float, 0.0, 1.0, "a number in [0, 1]")
+_positive = _bounded(int, 1, None, "a positive integer")
+_nonneg = _bounded(int, 0, None, "a non-negative integer")
+_port = _bounded(int, 1, 65535, "an integer port")
+_sps = _bounded(float, 0.2, 60.0, "a number of steps per second")
 
 
 def _parser():
@@ -104,26 +99,6 @@ def _parser():
     rp.add_argument("session")
     rp.add_argument("--store", type=pathlib.Path, required=True)
     return p
-
-
-def _port(text):
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer port, got {text!r}") from None
-    if not 0 < v < 65536:
-        raise argparse.ArgumentTypeError(f"must be in 1..65535, got {v}")
-    return v
-
-
-def _sps(text):
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
-    if not 0.2 <= v <= 60.0:
-        raise argparse.ArgumentTypeError(f"must be in [0.2, 60], got {v}")
-    return v
 
 
 def _open_store(path):

@@ -73,10 +73,10 @@ _SUBTRACT_MIN_K = 4
 
 
 @jit
-def _is_pd(C):
-    """Cholesky succeeds (C symmetric k x k)."""
+def _cholesky(C, L):
+    """L (lower) with L L' = C for symmetric k x k C; False if C is not positive definite."""
     k = C.shape[0]
-    L = np.zeros((k, k))
+    L[:, :] = 0.0
     for j in range(k):
         s = C[j, j]
         for t in range(j):
@@ -90,6 +90,12 @@ def _is_pd(C):
                 s -= L[i, t] * L[j, t]
             L[i, j] = s / L[j, j]
     return True
+
+
+@jit
+def _is_pd(C):
+    """Cholesky succeeds (C symmetric k x k)."""
+    return _cholesky(C, np.empty(C.shape))
 
 
 @jit
@@ -113,40 +119,157 @@ def _complement_from_orthant(m, S, log_alpha, m_in, C_in, out_m, out_C):
 
 
 @jit
+def _mixture_item(m, S, w_in, w_out, sob_v, sob_s, rtol, nmax, Ey, Cy, pm, pc, logw):
+    """One item's two positive-weight pieces, moment-matched into (Ey, Cy); returns
+    log Z, or NaN when the label has zero probability.  pm (2, k), pc (2, k, k), logw (2,)
+    are scratch."""
+    k = m.shape[0]
+    zero = np.zeros(k)
+    st, la, _ = tmvn._item_moments(m, S, zero, sob_v, sob_s, rtol, nmax, True, pm[1], pc[1])
+    if w_in >= w_out:
+        # N(m, S) with weight w_out;  the orthant part with weight (w_in - w_out) alpha
+        pm[0] = m
+        pc[0] = S
+        logw[0] = math.log(w_out) if w_out > 0.0 else -math.inf
+        dw = w_in - w_out
+        logw[1] = math.log(dw) + la if dw > 0.0 else -math.inf
+    else:
+        # the orthant part with weight w_in alpha;  the complement with w_out (1 - alpha)
+        logw[1] = math.log(w_in) + la if w_in > 0.0 else -math.inf
+        lc = math.nan
+        if k >= _SUBTRACT_MIN_K and la <= math.log(_SUBTRACT_BELOW):
+            lc = _complement_from_orthant(m, S, la, pm[1], pc[1], pm[0], pc[0])
+            if not _is_pd(pc[0]):
+                lc = math.nan
+        if math.isnan(lc):
+            st, lc, _ = tmvn._item_complement(m, S, zero, sob_v, sob_s, rtol, nmax, pm[0], pc[0])
+        logw[0] = math.log(w_out) + lc
+    if logw.max() == -math.inf:
+        return math.nan
+    return tmvn._combine(logw, pm, pc, Ey, Cy)
+
+
+@jit
 def _mixture_kernel(ms, Ss, w_in, w_out, sob_v, sob_s, rtol, nmax, Ey, Cy, logZ):
     """Per item: the two positive-weight pieces, moment-matched (compiled; no checks).
 
     Returns -1, or the index of an item whose label has zero probability.
     """
     n, k = ms.shape
-    zero = np.zeros(k)
     pm = np.empty((2, k))
     pc = np.empty((2, k, k))
     logw = np.empty(2)
     for i in range(n):
-        st, la, _ = tmvn._item_moments(ms[i], Ss[i], zero, sob_v, sob_s, rtol, nmax, True, pm[1], pc[1])
-        if w_in[i] >= w_out[i]:
-            # N(m, S) with weight w_out;  the orthant part with weight (w_in - w_out) alpha
-            pm[0] = ms[i]
-            pc[0] = Ss[i]
-            logw[0] = math.log(w_out[i]) if w_out[i] > 0.0 else -math.inf
-            dw = w_in[i] - w_out[i]
-            logw[1] = math.log(dw) + la if dw > 0.0 else -math.inf
-        else:
-            # the orthant part with weight w_in alpha;  the complement with w_out (1 - alpha)
-            logw[1] = math.log(w_in[i]) + la if w_in[i] > 0.0 else -math.inf
-            lc = math.nan
-            if k >= _SUBTRACT_MIN_K and la <= math.log(_SUBTRACT_BELOW):
-                lc = _complement_from_orthant(ms[i], Ss[i], la, pm[1], pc[1], pm[0], pc[0])
-                if not _is_pd(pc[0]):
-                    lc = math.nan
-            if math.isnan(lc):
-                st, lc, _ = tmvn._item_complement(ms[i], Ss[i], zero, sob_v, sob_s, rtol, nmax, pm[0], pc[0])
-            logw[0] = math.log(w_out[i]) + lc
-        if logw.max() == -math.inf:
+        logZ[i] = _mixture_item(ms[i], Ss[i], w_in[i], w_out[i], sob_v, sob_s, rtol, nmax, Ey[i], Cy[i],
+                                pm, pc, logw)
+        if math.isnan(logZ[i]):
             return i
-        logZ[i] = tmvn._combine(logw, pm, pc, Ey[i], Cy[i])
     return -1
+
+
+@jit
+def _fused_feedback(Cs, Phi, action, h, Ph, s, mu1, beta, diag_add, L_sigma, w_in, w_out, sob_v, sob_s,
+                    rtol, nmax, jitter, W, U, mu2):
+    """Alg. 2 after Alg. 1 in one compiled pass over (d, M)-sized data (the agents' hot path).
+
+    Inputs: Cs = Sigma Phi_s' (d, M) (Sigma before the step), Phi = Phi_s (M, d), h, and
+    Alg. 1's Ph = Sigma_bar h, s = sigma_r^2 + h' Ph, mu1; Sigma_bar = beta Sigma +
+    diag_add I; L_sigma (the triangle-stored Sigma, read for its diagonal only when S
+    needs jitter).  With A = D_a Phi_s: Sigma_bar A' from Cs, P1 = Sigma_1 A' =
+    Sigma_bar A' - Ph (h' Sigma_bar A') / s, m = A mu1, S = A P1 (+ jitter I if rounding
+    made it indefinite: level jitter |A|^2 max diag Sigma times 1, 100, 1e4, 1e6), the
+    mixture moments (Ey, Cy), G = P1 S^-1, mu2 = mu1 + G (Ey - m).  Writes mu2 and the
+    factors of Sigma_2 = Sigma_bar + (U W' + W U') / 2 with W = [Ph, G],
+    U = [-Ph / s, G (Cy - S)] (exactly ``feedback_update`` after ``ktd_update``).
+    Returns (0, log Z), (1, nan) if S stays indefinite, (2, nan) for a label of zero probability.
+    """
+    d, M = Cs.shape
+    k = M - 1
+    bs = np.empty(k, np.int64)
+    j = 0
+    for b in range(M):
+        if b != action:
+            bs[j] = b
+            j += 1
+    P1 = np.empty((d, k))
+    hBA = np.zeros(k)
+    for jj in range(k):
+        b = bs[jj]
+        acc = 0.0
+        for i in range(d):
+            v = beta * (Cs[i, action] - Cs[i, b]) + diag_add * (Phi[action, i] - Phi[b, i])
+            P1[i, jj] = v
+            acc += h[i] * v
+        hBA[jj] = acc / s
+    for jj in range(k):
+        c = hBA[jj]
+        for i in range(d):
+            P1[i, jj] -= Ph[i] * c
+    S = np.zeros((k, k))
+    m = np.zeros(k)
+    anorm2 = 0.0
+    for ii in range(k):
+        b = bs[ii]
+        for i in range(d):
+            a_i = Phi[action, i] - Phi[b, i]
+            if a_i != 0.0:
+                m[ii] += a_i * mu1[i]
+                anorm2 += a_i * a_i
+                for jj in range(k):
+                    S[ii, jj] += a_i * P1[i, jj]
+    for ii in range(k):
+        for jj in range(ii):
+            v = 0.5 * (S[ii, jj] + S[jj, ii])
+            S[ii, jj] = v
+            S[jj, ii] = v
+    Lc = np.empty((k, k))
+    if not _cholesky(S, Lc):
+        dmax = 0.0
+        for i in range(d):
+            dmax = max(dmax, abs(L_sigma[i, i]))
+        level = jitter * anorm2 * dmax
+        ok = False
+        for attempt in range(4):
+            Sj = S + level * 100.0**attempt * np.eye(k)
+            if _cholesky(Sj, Lc):
+                S = Sj
+                ok = True
+                break
+        if not ok:
+            return 1, math.nan
+    Ey = np.empty(k)
+    Cy = np.empty((k, k))
+    logZ = _mixture_item(m, S, w_in, w_out, sob_v, sob_s, rtol, nmax, Ey, Cy, np.empty((2, k)),
+                         np.empty((2, k, k)), np.empty(2))
+    if math.isnan(logZ):
+        return 2, math.nan
+    D = Cy - S
+    dm = Ey - m
+    g = np.empty(k)
+    for i in range(d):
+        # g = S^-1 P1[i, :] by the two triangular solves with Lc
+        for a in range(k):
+            v = P1[i, a]
+            for t in range(a):
+                v -= Lc[a, t] * g[t]
+            g[a] = v / Lc[a, a]
+        for a in range(k - 1, -1, -1):
+            v = g[a]
+            for t in range(a + 1, k):
+                v -= Lc[t, a] * g[t]
+            g[a] = v / Lc[a, a]
+        acc = 0.0
+        W[i, 0] = Ph[i]
+        U[i, 0] = -Ph[i] / s
+        for a in range(k):
+            W[i, a + 1] = g[a]
+            acc += g[a] * dm[a]
+            v = 0.0
+            for b in range(k):
+                v += g[b] * D[b, a]
+            U[i, a + 1] = v
+        mu2[i] = mu1[i] + acc
+    return 0, logZ
 
 
 def feedback_y_posterior(m, S, good, rho_tp, rho_tn, *, rng=None):

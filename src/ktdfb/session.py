@@ -98,16 +98,19 @@ class Session:
     callback receiving each step as the agent absorbs it).
     """
 
-    def __init__(self, config: SessionConfig, *, render_mode: str | None = None, on_close=None):
+    def __init__(self, config: SessionConfig, *, render_mode: str | None = None, on_close=None,
+                 preset=None, agent_overrides: dict | None = None):
+        """``preset`` / ``agent_overrides``: a variant of the domain's preset and agent
+        settings (studies of the paper's unstated settings); default: the preset as is."""
         self.config = config.validate()
-        self.preset = PRESETS[config.domain]
+        self.preset = PRESETS[config.domain] if preset is None else preset
         env_seed, agent_seed, self.trainer_seed = (
             int(x) for x in np.random.SeedSequence(config.seed).generate_state(3))
         self.env = gym.make(self.preset.env_id, render_mode=render_mode, **self.preset.env_kwargs)
         self.agent = make_agent(config.agent, self.preset.features(), gamma=self.preset.gamma,
                                 sigma_r=self.preset.sigma_r, prior_mean=self.preset.prior_mean,
                                 prior_var=self.preset.prior_var, rho_tp=config.rho_tp, rho_tn=config.rho_tn,
-                                seed=agent_seed)
+                                seed=agent_seed, **(agent_overrides or {}))
         self.on_close = on_close
         self.t = 0
         self.episode_ends: list[int] = []

@@ -17,8 +17,6 @@ import time
 from dataclasses import asdict, dataclass
 
 from .. import __version__
-from ..agents import AGENTS
-from ..feedback import check_rho
 from ..presets import PRESETS
 from ..references import reference_policy
 from ..session import Session, SessionConfig
@@ -47,16 +45,14 @@ class TrialConfig:
     """length of the continuous run"""
 
     def validate(self) -> "TrialConfig":
-        if self.domain not in PRESETS:
-            raise ValueError(f"domain must be one of {', '.join(PRESETS)}, got {self.domain!r}")
-        if self.agent not in AGENTS:
-            raise ValueError(f"agent must be one of {', '.join(sorted(AGENTS))}, got {self.agent!r}")
-        check_rho(self.rho_tp, self.rho_tn)
-        if not (isinstance(self.steps, int) and self.steps > 0):
+        self.session_config().validate()          # domain, agent, rho, seed
+        if not (isinstance(self.steps, int) and not isinstance(self.steps, bool) and self.steps > 0):
             raise ValueError(f"steps must be a positive integer, got {self.steps!r}")
-        if not (isinstance(self.seed, int) and self.seed >= 0):
-            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
         return self
+
+    def session_config(self) -> SessionConfig:
+        """The session a trial runs (window 0: the simulated trainer answers at once)."""
+        return SessionConfig(self.domain, self.agent, self.rho_tp, self.rho_tn, self.seed, window=0)
 
     @property
     def key(self) -> str:
@@ -69,8 +65,7 @@ def run_trial(cfg: TrialConfig) -> dict:
     A trial is a :class:`ktdfb.session.Session` (window 0) whose labels come from the
     simulated trainer: the same code as a person's live session.
     """
-    cfg.validate()
-    sess = Session(SessionConfig(cfg.domain, cfg.agent, cfg.rho_tp, cfg.rho_tn, cfg.seed, window=0))
+    sess = Session(cfg.validate().session_config())
     trainer = (SimulatedTrainer(reference_policy(cfg.domain), cfg.rho_tp, cfg.rho_tn, seed=sess.trainer_seed)
                if sess.agent.uses_feedback else None)
     t0 = time.perf_counter()

@@ -1,0 +1,99 @@
+"""Which unstated setting moves a Table 2 entry, and by how much.
+
+    python -m ktdfb.experiments.deviations --out docs/results/deviations.md [--trials 10] [--jobs 2]
+
+Table 2's setting (2000 steps, perfect trainer) is rerun with one setting the paper does
+not give changed at a time, for the agents whose entries differ most from the paper's
+(see docs/results/README.md): the mountain car's start distribution and discount, the
+pendulum's exploration constant and reward noise, the acrobot's integrator and start.
+The trainer's reference policy is the shipped one in every variant.  Each variant is
+applied to every agent of its domain alike (nothing is tuned per agent).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import pathlib
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+from ..presets import PRESETS
+from ..references import reference_policy
+from ..session import Session, SessionConfig
+from ..trainers import SimulatedTrainer
+from .analysis import PAPER_TABLE2, mean_se
+
+__all__ = ["VARIANTS", "run_variant", "main"]
+
+# (domain, variant name, preset changes, agent setting changes)
+VARIANTS = [
+    ("mountain-car", "default (1998 start, gamma 0.95)", {}, {}),
+    ("mountain-car", "Gymnasium start", {"env_kwargs": {"start": "gymnasium"}}, {}),
+    ("mountain-car", "gamma 0.99", {"gamma": 0.99}, {}),
+    ("mountain-car", "prior N(0, I)", {"prior_var": 1.0}, {}),
+    ("pendulum", "default (UCB c = 2, sigma_r 0.5)", {}, {}),
+    ("pendulum", "UCB c = 0.5", {}, {"ucb_c": 0.5}),
+    ("pendulum", "UCB c = 8", {}, {"ucb_c": 8.0}),
+    ("pendulum", "sigma_r = 2", {"sigma_r": 2.0}, {}),
+    ("acrobot", "default (RK4, Gymnasium start)", {}, {}),
+    ("acrobot", "book Euler integrator", {"env_kwargs": {"integrator": "euler", "start": "gymnasium"}}, {}),
+    ("acrobot", "start at rest", {"env_kwargs": {"integrator": "rk4", "start": "rest"}}, {}),
+    ("acrobot", "gamma 0.99", {"gamma": 0.99}, {}),
+]
+AGENTS = ("ktd-fb", "ktd")
+
+
+def run_variant(args) -> int:
+    """Finished episodes of one (variant, agent, seed) in 2000 steps with a perfect trainer."""
+    idx, agent, seed, steps = args
+    domain, _, preset_changes, agent_changes = VARIANTS[idx]
+    preset = dataclasses.replace(PRESETS[domain], **preset_changes)
+    sess = Session(SessionConfig(domain, agent, 1.0, 1.0, seed), preset=preset, agent_overrides=agent_changes)
+    trainer = (SimulatedTrainer(reference_policy(domain), 1.0, 1.0, seed=sess.trainer_seed)
+               if sess.agent.uses_feedback else None)
+    for _ in range(steps):
+        sess.step(trainer)
+    return sess.finished
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m ktdfb.experiments.deviations", description=__doc__.splitlines()[0])
+    p.add_argument("--out", type=pathlib.Path, required=True, help="markdown file to write")
+    p.add_argument("--trials", type=int, default=10)
+    p.add_argument("--steps", type=int, default=2000)
+    p.add_argument("--jobs", type=int, default=2)
+    a = p.parse_args(argv)
+    if a.trials < 2 or a.steps < 1 or a.jobs < 1:
+        p.error("--trials must be >= 2, --steps and --jobs >= 1")
+    jobs = [(i, ag, s, a.steps) for i in range(len(VARIANTS)) for ag in AGENTS for s in range(a.trials)]
+    t0 = time.time()
+    with ProcessPoolExecutor(a.jobs) as ex:
+        res = list(ex.map(run_variant, jobs, chunksize=4))
+    wall = time.time() - t0
+    by = {}
+    for (i, ag, _, _), n in zip(jobs, res):
+        by.setdefault((i, ag), []).append(n)
+    lines = ["# Unstated settings against Table 2\n",
+             f"`python -m ktdfb.experiments.deviations --out {a.out} --trials {a.trials} --jobs {a.jobs}`: "
+             f"{len(jobs)} trials of {a.steps} steps, {wall:.0f} s on this machine. Finished episodes "
+             "(pendulum: failures, fewer is better) with a perfect trainer, mean +- s.e.\n",
+             "| domain | variant | KTD+FB | paper KTD+FB | KTD | paper KTD |", "|---|---|---|---|---|---|"]
+    for i, (domain, name, _, _) in enumerate(VARIANTS):
+        cells = []
+        for ag in AGENTS:
+            m, se = mean_se(by[(i, ag)])
+            pm, pse = PAPER_TABLE2[domain][ag]
+            cells += [f"{m:.2f} +- {se if not math.isnan(se) else 0:.2f}", f"{pm:.2f}"]
+        lines.append(f"| {domain} | {name} | " + " | ".join(cells) + " |")
+    text = "\n".join(lines) + "\n"
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    a.out.write_text(text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
