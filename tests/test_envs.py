@@ -216,3 +216,13 @@ def test_reference_quality_over_100_episodes():
     assert failures / steps * 5000 < 1.0
     assert evaluate_policy(load_reference("mountain-car"), "mountain-car")["mean_steps"] <= 60
     assert evaluate_policy(load_reference("acrobot"), "acrobot")["mean_steps"] <= 110
+
+
+def test_acrobot_policy_search_runs_and_is_seeded():
+    from ktdfb.references import LinearStatePolicy, acrobot_policy_features, search_acrobot_policy
+
+    assert acrobot_policy_features(np.zeros(4)).shape == (9,)
+    a, ha = search_acrobot_policy(iterations=1, population=4, elite=2, episodes=1, seed=3, progress=False)
+    b, hb = search_acrobot_policy(iterations=1, population=4, elite=2, episodes=1, seed=3, progress=False)
+    assert isinstance(a, LinearStatePolicy) and np.array_equal(a.W, b.W) and ha == hb
+    assert a(np.zeros(4)) in (0, 1, 2)

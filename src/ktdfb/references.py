@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import importlib.resources
 import json
+import math
 import pathlib
 import sys
 import time
@@ -26,8 +27,8 @@ from .envs import octopus_heuristic, pendulum_heuristic
 from .features import ActionBlockedRBF
 from .presets import PRESETS
 
-__all__ = ["REFERENCE_FEATURES", "LinearGreedyPolicy", "load_reference", "train_reference",
-           "evaluate_policy", "reference_policy"]
+__all__ = ["REFERENCE_FEATURES", "LinearGreedyPolicy", "LinearStatePolicy", "load_reference", "train_reference",
+           "evaluate_policy", "reference_policy", "search_acrobot_policy", "acrobot_policy_features"]
 
 # Features of the KTD-trained references: finer grids than Table 1's (the reference
 # only has to be good; the learning agents keep the Table 1 features).
@@ -68,11 +69,17 @@ def _make_env(domain: str):
 
 
 def train_reference(domain: str, steps: int, seed: int = 0, *, gamma: float | None = None,
-                    forgetting: float = 0.0, progress: bool = True) -> LinearGreedyPolicy:
+                    forgetting: float = 0.0, progress: bool = True, select_every: int = 0,
+                    select_episodes: int = 20, info: dict | None = None) -> LinearGreedyPolicy:
     """Train KTD (UCB, c = 2) for ``steps`` continuous steps; return its greedy policy.
 
     ``forgetting`` > 0 adds process noise Sigma_w = forgetting * Sigma (keeps the
     posterior from freezing a policy that cycles without reaching the goal).
+    ``select_every`` > 0: every so many steps the greedy policy of the current
+    posterior is scored on ``select_episodes`` episodes (seeds 5000.., apart from the
+    evaluation's 1000..1099, capped at 1000 steps) and the best snapshot is returned
+    (the greedy policy of a learning KTD run improves and degrades by turns); ``info``
+    receives the step it was taken at and its score.
     """
     if domain not in REFERENCE_FEATURES:
         raise ValueError(f"domain must be one of {sorted(REFERENCE_FEATURES)}, got {domain!r}")
@@ -85,6 +92,7 @@ def train_reference(domain: str, steps: int, seed: int = 0, *, gamma: float | No
     a = agent.act(s)
     episodes = 0
     t0 = time.time()
+    best = (math.inf, None, steps)
     for t in range(steps):
         s2, r, term, _, _ = env.step(a)
         a2 = agent.act(s2)
@@ -94,26 +102,85 @@ def train_reference(domain: str, steps: int, seed: int = 0, *, gamma: float | No
             episodes += 1
             s, _ = env.reset()
             a = agent.act(s)
+        if select_every and (t + 1) % select_every == 0:
+            score = evaluate_policy(LinearGreedyPolicy(feats, agent.mu), domain, select_episodes, seed=5000,
+                                    cap=1000)["mean_steps"]
+            if score < best[0]:
+                best = (score, agent.mu, t + 1)
         if progress and (t + 1) % max(steps // 20, 1) == 0:
-            print(f"  {domain}: step {t + 1}/{steps}, {episodes} episodes, {time.time() - t0:.0f}s",
+            extra = f", best snapshot {best[0]:.1f} steps at {best[2]}" if select_every else ""
+            print(f"  {domain}: step {t + 1}/{steps}, {episodes} episodes, {time.time() - t0:.0f}s{extra}",
                   file=sys.stderr, flush=True)
-    return LinearGreedyPolicy(feats, agent.mu)
+    if info is not None:
+        info.update({"selected_at": best[2], "selection_score": best[0]} if select_every else {})
+    return LinearGreedyPolicy(feats, agent.mu if best[1] is None else best[1])
 
 
-def evaluate_policy(policy, domain: str, episodes: int = 100, seed: int = 1000) -> dict:
-    """Mean, s.e. and max of steps per episode (capped at MAX_EPISODE_STEPS)."""
+def evaluate_policy(policy, domain: str, episodes: int = 100, seed: int = 1000,
+                    cap: int = MAX_EPISODE_STEPS) -> dict:
+    """Mean, s.e. and max of steps per episode (capped at ``cap``), episodes from seeds seed, seed + 1, ..."""
     env = _make_env(domain)
     lengths = []
     for e in range(episodes):
         s, _ = env.reset(seed=seed + e)
-        for n in range(1, MAX_EPISODE_STEPS + 1):
+        for n in range(1, cap + 1):
             s, _, term, _, _ = env.step(policy(s))
             if term:
                 break
         lengths.append(n)
     x = np.array(lengths, float)
     return {"episodes": episodes, "mean_steps": float(x.mean()), "se": float(x.std(ddof=1) / np.sqrt(len(x))),
-            "max_steps": int(x.max()), "capped": int((x >= MAX_EPISODE_STEPS).sum())}
+            "max_steps": int(x.max()), "capped": int((x >= cap).sum())}
+
+
+def acrobot_policy_features(s) -> np.ndarray:
+    """9 features of the acrobot state for the direct policy search: a bias, cos and sin
+    of theta1, theta2 and theta1 + theta2, and the velocities over their bounds' scale."""
+    t1, t2, d1, d2 = s
+    return np.array([1.0, math.cos(t1), math.sin(t1), math.cos(t2), math.sin(t2), math.cos(t1 + t2),
+                     math.sin(t1 + t2), d1 / 4.0, d2 / 9.0])
+
+
+@dataclass
+class LinearStatePolicy:
+    """argmax_a W[a] . f(s) for a small state-feature map f (direct policy search)."""
+
+    W: np.ndarray
+    feature_map: object = acrobot_policy_features
+
+    def __call__(self, state) -> int:
+        return int(np.argmax(self.W @ self.feature_map(state)))
+
+
+def search_acrobot_policy(iterations: int = 25, population: int = 40, elite: int = 8, episodes: int = 8,
+                          seed: int = 0, progress: bool = True) -> tuple[LinearStatePolicy, list]:
+    """Cross-entropy search for the best linear policy on :func:`acrobot_policy_features`
+    (3 x 9 weights): the benchmark a KTD-trained reference is judged against.
+
+    Each iteration samples ``population`` weight vectors from N(m, diag(sd^2)), scores each
+    by its mean steps per episode over ``episodes`` episodes (capped at 500; fresh seeds
+    per iteration, apart from the final evaluation's), refits (m, sd) to the ``elite``
+    best, and scores the mean policy m on 20 further episodes; returns the best such m
+    and the history [(iteration, best candidate, elite mean, m's score)].
+    """
+    rng = np.random.default_rng(seed)
+    nw = 3 * 9
+    m, sd = np.zeros(nw), np.ones(nw)
+    best, history = (math.inf, m), []
+    for it in range(iterations):
+        pop = m + sd * rng.normal(size=(population, nw))
+        scores = np.array([evaluate_policy(LinearStatePolicy(w.reshape(3, 9)), "acrobot", episodes,
+                                           seed=20_000 + 1000 * it, cap=500)["mean_steps"] for w in pop])
+        top = pop[np.argsort(scores)[:elite]]
+        m, sd = top.mean(axis=0), top.std(axis=0) + 0.02
+        score = evaluate_policy(LinearStatePolicy(m.reshape(3, 9)), "acrobot", 20, seed=90_000, cap=500)["mean_steps"]
+        if score < best[0]:
+            best = (score, m.copy())
+        history.append((it, float(scores.min()), float(np.sort(scores)[:elite].mean()), score))
+        if progress:
+            print(f"  iteration {it + 1}/{iterations}: best candidate {scores.min():.1f}, elite "
+                  f"{np.sort(scores)[:elite].mean():.1f}, mean policy {score:.1f} steps", file=sys.stderr, flush=True)
+    return LinearStatePolicy(best[1].reshape(3, 9)), history
 
 
 def _data_file(domain: str):
@@ -146,7 +213,14 @@ def main(argv=None) -> int:
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--gamma", type=float, default=None, help="discount (default: per domain)")
     t.add_argument("--forgetting", type=float, default=0.0, help="process noise eta (Sigma_w = eta Sigma)")
+    t.add_argument("--select-every", type=int, default=0,
+                   help="score the greedy policy every N steps and keep the best snapshot (0: the final one)")
     t.add_argument("--out", type=pathlib.Path, required=True, help="the .npz file to write")
+    sr = sub.add_parser("search", help="acrobot: cross-entropy search for the best linear policy (the benchmark)")
+    sr.add_argument("--iterations", type=int, default=25)
+    sr.add_argument("--episodes", type=int, default=8, help="episodes per candidate")
+    sr.add_argument("--seed", type=int, default=0)
+    sr.add_argument("--out", type=pathlib.Path, default=None, help="write the weights (.npy)")
     e = sub.add_parser("evaluate", help="mean steps per episode of a reference over 100 episodes")
     e.add_argument("domain", choices=sorted(PRESETS))
     e.add_argument("--weights", type=pathlib.Path, help="an .npz from 'train' (default: the shipped one)")
@@ -156,17 +230,32 @@ def main(argv=None) -> int:
         if args.steps <= 0:
             p.error("--steps must be > 0")
         t0 = time.time()
-        pol = train_reference(args.domain, args.steps, args.seed, gamma=args.gamma, forgetting=args.forgetting)
+        if args.select_every < 0:
+            p.error("--select-every must be >= 0")
+        sel = {}
+        pol = train_reference(args.domain, args.steps, args.seed, gamma=args.gamma, forgetting=args.forgetting,
+                              select_every=args.select_every, info=sel)
         quality = evaluate_policy(pol, args.domain)
         gamma = REFERENCE_GAMMA[args.domain] if args.gamma is None else args.gamma
         meta = {"domain": args.domain, "steps": args.steps, "seed": args.seed, "gamma": gamma,
-                "forgetting": args.forgetting,
+                "forgetting": args.forgetting, "select_every": args.select_every, **sel,
                 "features": {k: list(map(float, v)) if k in ("low", "high") else list(v)
                              for k, v in REFERENCE_FEATURES[args.domain].items()},
                 "quality": quality, "train_seconds": round(time.time() - t0, 1)}
         args.out.parent.mkdir(parents=True, exist_ok=True)
         np.savez(args.out, w=pol.w, meta=np.array(json.dumps(meta)))
         print(json.dumps(meta))
+        return 0
+    if args.cmd == "search":
+        if args.iterations < 1 or args.episodes < 1:
+            p.error("--iterations and --episodes must be >= 1")
+        t0 = time.time()
+        pol, hist = search_acrobot_policy(args.iterations, episodes=args.episodes, seed=args.seed)
+        if args.out:
+            np.save(args.out, pol.W)
+        print(json.dumps({"search": "cross-entropy, 3 x 9 linear policy", "iterations": args.iterations,
+                          "episodes_per_candidate": args.episodes, "seed": args.seed,
+                          "quality": evaluate_policy(pol, "acrobot"), "seconds": round(time.time() - t0)}))
         return 0
     if args.domain in ("pendulum", "octopus"):
         pol = reference_policy(args.domain)
