@@ -77,7 +77,7 @@ def train_reference(domain: str, steps: int, seed: int = 0, *, gamma: float | No
     posterior from freezing a policy that cycles without reaching the goal).
     ``select_every`` > 0: every so many steps the greedy policy of the current
     posterior is scored on ``select_episodes`` episodes (seeds 5000.., apart from the
-    evaluation's 1000..1099, capped at 1000 steps) and the best snapshot is returned
+    evaluation's 1000..1099, capped at 500 steps) and the best snapshot is returned
     (the greedy policy of a learning KTD run improves and degrades by turns); ``info``
     receives the step it was taken at and its score.
     """
@@ -104,7 +104,7 @@ def train_reference(domain: str, steps: int, seed: int = 0, *, gamma: float | No
             a = agent.act(s)
         if select_every and (t + 1) % select_every == 0:
             score = evaluate_policy(LinearGreedyPolicy(feats, agent.mu), domain, select_episodes, seed=5000,
-                                    cap=1000)["mean_steps"]
+                                    cap=500)["mean_steps"]
             if score < best[0]:
                 best = (score, agent.mu, t + 1)
         if progress and (t + 1) % max(steps // 20, 1) == 0:
@@ -215,6 +215,7 @@ def main(argv=None) -> int:
     t.add_argument("--forgetting", type=float, default=0.0, help="process noise eta (Sigma_w = eta Sigma)")
     t.add_argument("--select-every", type=int, default=0,
                    help="score the greedy policy every N steps and keep the best snapshot (0: the final one)")
+    t.add_argument("--select-episodes", type=int, default=20, help="episodes per snapshot score")
     t.add_argument("--out", type=pathlib.Path, required=True, help="the .npz file to write")
     sr = sub.add_parser("search", help="acrobot: cross-entropy search for the best linear policy (the benchmark)")
     sr.add_argument("--iterations", type=int, default=25)
@@ -234,11 +235,12 @@ def main(argv=None) -> int:
             p.error("--select-every must be >= 0")
         sel = {}
         pol = train_reference(args.domain, args.steps, args.seed, gamma=args.gamma, forgetting=args.forgetting,
-                              select_every=args.select_every, info=sel)
+                              select_every=args.select_every, select_episodes=args.select_episodes, info=sel)
         quality = evaluate_policy(pol, args.domain)
         gamma = REFERENCE_GAMMA[args.domain] if args.gamma is None else args.gamma
         meta = {"domain": args.domain, "steps": args.steps, "seed": args.seed, "gamma": gamma,
-                "forgetting": args.forgetting, "select_every": args.select_every, **sel,
+                "forgetting": args.forgetting, "select_every": args.select_every,
+                "select_episodes": args.select_episodes, **sel,
                 "features": {k: list(map(float, v)) if k in ("low", "high") else list(v)
                              for k, v in REFERENCE_FEATURES[args.domain].items()},
                 "quality": quality, "train_seconds": round(time.time() - t0, 1)}

@@ -20,6 +20,8 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 
+from threadpoolctl import threadpool_limits
+
 from ..presets import PRESETS
 from ..references import reference_policy
 from ..session import Session, SessionConfig
@@ -54,8 +56,9 @@ def run_variant(args) -> int:
     sess = Session(SessionConfig(domain, agent, 1.0, 1.0, seed), preset=preset, agent_overrides=agent_changes)
     trainer = (SimulatedTrainer(reference_policy(domain), 1.0, 1.0, seed=sess.trainer_seed)
                if sess.agent.uses_feedback else None)
-    for _ in range(steps):
-        sess.step(trainer)
+    with threadpool_limits(limits=1, user_api="blas"):   # as run_trial
+        for _ in range(steps):
+            sess.step(trainer)
     return sess.finished
 
 

@@ -1,8 +1,9 @@
 """One trial: a continuous run of T steps of one agent on one domain (Sec. 5).
 
 A trial is a pure function of its :class:`TrialConfig`: the environment, the agent and
-the trainer draw from independent streams spawned from the trial's seed, so the same
-configuration gives the same record bit for bit, whichever process or machine runs it.
+the trainer draw from independent streams spawned from the trial's seed, and BLAS runs
+on one thread, so the same configuration gives the same record bit for bit, whichever
+process or machine runs it.
 After each episode end the environment is reset at once; finished episodes are
 counted as the paper does (pendulum: failures; the other domains: successes).  Where
 the preset has an ``episode_limit`` (octopus: 1500 steps, Fig. 2 caption) an episode
@@ -15,6 +16,8 @@ from __future__ import annotations
 import json
 import time
 from dataclasses import asdict, dataclass
+
+from threadpoolctl import threadpool_limits
 
 from .. import __version__
 from ..presets import PRESETS
@@ -69,8 +72,11 @@ def run_trial(cfg: TrialConfig) -> dict:
     trainer = (SimulatedTrainer(reference_policy(cfg.domain), cfg.rho_tp, cfg.rho_tn, seed=sess.trainer_seed)
                if sess.agent.uses_feedback else None)
     t0 = time.perf_counter()
-    for _ in range(cfg.steps):
-        sess.step(trainer)
+    # one BLAS thread whatever the backend: the same rounding (so the same record) in a
+    # local pool, in-process or on a Dask worker; small BLAS calls gain nothing from threads
+    with threadpool_limits(limits=1, user_api="blas"):
+        for _ in range(cfg.steps):
+            sess.step(trainer)
     return {"key": cfg.key, "config": asdict(cfg), "finished": sess.finished, "episode_ends": sess.episode_ends,
             "restarts": sess.restarts, "wall_s": time.perf_counter() - t0, "counts": sess.preset.counts,
             "version": __version__}
