@@ -215,7 +215,8 @@ def test_reference_quality_over_100_episodes():
     failures = 100 - pend["capped"]
     assert failures / steps * 5000 < 1.0
     assert evaluate_policy(load_reference("mountain-car"), "mountain-car")["mean_steps"] <= 60
-    assert evaluate_policy(load_reference("acrobot"), "acrobot")["mean_steps"] <= 110
+    # within 20% of the best linear policy found by cross-entropy search (80.55 steps)
+    assert evaluate_policy(load_reference("acrobot"), "acrobot")["mean_steps"] <= 1.2 * 80.55
 
 
 def test_acrobot_policy_search_runs_and_is_seeded():

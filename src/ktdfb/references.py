@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from .agents import KTDAgent
 from .envs import octopus_heuristic, pendulum_heuristic
@@ -40,9 +41,11 @@ REFERENCE_FEATURES = {
 REFERENCE_GAMMA = {"mountain-car": 0.99, "acrobot": 0.99}
 # The shipped files were made by (train_seconds and quality are stored in each file):
 #   python -m ktdfb.references train mountain-car --steps 100000 --seed 0 --out ...
-#   python -m ktdfb.references train acrobot --steps 30000 --seed 0 --forgetting 0.001 --out ...
+#   python -m ktdfb.references train acrobot --steps 30000 --seed 2 --forgetting 0.001 \
+#       --select-every 500 --select-episodes 100 --out ...
 # (acrobot without forgetting froze a cycling policy after ~12000 steps; gamma = 0.95
-# gave 874 steps per episode.)
+# gave 874 steps per episode; snapshots scored on 20 or 40 episodes picked policies that
+# cycle from some starts: docs/environments.md.)
 MAX_EPISODE_STEPS = 5000
 
 
@@ -93,6 +96,7 @@ def train_reference(domain: str, steps: int, seed: int = 0, *, gamma: float | No
     episodes = 0
     t0 = time.time()
     best = (math.inf, None, steps)
+    limits = threadpool_limits(limits=1, user_api="blas")   # the same rounding on every machine
     for t in range(steps):
         s2, r, term, _, _ = env.step(a)
         a2 = agent.act(s2)
@@ -111,6 +115,7 @@ def train_reference(domain: str, steps: int, seed: int = 0, *, gamma: float | No
             extra = f", best snapshot {best[0]:.1f} steps at {best[2]}" if select_every else ""
             print(f"  {domain}: step {t + 1}/{steps}, {episodes} episodes, {time.time() - t0:.0f}s{extra}",
                   file=sys.stderr, flush=True)
+    limits.restore_original_limits()
     if info is not None:
         info.update({"selected_at": best[2], "selection_score": best[0]} if select_every else {})
     return LinearGreedyPolicy(feats, agent.mu if best[1] is None else best[1])
