@@ -5,7 +5,8 @@ Run:  .venv/bin/python benchmarks/agents.py [--quick]
 A step is act(s') + observe(s, a, r, s', a', terminal=False, feedback).  Prints the
 median step time of each agent divided by the median time of one np.copyto of Sigma
 (d x d), at d = 768 (acrobot: 3 actions x 256 features, k = 2) and d = 2656 (octopus:
-8 actions x 332 features, k = 7), with the issue's targets beside.
+8 actions x 332 features, k = 7), with the issue's targets beside.  BLAS runs on one
+thread, as in every trial (`ktdfb.experiments.runner`).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import argparse
 import time
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from ktdfb import agents as ag
 
@@ -95,4 +97,5 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    with threadpool_limits(limits=1, user_api="blas"):
+        main()

@@ -156,12 +156,15 @@ def test_deviation_variants_are_valid_and_change_only_their_setting():
     from ktdfb.presets import PRESETS
     from ktdfb.session import Session, SessionConfig
 
-    for i, (domain, _, preset_changes, agent_changes) in enumerate(deviations.VARIANTS):
+    for i, (domain, _, preset_changes, agent_changes, *_) in enumerate(deviations.VARIANTS):
         preset = dataclasses.replace(PRESETS[domain], **preset_changes)
         sess = Session(SessionConfig(domain, "ktd"), preset=preset, agent_overrides=agent_changes)
         for k, v in agent_changes.items():
             assert getattr(sess.agent.config, k) == v
         assert sess.agent.config.gamma == preset.gamma and sess.env.unwrapped.spec is not None
+        ref = deviations.VARIANTS[i][4] if len(deviations.VARIANTS[i]) > 4 else None
+        if ref is not None and "train" in ref and ref["train"]["steps"] > 5000:
+            continue   # trains a reference for longer: the 5000-step one stands for it
         assert deviations.run_variant((i, "ktd-fb", 0, 30)) >= 0
     # a variant's run differs from the default only through its setting
     default = deviations.run_variant((0, "ktd", 1, 400))

@@ -91,14 +91,18 @@ def table2_markdown(records, domains, step_of: dict) -> tuple[str, list[list]]:
             pm, pse = PAPER_TABLE2.get(d, {}).get(agent, (math.nan, math.nan))
             ratio = m / pm if pm and not math.isnan(pm) else math.nan
             paper = f"{pm:.2f} +- {pse:.2f}" if not math.isnan(pm) else "-"
-            lines.append(f"| {d} | {agent} | {m:.2f} +- {se:.2f} | {len(vals[agent])} | {paper} | "
+            ours = "not run" if not vals[agent] else (f"{m:.2f}" if math.isnan(se) else f"{m:.2f} +- {se:.2f}")
+            lines.append(f"| {d} | {agent} | {ours} | {len(vals[agent])} | {paper} | "
                          f"{'-' if math.isnan(ratio) else f'{ratio:.2f}'} |")
             rows.append([d, agent, m, se, len(vals[agent]), pm, pse, ratio])
         fb = vals["ktd-fb"]
-        p_b = welch(fb, vals["bql-ps"]) if vals["bql-ps"] else math.nan
-        p_k = welch(fb, vals["ktd"])
-        mb, mk, mf = (np.mean(v) if v else math.nan for v in (vals["bql-ps"], vals["ktd"], fb))
-        tests.append(f"| {d} | {p_b:.2g} ({mf:.2f} vs {mb:.2f}) | {p_k:.2g} ({mf:.2f} vs {mk:.2f}) |")
+        cells = []
+        for other in ("bql-ps", "ktd"):
+            if fb and vals[other]:
+                cells.append(f"{welch(fb, vals[other]):.2g} ({np.mean(fb):.2f} vs {np.mean(vals[other]):.2f})")
+            else:
+                cells.append("not run")
+        tests.append(f"| {d} | {cells[0]} | {cells[1]} |")
     at = ", ".join(f"{d} {step_of[d]}" for d in domains)
     note = ("\nCounts: pendulum failures (fewer is better), other domains successes (more is better); "
             f"finished episodes after the first steps ({at}) with a perfect trainer "

@@ -4,38 +4,48 @@
 
 Table 2's setting (2000 steps, perfect trainer) is rerun with one setting the paper does
 not give changed at a time, for the agents whose entries differ most from the paper's
-(see docs/results/README.md): the mountain car's start distribution and discount, the
-pendulum's exploration constant and reward noise, the acrobot's integrator and start.
-The trainer's reference policy is the shipped one in every variant.  Each variant is
-applied to every agent of its domain alike (nothing is tuned per agent).
+(see docs/results/README.md): the mountain car's start distribution, discount, prior and
+the quality of the trainer's reference; the pendulum's exploration constant and reward
+noise; the acrobot's integrator, start, discount and reference.  The reference is the
+shipped one unless the variant says otherwise (its mean steps per episode in the
+variant's environment, 100 episodes, is printed beside).  Each variant is applied to
+every agent of its domain alike (nothing is tuned per agent).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
+import functools
+import importlib.resources
 import math
 import pathlib
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 
+import gymnasium as gym
+import numpy as np
 from threadpoolctl import threadpool_limits
 
 from ..presets import PRESETS
-from ..references import reference_policy
+from ..references import LinearGreedyPolicy, _features, reference_policy, train_reference
 from ..session import Session, SessionConfig
 from ..trainers import SimulatedTrainer
 from .analysis import PAPER_TABLE2, mean_se
 
 __all__ = ["VARIANTS", "run_variant", "main"]
 
-# (domain, variant name, preset changes, agent setting changes)
+# (domain, variant name, preset changes, agent setting changes[, the trainer's reference])
+# reference: {"file": name in ktdfb/data} or {"train": train_reference keyword arguments}
 VARIANTS = [
     ("mountain-car", "default (1998 start, gamma 0.95)", {}, {}),
     ("mountain-car", "Gymnasium start", {"env_kwargs": {"start": "gymnasium"}}, {}),
     ("mountain-car", "gamma 0.99", {"gamma": 0.99}, {}),
     ("mountain-car", "prior N(0, I)", {"prior_var": 1.0}, {}),
+    ("mountain-car", "reference: KTD 5000 steps", {}, {}, {"train": {"steps": 5000, "seed": 0}}),
+    ("mountain-car", "reference: KTD 15000 steps", {}, {}, {"train": {"steps": 15000, "seed": 0}}),
     ("pendulum", "default (UCB c = 2, sigma_r 0.5)", {}, {}),
     ("pendulum", "UCB c = 0.5", {}, {"ucb_c": 0.5}),
     ("pendulum", "UCB c = 8", {}, {"ucb_c": 8.0}),
@@ -44,17 +54,46 @@ VARIANTS = [
     ("acrobot", "book Euler integrator", {"env_kwargs": {"integrator": "euler", "start": "gymnasium"}}, {}),
     ("acrobot", "start at rest", {"env_kwargs": {"integrator": "rk4", "start": "rest"}}, {}),
     ("acrobot", "gamma 0.99", {"gamma": 0.99}, {}),
+    ("acrobot", "reference: session 1's (103.4 steps)", {}, {}, {"file": "reference_acrobot_v1.npz"}),
 ]
 AGENTS = ("ktd-fb", "ktd")
+VARIANT_QUALITY: dict = {}
+
+
+def _evaluate_in(preset, policy, episodes: int = 100) -> float:
+    """Mean steps per episode of ``policy`` in the variant's environment (seeds 1000..)."""
+    env = gym.make(preset.env_id, **preset.env_kwargs)
+    total = 0
+    for e in range(episodes):
+        s, _ = env.reset(seed=1000 + e)
+        for n in range(1, 5001):
+            s, _, term, _, _ = env.step(policy(s))
+            if term:
+                break
+        total += n
+    return total / episodes
+
+
+@functools.lru_cache(maxsize=None)
+def variant_reference(idx: int):
+    """The trainer's policy of variant ``idx`` (the shipped reference unless it says otherwise)."""
+    domain, ref = VARIANTS[idx][0], (VARIANTS[idx][4] if len(VARIANTS[idx]) > 4 else None)
+    if ref is None:
+        return reference_policy(domain)
+    if "file" in ref:
+        res = importlib.resources.files("ktdfb") / "data" / ref["file"]
+        with importlib.resources.as_file(res) as path, np.load(path) as f:
+            return LinearGreedyPolicy(_features(domain), np.array(f["w"]))
+    return train_reference(domain, progress=False, **ref["train"])
 
 
 def run_variant(args) -> int:
     """Finished episodes of one (variant, agent, seed) in 2000 steps with a perfect trainer."""
     idx, agent, seed, steps = args
-    domain, _, preset_changes, agent_changes = VARIANTS[idx]
+    domain, _, preset_changes, agent_changes = VARIANTS[idx][:4]
     preset = dataclasses.replace(PRESETS[domain], **preset_changes)
     sess = Session(SessionConfig(domain, agent, 1.0, 1.0, seed), preset=preset, agent_overrides=agent_changes)
-    trainer = (SimulatedTrainer(reference_policy(domain), 1.0, 1.0, seed=sess.trainer_seed)
+    trainer = (SimulatedTrainer(variant_reference(idx), 1.0, 1.0, seed=sess.trainer_seed)
                if sess.agent.uses_feedback else None)
     with threadpool_limits(limits=1, user_api="blas"):   # as run_trial
         for _ in range(steps):
@@ -83,14 +122,26 @@ def main(argv=None) -> int:
              f"`python -m ktdfb.experiments.deviations --out {a.out} --trials {a.trials} --jobs {a.jobs}`: "
              f"{len(jobs)} trials of {a.steps} steps, {wall:.0f} s on this machine. Finished episodes "
              "(pendulum: failures, fewer is better) with a perfect trainer, mean +- s.e.\n",
-             "| domain | variant | KTD+FB | paper KTD+FB | KTD | paper KTD |", "|---|---|---|---|---|---|"]
-    for i, (domain, name, _, _) in enumerate(VARIANTS):
+             "| domain | variant | KTD+FB | paper KTD+FB | KTD | paper KTD | reference steps/episode |",
+             "|---|---|---|---|---|---|---|"]
+    quality = {}
+    for i, v in enumerate(VARIANTS):
+        ref = v[4] if len(v) > 4 else None
+        key = (v[0], json.dumps(ref, sort_keys=True), json.dumps(v[2].get("env_kwargs"), sort_keys=True))
+        if key not in quality and v[0] != "pendulum":
+            with threadpool_limits(limits=1, user_api="blas"):
+                preset = dataclasses.replace(PRESETS[v[0]], **v[2])
+                quality[key] = _evaluate_in(preset, variant_reference(i))
+        v_quality = quality.get(key)
+        v_cell = "-" if v_quality is None else f"{v_quality:.1f}"
+        VARIANT_QUALITY[i] = v_cell
+    for i, (domain, name, *_) in enumerate(VARIANTS):
         cells = []
         for ag in AGENTS:
             m, se = mean_se(by[(i, ag)])
             pm, pse = PAPER_TABLE2[domain][ag]
             cells += [f"{m:.2f} +- {se if not math.isnan(se) else 0:.2f}", f"{pm:.2f}"]
-        lines.append(f"| {domain} | {name} | " + " | ".join(cells) + " |")
+        lines.append(f"| {domain} | {name} | " + " | ".join(cells) + f" | {VARIANT_QUALITY[i]} |")
     text = "\n".join(lines) + "\n"
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(text)
