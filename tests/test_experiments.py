@@ -42,6 +42,32 @@ def test_store_roundtrip_and_export(tmp_path):
     assert (tmp_path / "t.csv").read_text().splitlines()[0].startswith("domain,agent")
 
 
+def test_store_keeps_forced_restarts_and_opens_an_older_store(tmp_path):
+    import sqlite3
+
+    rec = {"key": "k", "config": {"domain": "octopus", "agent": "ktd", "rho_tp": 1.0, "rho_tn": 1.0, "seed": 0,
+                                  "steps": 3000}, "finished": 1, "episode_ends": [40], "restarts": [1540, 3000],
+           "wall_s": 1.0, "counts": "successes", "version": "x"}
+    with Store(tmp_path / "s.sqlite") as st:
+        st.put(rec)
+        assert st.get("k")["restarts"] == [1540, 3000]
+    # a store from before the restarts column: opened, migrated, its rows read with []
+    old = tmp_path / "old.sqlite"
+    con = sqlite3.connect(old)
+    con.execute("CREATE TABLE trials (key TEXT PRIMARY KEY, domain TEXT NOT NULL, agent TEXT NOT NULL, "
+                "rho_tp REAL NOT NULL, rho_tn REAL NOT NULL, seed INTEGER NOT NULL, steps INTEGER NOT NULL, "
+                "finished INTEGER NOT NULL, episode_ends TEXT NOT NULL, wall_s REAL NOT NULL, "
+                "counts TEXT NOT NULL, version TEXT NOT NULL)")
+    con.execute("INSERT INTO trials VALUES ('a', 'pendulum', 'ktd', 1, 1, 0, 10, 2, '[3, 9]', 0.1, 'failures', 'v')")
+    con.commit()
+    con.close()
+    with Store(old) as st:
+        got = st.get("a")
+        assert got["episode_ends"] == [3, 9] and got["restarts"] == []
+        st.put(rec)
+        assert st.get("k")["restarts"] == [1540, 3000]
+
+
 def test_analysis_helpers():
     rec = {"episode_ends": [3, 7, 7, 10], "config": {}}
     assert finished_at(rec, 7) == 3 and finished_at(rec, 2) == 0

@@ -29,7 +29,7 @@ CREATE TABLE IF NOT EXISTS trials (
     domain TEXT NOT NULL, agent TEXT NOT NULL, rho_tp REAL NOT NULL, rho_tn REAL NOT NULL,
     seed INTEGER NOT NULL, steps INTEGER NOT NULL,
     finished INTEGER NOT NULL, episode_ends TEXT NOT NULL, wall_s REAL NOT NULL,
-    counts TEXT NOT NULL, version TEXT NOT NULL
+    counts TEXT NOT NULL, version TEXT NOT NULL, restarts TEXT NOT NULL DEFAULT '[]'
 )
 """
 _SESSION_SCHEMA = (
@@ -41,6 +41,9 @@ _SESSION_SCHEMA = (
         label INTEGER NOT NULL, label_wall REAL NOT NULL, closed_wall REAL,
         PRIMARY KEY (session, step))""",
 )
+# explicit column order (a store migrated by ALTER TABLE has restarts last as well)
+_SELECT = ("key, domain, agent, rho_tp, rho_tn, seed, steps, finished, episode_ends, wall_s, counts, version, "
+           "restarts")
 _COLUMNS = ("domain", "agent", "rho_tp", "rho_tn", "seed", "steps", "finished", "wall_s", "counts", "version")
 
 
@@ -72,6 +75,9 @@ class Store:
             self.conn = sqlite3.connect(self.path, timeout=30.0, check_same_thread=False)
             self.conn.execute("PRAGMA journal_mode=WAL")
             self.conn.execute(_SCHEMA)
+            cols = {row[1] for row in self.conn.execute("PRAGMA table_info(trials)")}
+            if "restarts" not in cols:   # a store written before forced restarts were recorded
+                self.conn.execute("ALTER TABLE trials ADD COLUMN restarts TEXT NOT NULL DEFAULT '[]'")
             for stmt in _SESSION_SCHEMA:
                 self.conn.execute(stmt)
             self.conn.commit()
@@ -95,24 +101,24 @@ class Store:
         c = record["config"]
         with self.conn:
             self.conn.execute(
-                "INSERT OR REPLACE INTO trials VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
+                "INSERT OR REPLACE INTO trials VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?)",
                 (record["key"], c["domain"], c["agent"], c["rho_tp"], c["rho_tn"], c["seed"], c["steps"],
                  record["finished"], json.dumps(record["episode_ends"]), record["wall_s"], record["counts"],
-                 record["version"]))
+                 record["version"], json.dumps(record.get("restarts", []))))
 
     def get(self, key: str) -> dict | None:
-        row = self.conn.execute("SELECT * FROM trials WHERE key = ?", (key,)).fetchone()
+        row = self.conn.execute(f"SELECT {_SELECT} FROM trials WHERE key = ?", (key,)).fetchone()
         return None if row is None else self._record(row)
 
     def records(self) -> list[dict]:
-        return [self._record(r) for r in self.conn.execute("SELECT * FROM trials ORDER BY key")]
+        return [self._record(r) for r in self.conn.execute(f"SELECT {_SELECT} FROM trials ORDER BY key")]
 
     @staticmethod
     def _record(row) -> dict:
-        key, domain, agent, rho_tp, rho_tn, seed, steps, finished, ends, wall_s, counts, version = row
+        key, domain, agent, rho_tp, rho_tn, seed, steps, finished, ends, wall_s, counts, version, restarts = row
         config = {"domain": domain, "agent": agent, "rho_tp": rho_tp, "rho_tn": rho_tn, "seed": seed, "steps": steps}
         return {"key": key, "config": config, "finished": finished, "episode_ends": json.loads(ends),
-                "wall_s": wall_s, "counts": counts, "version": version}
+                "restarts": json.loads(restarts), "wall_s": wall_s, "counts": counts, "version": version}
 
     # ------------------------------------------------------------ sessions
     def put_session(self, session_id: str, config: dict, version: str) -> None:
