@@ -196,3 +196,19 @@ def test_deviation_variants_are_valid_and_change_only_their_setting():
     default = deviations.run_variant((0, "ktd", 1, 400))
     again = deviations.run_variant((0, "ktd", 1, 400))
     assert default == again
+
+
+def test_store_key_changes_with_the_shipped_references(tmp_path, monkeypatch):
+    from ktdfb import __version__
+    from ktdfb.experiments import runner
+
+    cfg = TrialConfig("pendulum", "ktd", seed=1, steps=10)
+    assert json.loads(cfg.key)["code"].startswith(__version__ + "+")
+    (tmp_path / "reference_x.npz").write_bytes(b"one")
+    monkeypatch.setattr(runner, "_data_dir", lambda: tmp_path)
+    runner.code_fingerprint.cache_clear()
+    k1 = cfg.key
+    (tmp_path / "reference_x.npz").write_bytes(b"two")
+    runner.code_fingerprint.cache_clear()
+    assert cfg.key != k1
+    runner.code_fingerprint.cache_clear()

@@ -13,6 +13,9 @@ transition is not terminal for the agent (the arm did not reach a terminal state
 
 from __future__ import annotations
 
+import functools
+import hashlib
+import importlib.resources
 import json
 import time
 from dataclasses import asdict, dataclass
@@ -25,7 +28,7 @@ from ..references import reference_policy
 from ..session import Session, SessionConfig
 from ..trainers import SimulatedTrainer
 
-__all__ = ["TrialConfig", "run_trial", "DOMAINS"]
+__all__ = ["TrialConfig", "run_trial", "DOMAINS", "code_fingerprint"]
 
 DOMAINS = tuple(PRESETS)
 
@@ -59,7 +62,26 @@ class TrialConfig:
 
     @property
     def key(self) -> str:
-        return json.dumps(asdict(self), sort_keys=True)
+        """The store key: the configuration and the code/data fingerprint, so a store
+        written by another version or with other shipped reference policies is not
+        reused as if it were current."""
+        return json.dumps({**asdict(self), "code": code_fingerprint()}, sort_keys=True)
+
+
+def _data_dir():
+    return importlib.resources.files("ktdfb") / "data"
+
+
+@functools.lru_cache(maxsize=1)
+def code_fingerprint() -> str:
+    """``version+sha`` of the package version and the shipped data files (the reference
+    policies the simulated trainers use)."""
+    h = hashlib.sha256()
+    for f in sorted(_data_dir().iterdir(), key=lambda p: p.name):
+        if f.is_file():
+            h.update(f.name.encode())
+            h.update(f.read_bytes())
+    return f"{__version__}+{h.hexdigest()[:12]}"
 
 
 def run_trial(cfg: TrialConfig) -> dict:
