@@ -494,6 +494,17 @@ def _log_tvn_upper_quad(h, R):
 
 # ------------------------------------------------------------------ small linear algebra
 @jit
+def symmetrize(C):
+    """C <- (C + C') / 2 in place (small dense C)."""
+    k = C.shape[0]
+    for a in range(k):
+        for b in range(a):
+            v = 0.5 * (C[a, b] + C[b, a])
+            C[a, b] = v
+            C[b, a] = v
+
+
+@jit
 def cholesky(A, L):
     """L L' = A for a small dense SPD A; returns False if A is not positive definite."""
     n = A.shape[0]

@@ -33,6 +33,7 @@ import numpy as np
 import scipy.linalg
 
 from . import tmvn
+from ._orthant import chol_solve, cholesky, symmetrize
 from ._special import jit
 from .ktd import _check_moments
 
@@ -73,29 +74,9 @@ _SUBTRACT_MIN_K = 4
 
 
 @jit
-def _cholesky(C, L):
-    """L (lower) with L L' = C for symmetric k x k C; False if C is not positive definite."""
-    k = C.shape[0]
-    L[:, :] = 0.0
-    for j in range(k):
-        s = C[j, j]
-        for t in range(j):
-            s -= L[j, t] * L[j, t]
-        if not s > 0.0:
-            return False
-        L[j, j] = math.sqrt(s)
-        for i in range(j + 1, k):
-            s = C[i, j]
-            for t in range(j):
-                s -= L[i, t] * L[j, t]
-            L[i, j] = s / L[j, j]
-    return True
-
-
-@jit
 def _is_pd(C):
     """Cholesky succeeds (C symmetric k x k)."""
-    return _cholesky(C, np.empty(C.shape))
+    return cholesky(C, np.empty(C.shape))
 
 
 @jit
@@ -217,13 +198,9 @@ def _fused_feedback(Cs, Phi, action, h, Ph, s, mu1, beta, diag_add, L_sigma, w_i
                 anorm2 += a_i * a_i
                 for jj in range(k):
                     S[ii, jj] += a_i * P1[i, jj]
-    for ii in range(k):
-        for jj in range(ii):
-            v = 0.5 * (S[ii, jj] + S[jj, ii])
-            S[ii, jj] = v
-            S[jj, ii] = v
+    symmetrize(S)
     Lc = np.empty((k, k))
-    if not _cholesky(S, Lc):
+    if not cholesky(S, Lc):
         dmax = 0.0
         for i in range(d):
             dmax = max(dmax, abs(L_sigma[i, i]))
@@ -231,7 +208,7 @@ def _fused_feedback(Cs, Phi, action, h, Ph, s, mu1, beta, diag_add, L_sigma, w_i
         ok = False
         for attempt in range(4):
             Sj = S + level * 100.0**attempt * np.eye(k)
-            if _cholesky(Sj, Lc):
+            if cholesky(Sj, Lc):
                 S = Sj
                 ok = True
                 break
@@ -245,19 +222,10 @@ def _fused_feedback(Cs, Phi, action, h, Ph, s, mu1, beta, diag_add, L_sigma, w_i
         return 2, math.nan
     D = Cy - S
     dm = Ey - m
-    g = np.empty(k)
+    Gt = P1.T.copy()             # G' = S^-1 P1', (k, d)
+    chol_solve(Lc, Gt)
     for i in range(d):
-        # g = S^-1 P1[i, :] by the two triangular solves with Lc
-        for a in range(k):
-            v = P1[i, a]
-            for t in range(a):
-                v -= Lc[a, t] * g[t]
-            g[a] = v / Lc[a, a]
-        for a in range(k - 1, -1, -1):
-            v = g[a]
-            for t in range(a + 1, k):
-                v -= Lc[t, a] * g[t]
-            g[a] = v / Lc[a, a]
+        g = Gt[:, i]
         acc = 0.0
         W[i, 0] = Ph[i]
         U[i, 0] = -Ph[i] / s

@@ -87,11 +87,7 @@ class Moments:
 def _psd_repair(C):
     """Symmetrise; if Cholesky fails, clip eigenvalues at a relative floor."""
     k = C.shape[0]
-    for a in range(k):
-        for b in range(a):
-            v = 0.5 * (C[a, b] + C[b, a])
-            C[a, b] = v
-            C[b, a] = v
+    _o.symmetrize(C)
     L = np.empty((k, k))
     if _o.cholesky(C, L):
         return
