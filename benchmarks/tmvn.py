@@ -5,7 +5,7 @@ Run:  .venv/bin/python benchmarks/tmvn.py   (about a minute; numba compiles on f
 Prints the median wall time of one `truncated_moments` call for k = 1..7 against the
 targets of issue 2, the speed-up of one batched call over a loop of single calls
 (36 problems: the unknown-accuracy agent's grid), scipy's `multivariate_normal.cdf`
-(probability only) beside ours, and the d = 2656, k = 7 plane truncation.
+(probability only) beside ours, and the d = 2656, k = 7 plane truncation with its pieces.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import numpy as np
 from _timing import median_time
 from scipy.stats import multivariate_normal
 
-from ktdfb import tmvn
+from ktdfb import _linalg, tmvn
 
 TARGET_US = {2: 50.0, 3: 300.0, 7: 20_000.0}
 
@@ -65,6 +65,20 @@ def main() -> None:
     lower = A @ mu - 0.2
     t = median_time(lambda: tmvn.plane_truncated_moments(mu, Sigma, A, lower), 5)
     print(f"  {t:.3f}s per call (target < 0.2s)")
+    # its pieces, each timed alone (the call also allocates its d x d output)
+    P = Sigma @ A.T
+    S = A @ P
+    S = 0.5 * (S + S.T)
+    G = np.linalg.solve(S, P.T).T.copy()
+    out = np.empty_like(Sigma)
+    pieces = {
+        "Sigma A'": lambda: Sigma @ A.T,
+        "symmetry/finite check": lambda: _linalg.is_symmetric_finite(Sigma, 1e-10),
+        "7-D moments of A x": lambda: tmvn.truncated_moments(A @ mu, S, lower),
+        "dsyr2k + mirror": lambda: _linalg.sym_update(Sigma, G @ (0.1 * S), G, out),
+        "one np.copyto of Sigma": lambda: np.copyto(out, Sigma),
+    }
+    print("  " + ", ".join(f"{name} {median_time(f, 5) * 1e3:.0f} ms" for name, f in pieces.items()))
 
 
 if __name__ == "__main__":

@@ -341,3 +341,24 @@ def test_plane_errors_name_the_argument():
         tmvn.plane_truncated_moments(mu, S, np.full((1, 4), np.nan), np.zeros(1))
     with pytest.raises(ValueError, match="lower must have shape"):
         tmvn.plane_truncated_moments(mu, S, np.eye(4)[:2], np.zeros(3))
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+@pytest.mark.parametrize("where", [(0, 0), (3, 70), (70, 3), (129, 129)])
+def test_plane_cov_checks_find_any_nonfinite_entry(bad, where):
+    # d = 130 spans several 64 x 64 tiles of the branch-free check, diagonal and off-diagonal
+    d = 130
+    S = np.eye(d)
+    S[where] = bad
+    with pytest.raises(ValueError, match="cov must be finite"):
+        tmvn.plane_truncated_moments(np.zeros(d), S, np.eye(d)[:2], np.zeros(2))
+
+
+def test_plane_cov_check_finds_asymmetry():
+    d = 130
+    S = np.eye(d)
+    S[100, 5] = 1e-3
+    with pytest.raises(ValueError, match="cov must be symmetric"):
+        tmvn.plane_truncated_moments(np.zeros(d), S, np.eye(d)[:2], np.zeros(2))
+    S[5, 100] = 1e-3  # symmetric again: accepted
+    assert np.isfinite(tmvn.plane_truncated_moments(np.zeros(d), S, np.eye(d)[:2], np.zeros(2)).log_prob)

@@ -65,6 +65,7 @@ def is_symmetric_finite(S, rtol):
     d = S.shape[0]
     big = 0.0
     worst = 0.0
+    bad = 0.0
     tile = _TILE
     buf = np.empty((tile, tile))
     for i0 in range(0, d, tile):
@@ -74,11 +75,14 @@ def is_symmetric_finite(S, rtol):
             for b in range(nj):
                 for a in range(ni):
                     buf[a, b] = S[j0 + b, i0 + a]
+            # branch-free: (x - y) * 0 is NaN exactly when x or y is not finite
             for a in range(ni):
                 for b in range(nj):
                     x = S[i0 + a, j0 + b]
-                    if not math.isfinite(x) or not math.isfinite(buf[a, b]):
-                        return False, math.inf
+                    e = x - buf[a, b]
+                    bad += e * 0.0
                     big = max(big, abs(x))
-                    worst = max(worst, abs(x - buf[a, b]))
+                    worst = max(worst, abs(e))
+        if bad != 0.0:  # NaN: stop at the first tile row with a non-finite entry
+            return False, math.inf
     return True, (worst if worst > rtol * big else 0.0)

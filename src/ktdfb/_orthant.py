@@ -862,92 +862,125 @@ def moments_qmc(h, R, mean, cov, sv, sd, rel_tol, n_min, n_max):
     L = np.empty((k, k))
     hh = np.empty(k)
     _gge_order(h, R, perm, L, hh)
+    iL = np.empty(k)
+    for i in range(k):
+        iL[i] = 1.0 / L[i, i]
+    q0 = 0.5 * math.erfc(hh[0] * iL[0] * _SQRT1_2)
     ref = np.full(ns, -math.inf)  # per-shift log reference of the weights
+    eref = np.zeros(ns)  # exp(ref) and exp(-ref) where representable
+    ieref = np.zeros(ns)
     W = np.zeros(ns)
     Wv = np.zeros(ns)
     mu = np.zeros((ns, k))
     M2 = np.zeros((ns, k, k))
-    w = np.zeros(k)
-    zhat = np.zeros(k)
+    w = np.zeros((ns, k))
+    zhat = np.zeros((ns, k))
+    pl = np.empty(ns)
+    logp = np.empty(ns)
+    vs = np.zeros(ns)
     dz = np.zeros(k)
+    dz2 = np.zeros(k)
     n_done = 0
     n_target = n_min
     rel_se = math.inf
     while True:
-        for s in range(ns):
-            for n in range(n_done, n_target):
-                if n > 0:
-                    c = 0
-                    while (n >> c) & 1 == 0:
-                        c += 1
+        for n in range(n_done, n_target):
+            if n > 0:
+                c = 0
+                while (n >> c) & 1 == 0:
+                    c += 1
+                for s in range(ns):
                     for i in range(k - 1):
                         xs[s, i] ^= sv[s, i, c]
-                # weight prod_i Q(c_i) kept as (linear part) * exp(log part)
-                pl = 1.0
-                logp = 0.0
-                for i in range(k):
-                    acc = hh[i]
+            # the shifts' points are independent: computed coordinate by coordinate
+            # across all shifts, so the long erfc / inverse-normal chains of different
+            # shifts overlap in the CPU (the same operations per shift as one at a time)
+            for s in range(ns):
+                pl[s] = 1.0  # weight prod_i Q(c_i) kept as (linear part) * exp(log part)
+                logp[s] = 0.0
+            for i in range(k):
+                for s in range(ns):
+                    t = 0.0
                     for l in range(i):
-                        acc -= L[i, l] * w[l]
-                    c = acc / L[i, i]
-                    if c < _QMC_LINEAR_MAX:
+                        t += L[i, l] * w[s, l]
+                    zhat[s, i] = t  # completed to (L w)_i below
+                    c = (hh[i] - t) * iL[i]
+                    if i == 0 and c < _QMC_LINEAR_MAX:
+                        qc = q0  # the first bound is the same for every point
+                        pl[s] *= qc
+                        lq = 0.0
+                    elif c < _QMC_LINEAR_MAX:
                         qc = 0.5 * math.erfc(c * _SQRT1_2)
-                        pl *= qc
-                        if pl < 1e-250:
-                            logp += math.log(pl)
-                            pl = 1.0
+                        pl[s] *= qc
+                        if pl[s] < 1e-250:
+                            logp[s] += math.log(pl[s])
+                            pl[s] = 1.0
                         lq = 0.0
                     else:
                         qc = 0.0
                         lq = log_q(c)
-                        logp += lq
+                        logp[s] += lq
                     if i < k - 1:
                         u = (float(xs[s, i] ^ sd[s, i]) + 0.5) * inv
                         pu = u * qc
                         if pu > 1e-280:
-                            w[i] = -ndtri_fast(pu)
+                            w[s, i] = -ndtri_fast(pu)
                         else:
                             if qc > 0.0:
                                 lq = math.log(qc)
-                            w[i] = -ndtri_exp(math.log(u) + lq)
+                            w[s, i] = -ndtri_exp(math.log(u) + lq)
                     elif qc > 1e-280:
                         # last coordinate in closed form (Rao-Blackwellised); the
                         # direct formulas lose < 1e-12 for c < 30, far below QMC noise
                         lam = math.exp(-0.5 * c * c) / _SQRT_2PI / qc
-                        v = max(1.0 + c * lam - lam * lam, 0.0)
-                        w[i] = lam
+                        vs[s] = max(1.0 + c * lam - lam * lam, 0.0)
+                        w[s, i] = lam
                     else:
-                        e, v = trunc1_moments(c)
-                        w[i] = e
-                logp += math.log(pl) if pl > 0.0 else -math.inf
-                if logp == -math.inf:
-                    continue
-                # rescale the running sums when a weight exceeds the reference
-                if logp > ref[s]:
-                    sc = math.exp(ref[s] - logp)
-                    W[s] *= sc
-                    Wv[s] *= sc
-                    for a in range(k):
-                        for b in range(k):
-                            M2[s, a, b] *= sc
-                    ref[s] = logp
-                wt = math.exp(logp - ref[s])
+                        e, vs[s] = trunc1_moments(c)
+                        w[s, i] = e
+            for s in range(ns):
+                # weight relative to the shift's reference exp(ref[s]); the common case
+                # (no log part, representable reference) needs neither log nor exp
+                pls = pl[s]
+                lps = logp[s]
+                if lps == 0.0 and pls > 0.0 and ref[s] > -700.0 and pls <= eref[s]:
+                    wt = pls * ieref[s]
+                else:
+                    lps += math.log(pls) if pls > 0.0 else -math.inf
+                    if lps == -math.inf:
+                        continue
+                    # rescale the running sums when a weight exceeds the reference
+                    if lps > ref[s]:
+                        sc = math.exp(ref[s] - lps)
+                        W[s] *= sc
+                        Wv[s] *= sc
+                        for a in range(k):
+                            for b in range(k):
+                                M2[s, a, b] *= sc
+                        ref[s] = lps
+                        eref[s] = math.exp(lps)
+                        ieref[s] = math.exp(-lps)
+                    wt = math.exp(lps - ref[s])
                 # zhat = L w (conditional mean given w_1..w_{k-1})
+                zs = zhat[s]
                 for a in range(k):
-                    t = 0.0
-                    for b in range(a + 1):
-                        t += L[a, b] * w[b]
-                    zhat[a] = t
+                    zs[a] += L[a, a] * w[s, a]
                 # West's weighted incremental mean / scatter
                 Wn = W[s] + wt
+                f = wt / Wn
+                mus = mu[s]
+                M2s = M2[s]
                 for a in range(k):
-                    dz[a] = zhat[a] - mu[s, a]
-                    mu[s, a] += dz[a] * wt / Wn
+                    dz[a] = zs[a] - mus[a]
+                    mus[a] += dz[a] * f
+                for a in range(k):
+                    dz2[a] = zs[a] - mus[a]
                 for a in range(k):  # lower triangle only; mirrored once per batch
+                    wa = wt * dz[a]
                     for b in range(a + 1):
-                        M2[s, a, b] += wt * dz[a] * (zhat[b] - mu[s, b])
+                        M2s[a, b] += wa * dz2[b]
                 W[s] = Wn
-                Wv[s] += wt * v
+                Wv[s] += wt * vs[s]
         n_done = n_target
         for s in range(ns):
             for a in range(k):

@@ -563,8 +563,11 @@ def plane_truncated_moments(mean, cov, A, lower, *, rng=None, qmc_rtol=DEFAULT_Q
         if asym:
             raise ValueError(f"cov must be symmetric (max |cov - cov.T| = {asym:.3g}{where})")
     As = np.broadcast_to(A, (means.shape[0], k, d))
-    lp_all, m_all, c_all = [], [], []
-    for i in range(means.shape[0]):
+    n = means.shape[0]
+    lp = np.empty(n)
+    m_all = np.empty((n, d))
+    c_all = np.empty((n, d, d))  # written in place: no second d x d copy per item
+    for i in range(n):
         mu, Sig, Ai = means[i], covs[i], As[i]
         # P = Sigma A';  S = A P
         P = Sig @ Ai.T
@@ -584,11 +587,7 @@ def plane_truncated_moments(mean, cov, A, lower, *, rng=None, qmc_rtol=DEFAULT_Q
         # G = P S^-1 (Cholesky solve of S G' = P')
         G = np.ascontiguousarray(scipy.linalg.cho_solve(cS, P.T, check_finite=False).T)
         # E[x] = mu + G (E[y] - A mu);  Cov[x] = Sigma + G (Cov[y] - S) G'  (one tiled pass)
-        m = mu + G @ (ym.mean - my)
-        C = np.empty_like(Sig)
-        _linalg.sym_update(Sig, G @ (ym.cov - S), G, C)
-        lp_all.append(ym.log_prob)
-        m_all.append(m)
-        c_all.append(C)
-    lp = np.array(lp_all)
-    return _pack(batched, lp, np.array(m_all), np.array(c_all))
+        m_all[i] = mu + G @ (ym.mean - my)
+        _linalg.sym_update(Sig, G @ (ym.cov - S), G, c_all[i])
+        lp[i] = ym.log_prob
+    return _pack(batched, lp, m_all, c_all)
