@@ -51,14 +51,16 @@ class DomainPreset:
     ``rbf_inputs(state)`` (normalised to sum 1)"""
     episode_limit: int | None = None
     """forced restart (a failure) after this many steps without finishing (octopus: 1500)"""
+    rbf_width: float = 1.0
+    """RBF width in units of the centre spacing: not given by the paper; 1 everywhere"""
 
     def features(self) -> ActionBlockedRBF | ActionBlockedAdditiveRBF:
-        """The Table 1 features: Gaussian RBFs per action, width = centre spacing."""
+        """The Table 1 features: Gaussian RBFs per action, width = rbf_width x centre spacing."""
         if self.rbf_inputs is not None:
             return ActionBlockedAdditiveRBF(self.rbf_low, self.rbf_high, self.rbf_centres[0], self.n_actions,
-                                            inputs=self.rbf_inputs, periodic=self.periodic, width=1.0)
+                                            inputs=self.rbf_inputs, periodic=self.periodic, width=self.rbf_width)
         return ActionBlockedRBF(self.rbf_low, self.rbf_high, self.rbf_centres, self.n_actions,
-                                periodic=self.periodic, width=1.0)
+                                periodic=self.periodic, width=self.rbf_width)
 
 
 PRESETS = {

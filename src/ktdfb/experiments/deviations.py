@@ -5,8 +5,9 @@
 Table 2's setting (2000 steps, perfect trainer) is rerun with one setting the paper does
 not give changed at a time, for the agents whose entries differ most from the paper's
 (see docs/results/README.md): the mountain car's start distribution, discount, prior and
-the quality of the trainer's reference; the pendulum's exploration constant and reward
-noise; the acrobot's integrator, start, discount and reference.  The reference is the
+the quality of the trainer's reference; the pendulum's RBF width; the acrobot's integrator,
+start, discount, reference and RBF width.  The exploration constant (c = 2) and the reward
+noise (sigma_r) are given by the paper; their variants are sensitivities, not candidates.  The reference is the
 shipped one unless the variant says otherwise (its mean steps per episode in the
 variant's environment, 100 episodes, is printed beside).  Each variant is applied to
 every agent of its domain alike (nothing is tuned per agent).
@@ -50,11 +51,18 @@ VARIANTS = [
     ("pendulum", "UCB c = 0.5", {}, {"ucb_c": 0.5}),
     ("pendulum", "UCB c = 8", {}, {"ucb_c": 8.0}),
     ("pendulum", "sigma_r = 2", {"sigma_r": 2.0}, {}),
+    ("pendulum", "RBF width 0.5 x spacing", {"rbf_width": 0.5}, {}),
+    ("pendulum", "RBF width 2 x spacing", {"rbf_width": 2.0}, {}),
     ("acrobot", "default (RK4, Gymnasium start)", {}, {}),
     ("acrobot", "book Euler integrator", {"env_kwargs": {"integrator": "euler", "start": "gymnasium"}}, {}),
     ("acrobot", "start at rest", {"env_kwargs": {"integrator": "rk4", "start": "rest"}}, {}),
     ("acrobot", "gamma 0.99", {"gamma": 0.99}, {}),
     ("acrobot", "reference: session 1's (103.4 steps)", {}, {}, {"file": "reference_acrobot_v1.npz"}),
+    ("acrobot", "UCB c = 0.5", {}, {"ucb_c": 0.5}),
+    ("acrobot", "UCB c = 8", {}, {"ucb_c": 8.0}),
+    ("acrobot", "sigma_r = 2", {"sigma_r": 2.0}, {}),
+    ("acrobot", "RBF width 0.5 x spacing", {"rbf_width": 0.5}, {}),
+    ("acrobot", "RBF width 2 x spacing", {"rbf_width": 2.0}, {}),
 ]
 AGENTS = ("ktd-fb", "ktd")
 VARIANT_QUALITY: dict = {}
