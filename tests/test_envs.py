@@ -175,6 +175,12 @@ def test_rbf_features_shape_periodicity_and_presets():
     assert sizes == {"pendulum": (25, 75), "mountain-car": (25, 75), "acrobot": (256, 768), "octopus": (332, 2656)}
     with pytest.raises(ValueError, match="high > low"):
         ActionBlockedRBF([0.0], [0.0], 3, 2)
+    # the preset's rbf_width (a deviation variant) scales every RBF's width, nothing else
+    import dataclasses
+    wide = dataclasses.replace(PRESETS["acrobot"], rbf_width=2.0).features()
+    base = PRESETS["acrobot"].features()
+    assert np.allclose(wide.sigma, 2.0 * base.sigma) and wide.dim == base.dim
+    assert np.array_equal(wide.centres, base.centres)
 
 
 @pytest.mark.parametrize("rho_tp,rho_tn", [(1.0, 1.0), (0.8, 0.6), (0.2, 0.3), (0.5, 0.5)])
