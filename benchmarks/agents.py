@@ -4,7 +4,8 @@ Run:  .venv/bin/python benchmarks/agents.py [--quick]
 
 A step is act(s') + observe(s, a, r, s', a', terminal=False, feedback).  Prints the
 median step time of each agent divided by the median time of one np.copyto of Sigma
-(d x d), at d = 768 (acrobot: 3 actions x 256 features, k = 2) and d = 2656 (octopus:
+(d x d) (the unknown-accuracy agent against the known-accuracy one measured in
+alternating blocks, so machine drift reaches both), at d = 768 (acrobot: 3 actions x 256 features, k = 2) and d = 2656 (octopus:
 8 actions x 332 features, k = 7), with the issue's targets beside.  BLAS runs on one
 thread, as in every trial (`ktdfb.experiments.runner`).
 """
@@ -53,22 +54,48 @@ def time_copyto(d, reps=20):
     return median(ts)
 
 
-def time_agent(name, feats, steps, feedback_every=1, **kw):
-    agent = ag.make_agent(name, feats, seed=0, rho_tp=0.9, rho_tn=0.9, **kw)
-    rng = np.random.default_rng(1)
-    states = rng.normal(size=(steps + 1, 4))
-    s = states[0]
-    a = agent.act(s)
-    ts = []
-    for t in range(steps):
-        s2 = states[t + 1]
-        fb = bool(rng.random() < 0.5) if (t % feedback_every == 0) else None
+class Stepper:
+    """One agent stepped through random states, a label on every ``feedback_every`` step."""
+
+    def __init__(self, name, feats, feedback_every=1, **kw):
+        self.agent = ag.make_agent(name, feats, seed=0, rho_tp=0.9, rho_tn=0.9, **kw)
+        self.rng = np.random.default_rng(1)
+        self.every = feedback_every
+        self.t = 0
+        self.s = self.rng.normal(size=4)
+        self.a = self.agent.act(self.s)
+
+    def step(self) -> float:
+        """Wall time of one act(s') + observe(s, a, r, s', a', feedback)."""
+        s2 = self.rng.normal(size=4)
+        fb = bool(self.rng.random() < 0.5) if (self.t % self.every == 0) else None
+        r = float(self.rng.normal())
         t0 = time.perf_counter()
-        a2 = agent.act(s2)
-        agent.observe(s, a, float(rng.normal()), s2, a2, False, fb)
-        ts.append(time.perf_counter() - t0)
-        s, a = s2, a2
+        a2 = self.agent.act(s2)
+        self.agent.observe(self.s, self.a, r, s2, a2, False, fb)
+        dt = time.perf_counter() - t0
+        self.s, self.a, self.t = s2, a2, self.t + 1
+        return dt
+
+
+def time_agent(name, feats, steps, feedback_every=1, **kw):
+    st = Stepper(name, feats, feedback_every, **kw)
+    ts = [st.step() for _ in range(steps)]
     return median(ts[len(ts) // 4:])
+
+
+def time_side_by_side(names, feats, rounds, block):
+    """Median step time of each agent, measured in alternating blocks (``block[name]``
+    steps of each agent per round, the first quarter of each block dropped as warm-up),
+    so that a drift of the machine's speed during the run reaches all agents alike.
+    Each agent keeps its own state (its covariance warm in cache, as in a real run)."""
+    steppers = {n: Stepper(n, feats) for n in names}
+    ts = {n: [] for n in names}
+    for _ in range(rounds):
+        for n in names:
+            b = [steppers[n].step() for _ in range(block[n])]
+            ts[n] += b[block[n] // 4:]
+    return {n: median(v) for n, v in ts.items()}
 
 
 def main():
@@ -88,9 +115,14 @@ def main():
             print(f"  {name:16s} {t * 1e3:8.2f} ms  = {t / c:5.2f} x copyto {tgt}")
         print(f"  ktd-fb / ktd     {res['ktd-fb'] / res['ktd']:5.2f}" + ("   (target <= 1.5)" if d == 768 else ""))
         if d == 768 or not args.quick:
-            tu = time_agent("ktd-fb-unknown", feats, max(n // 6, 10))
-            print(f"  ktd-fb-unknown   {tu * 1e3:8.2f} ms  = {tu / c:5.2f} x copyto; "
-                  f"/ ktd-fb = {tu / res['ktd-fb']:5.1f} (target <= 40)")
+            # the unknown-accuracy agent against the known-accuracy one, in alternating blocks
+            rounds = (3 if args.quick else 6) if d == 768 else 2
+            sb = time_side_by_side(("ktd-fb", "ktd-fb-unknown"), feats, rounds,
+                                   {"ktd-fb": 16, "ktd-fb-unknown": 5 if d == 768 else 4})
+            tu = sb["ktd-fb-unknown"]
+            print(f"  ktd-fb-unknown   {tu * 1e3:8.2f} ms  = {tu / c:5.2f} x copyto; / ktd-fb = "
+                  f"{tu / sb['ktd-fb']:5.1f} (target <= 40; ktd-fb {sb['ktd-fb'] * 1e3:.2f} ms in the same "
+                  f"{rounds} alternating blocks)")
         tb = time_agent("bql-ps", feats, n)
         print(f"  bql-ps           {tb * 1e3:8.2f} ms  = {tb / c:5.2f} x copyto; / ktd-fb = {tb / res['ktd-fb']:5.1f} "
               f"(history of {n} labels; the L-BFGS refit grows with it)")

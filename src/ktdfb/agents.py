@@ -122,25 +122,51 @@ class _Posterior:
     carried across one update by its low-rank factors (Sigma_new Phi' = beta Sigma Phi'
     + q Phi' + (U W' + W U') Phi' / 2), so in the SARSA loop the only pass that reads
     Sigma is act()'s; observe() reuses it.
+
+    An update of Sigma is recorded at once (version, factors) but applied to the
+    triangle at its next read (``L``), i.e. in the next act(), right before that act's
+    products: the write and the read of Sigma then follow each other while it is in
+    cache.  With the unknown-accuracy agent's 36 covariances (out of cache) this saves
+    one read of each per step; results are unchanged (the same BLAS calls on the same
+    data, only later).
     """
 
-    __slots__ = ("mu", "L", "version", "last", "cache")
+    __slots__ = ("mu", "_L", "version", "last", "cache", "_pending")
 
     def __init__(self, mu, Sigma):
         self.mu = np.array(mu, dtype=float)
-        self.L = np.array(Sigma, dtype=float, order="C")
+        self._L = np.array(Sigma, dtype=float, order="C")
         self.version = 0
         self.last = None
         self.cache: list = []
+        self._pending = None
+
+    @property
+    def L(self) -> np.ndarray:
+        """The current lower triangle (any recorded update applied first)."""
+        if self._pending is not None:
+            self._apply()
+        return self._L
+
+    def _apply(self):
+        rank1, beta, c, U, W, diag_add = self._pending
+        self._pending = None
+        if rank1:
+            blas.dsyr(c, U, a=self._L.T, lower=0, overwrite_a=1)
+        else:
+            blas.dsyr2k(0.5, U, W, beta=beta, c=self._L.T, trans=0, lower=0, overwrite_c=1)
+        if diag_add:
+            self._L[np.diag_indices_from(self._L)] += diag_add
 
     def prod(self, X):
         """Sigma @ X for X (d, c), reading one triangle (dsymv per column, or dsymm)."""
+        L = self.L
         if X.shape[1] <= _SYMV_MAX_COLUMNS:
             out = np.empty(X.shape, order="F")
             for j in range(X.shape[1]):
-                out[:, j] = blas.dsymv(1.0, self.L.T, X[:, j], lower=0)
+                out[:, j] = blas.dsymv(1.0, L.T, X[:, j], lower=0)
             return out
-        return blas.dsymm(1.0, self.L.T, np.asfortranarray(X), side=0, lower=0)
+        return blas.dsymm(1.0, L.T, np.asfortranarray(X), side=0, lower=0)
 
     def prod_phi(self, Phi):
         """Sigma Phi' (d, M) at the current version, from the cache when possible."""
@@ -164,7 +190,10 @@ class _Posterior:
         mirror_lower(S)
         return S
 
-    def _bump(self, beta, q, U, W):
+    def _record(self, pending, beta, q, U, W):
+        if self._pending is not None:
+            self._apply()
+        self._pending = pending
         self.version += 1
         self.last = (beta, q, U, W)
 
@@ -172,18 +201,12 @@ class _Posterior:
         """Sigma <- beta Sigma + c w w' (+ diag_add I): one dsyr when beta = 1."""
         if beta != 1.0:
             return self.update(beta, c * w[:, None], w[:, None], diag_add)
-        blas.dsyr(c, w, a=self.L.T, lower=0, overwrite_a=1)
-        if diag_add:
-            self.L[np.diag_indices_from(self.L)] += diag_add
-        self._bump(1.0, diag_add, c * w[:, None], w[:, None])
+        self._record((True, 1.0, c, w, None, diag_add), 1.0, diag_add, c * w[:, None], w[:, None])
 
     def update(self, beta, U, W, diag_add):
-        """Sigma <- beta Sigma + (U W' + W U') / 2 (+ diag_add I), in place on the triangle (dsyr2k)."""
-        blas.dsyr2k(0.5, np.asfortranarray(U), np.asfortranarray(W), beta=beta, c=self.L.T,
-                    trans=0, lower=0, overwrite_c=1)
-        if diag_add:
-            self.L[np.diag_indices_from(self.L)] += diag_add
-        self._bump(beta, diag_add, U, W)
+        """Sigma <- beta Sigma + (U W' + W U') / 2 (+ diag_add I), on the triangle (dsyr2k)."""
+        Uf, Wf = np.asfortranarray(U), np.asfortranarray(W)
+        self._record((False, beta, 0.0, Uf, Wf, diag_add), beta, diag_add, Uf, Wf)
 
 
 def _fused_terms(post, noise, h, r, sigma_r, Phi_s, action, phi_next_cols):

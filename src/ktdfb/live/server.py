@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import asyncio
 import base64
+import dataclasses
 import contextlib
 import importlib.resources
 import json
@@ -101,6 +102,20 @@ def parse_message(text: str, token: str) -> dict:
     return msg
 
 
+def _warm_up(config: SessionConfig, steps: int = 3) -> None:
+    """Step a throwaway copy of the session (labels on every step) so that the compiled
+    kernels are loaded before the clock starts: otherwise the first steps a person sees
+    stall for the load (measured: labels of steps 2-11 waited ~1 s instead of the
+    window's 0.5 s at 20 steps/s with a cold process)."""
+    w = Session(dataclasses.replace(config, window=1))   # a label closes with the next step
+    for _ in range(steps):
+        rec = w.step()
+        if w.agent.uses_feedback:
+            w.label(rec.step, True)
+    w.flush()
+    w.env.close()
+
+
 class LiveRunner:
     """A session stepped in real time, with labels from the page and a log in the store.
 
@@ -117,6 +132,7 @@ class LiveRunner:
             raise ValueError(f"max_steps must be a positive integer or None, got {max_steps!r}")
         self._closed: list = []
         self.history = [] if keep_history else None
+        _warm_up(config)
         self.session = Session(config, render_mode="rgb_array" if render else None, on_close=self._closed.append)
         self.sps = float(steps_per_second)
         self.store = store
