@@ -4,9 +4,10 @@ Run:  .venv/bin/python benchmarks/agents.py [--quick]
 
 A step is act(s') + observe(s, a, r, s', a', terminal=False, feedback).  Prints the
 median step time of each agent divided by the median time of one np.copyto of Sigma
-(d x d) (the unknown-accuracy agent against the known-accuracy one measured in
-alternating blocks, so machine drift reaches both), at d = 768 (acrobot: 3 actions x 256 features, k = 2) and d = 2656 (octopus:
-8 actions x 332 features, k = 7), with the issue's targets beside.  BLAS runs on one
+(d x d), at d = 768 (acrobot: 3 actions x 256 features, k = 2) and d = 2656 (octopus:
+8 actions x 332 features, k = 7), with the issue's targets beside.  KTD, KTD+FB, the
+unknown-accuracy agent and the copy are measured in alternating blocks, so that a drift
+of the machine's speed reaches every ratio alike.  BLAS runs on one
 thread, as in every trial (`ktdfb.experiments.runner`).
 """
 
@@ -42,18 +43,6 @@ def median(ts):
     return float(np.median(ts))
 
 
-def time_copyto(d, reps=20):
-    S = np.random.default_rng(0).normal(size=(d, d))
-    out = np.empty_like(S)
-    np.copyto(out, S)
-    ts = []
-    for _ in range(reps):
-        t = time.perf_counter()
-        np.copyto(out, S)
-        ts.append(time.perf_counter() - t)
-    return median(ts)
-
-
 class Stepper:
     """One agent stepped through random states, a label on every ``feedback_every`` step."""
 
@@ -84,17 +73,26 @@ def time_agent(name, feats, steps, feedback_every=1, **kw):
     return median(ts[len(ts) // 4:])
 
 
-def time_side_by_side(names, feats, rounds, block):
-    """Median step time of each agent, measured in alternating blocks (``block[name]``
-    steps of each agent per round, the first quarter of each block dropped as warm-up),
-    so that a drift of the machine's speed during the run reaches all agents alike.
-    Each agent keeps its own state (its covariance warm in cache, as in a real run)."""
+def time_side_by_side(names, feats, rounds, block, d):
+    """Median step time of each agent and of one np.copyto of Sigma (d x d), measured in
+    alternating blocks (``block[name]`` steps of each agent per round, the first quarter
+    of each block dropped as warm-up; 10 copies per round), so that a drift of the
+    machine's speed during the run reaches every ratio alike.  Each agent keeps its own
+    state (its covariance warm in cache between its own steps, as in a real run)."""
     steppers = {n: Stepper(n, feats) for n in names}
     ts = {n: [] for n in names}
+    S = np.random.default_rng(0).normal(size=(d, d))
+    out = np.empty_like(S)
+    np.copyto(out, S)
+    ts["copyto"] = []
     for _ in range(rounds):
         for n in names:
             b = [steppers[n].step() for _ in range(block[n])]
             ts[n] += b[block[n] // 4:]
+        for _ in range(10):
+            t0 = time.perf_counter()
+            np.copyto(out, S)
+            ts["copyto"].append(time.perf_counter() - t0)
     return {n: median(v) for n, v in ts.items()}
 
 
@@ -107,23 +105,23 @@ def main():
     for M, nf, targets in [(3, 256, {"ktd": 3, "ktd-fb": 4}), (8, 332, {"ktd": 3})]:
         d = M * nf
         feats = RandomBlockFeatures(M, nf)
-        c = time_copyto(d)
-        res = {name: time_agent(name, feats, n) for name in ("ktd", "ktd-fb")}
-        print(f"\nd = {d} (M = {M}): copyto {c * 1e3:.2f} ms")
-        for name, t in res.items():
+        names = ["ktd", "ktd-fb"] + (["ktd-fb-unknown"] if d == 768 or not args.quick else [])
+        rounds = (3 if args.quick else 8) if d == 768 else (2 if args.quick else 3)
+        block = {"ktd": 16, "ktd-fb": 16, "ktd-fb-unknown": 5 if d == 768 else 3}
+        res = time_side_by_side(names, feats, rounds, block, d)
+        c = res["copyto"]
+        print(f"\nd = {d} (M = {M}): copyto {c * 1e3:.2f} ms; {rounds} rounds of alternating blocks "
+              f"({', '.join(f'{block[x]} {x}' for x in names)} steps, 10 copies)")
+        for name in ("ktd", "ktd-fb"):
+            t = res[name]
             tgt = f"(target <= {targets[name]})" if name in targets else ""
             print(f"  {name:16s} {t * 1e3:8.2f} ms  = {t / c:5.2f} x copyto {tgt}")
         print(f"  ktd-fb / ktd     {res['ktd-fb'] / res['ktd']:5.2f}" + ("   (target <= 1.5)" if d == 768 else ""))
-        if d == 768 or not args.quick:
-            # the unknown-accuracy agent against the known-accuracy one, in alternating blocks
-            rounds = (3 if args.quick else 6) if d == 768 else 2
-            sb = time_side_by_side(("ktd-fb", "ktd-fb-unknown"), feats, rounds,
-                                   {"ktd-fb": 16, "ktd-fb-unknown": 5 if d == 768 else 4})
-            tu = sb["ktd-fb-unknown"]
+        if "ktd-fb-unknown" in res:
+            tu = res["ktd-fb-unknown"]
             print(f"  ktd-fb-unknown   {tu * 1e3:8.2f} ms  = {tu / c:5.2f} x copyto; / ktd-fb = "
-                  f"{tu / sb['ktd-fb']:5.1f} (target <= 40; ktd-fb {sb['ktd-fb'] * 1e3:.2f} ms in the same "
-                  f"{rounds} alternating blocks)")
-        tb = time_agent("bql-ps", feats, n)
+                  f"{tu / res['ktd-fb']:5.1f} (target <= 40)")
+        tb = time_agent("bql-ps", feats, n)   # alone: its step grows with the label history
         print(f"  bql-ps           {tb * 1e3:8.2f} ms  = {tb / c:5.2f} x copyto; / ktd-fb = {tb / res['ktd-fb']:5.1f} "
               f"(history of {n} labels; the L-BFGS refit grows with it)")
 

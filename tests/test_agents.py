@@ -399,3 +399,39 @@ def test_stacked_and_per_posterior_unknown_rho_agents_agree(noise, monkeypatch):
     s = np.array([0.3, 0.1])
     for x, y in zip(stacked.q_posterior(s), listed.q_posterior(s)):
         assert np.abs(x - y).max() < 1e-10
+
+
+def test_rank_check_matches_the_gram_eigenvalues():
+    # the compiled check equals numpy's eigenvalues of (D_a Phi)(D_a Phi)' and their trace
+    from ktdfb.feedback import difference_gram_min_eig, difference_matrix
+
+    rng = np.random.default_rng(11)
+    for M in (2, 3, 8):
+        Phi = rng.normal(size=(M, 40))
+        Phi[1] = Phi[0] if M > 2 else Phi[1]   # two equal action rows: rank deficient for M > 2
+        for a in range(M):
+            A = difference_matrix(M, a) @ Phi
+            lam, tr = difference_gram_min_eig(Phi, a)
+            ev = np.linalg.eigvalsh(A @ A.T)
+            assert lam == pytest.approx(ev.min(), abs=1e-9 * ev.max()) and tr == pytest.approx(np.trace(A @ A.T))
+            assert (lam <= 1e-12 * tr) == (M > 2)
+
+
+class _SharedRowFeatures(TableFeatures):
+    """Actions 1 and 2 share one feature row: D_a Phi_s loses rank for every a."""
+
+    def __call__(self, s):
+        Phi = super().__call__(s)
+        Phi[2] = Phi[1]
+        return Phi
+
+
+@pytest.mark.parametrize("name", ["ktd-fb", "ktd-fb-unknown"])
+def test_rank_deficient_features_raise_and_leave_the_agent_unchanged(name):
+    agent = ag.make_agent(name, _SharedRowFeatures(3, 2), seed=0, rho_tp=0.9, rho_tn=0.9)
+    s = np.array([0.1, 0.2])
+    before = (agent.mu, agent.Sigma)
+    with pytest.raises(ValueError, match="full row rank"):
+        agent.observe(s, 0, 1.0, s, 1, False, True)
+    assert np.array_equal(agent.mu, before[0]) and np.array_equal(agent.Sigma, before[1])
+    agent.observe(s, 0, 1.0, s, 1, False, None)   # without a label the rank does not matter

@@ -149,8 +149,37 @@ def _mixture_kernel(ms, Ss, w_in, w_out, sob_v, sob_s, rtol, nmax, Ey, Cy, logZ)
 
 
 @jit
+def difference_gram_min_eig(Phi, action):
+    """(smallest eigenvalue, trace) of A A' for A = D_a Phi (the rank check of the
+    agents: A has full row rank iff the smallest eigenvalue is positive), without
+    forming D_a or A."""
+    M, d = Phi.shape
+    k = M - 1
+    bs = np.empty(k, np.int64)
+    j = 0
+    for b in range(M):
+        if b != action:
+            bs[j] = b
+            j += 1
+    G = np.zeros((k, k))
+    for i in range(d):
+        pa = Phi[action, i]
+        for ii in range(k):
+            ai = pa - Phi[bs[ii], i]
+            if ai != 0.0:
+                for jj in range(ii + 1):
+                    G[ii, jj] += ai * (pa - Phi[bs[jj], i])
+    tr = 0.0
+    for ii in range(k):
+        tr += G[ii, ii]
+        for jj in range(ii):
+            G[jj, ii] = G[ii, jj]
+    return np.linalg.eigvalsh(G)[0], tr
+
+
+@jit
 def _fused_feedback(Cs, Phi, action, h, Ph, s, mu1, beta, diag_add, L_sigma, w_in, w_out, sob_v, sob_s,
-                    rtol, nmax, jitter, W, U, mu2):
+                    rtol, nmax, jitter, W, U, Z, mu2):
     """Alg. 2 after Alg. 1 in one compiled pass over (d, M)-sized data (the agents' hot path).
 
     Inputs: Cs = Sigma Phi_s' (d, M) (Sigma before the step), Phi = Phi_s (M, d), h, and
@@ -161,8 +190,14 @@ def _fused_feedback(Cs, Phi, action, h, Ph, s, mu1, beta, diag_add, L_sigma, w_i
     made it indefinite: level jitter |A|^2 max diag Sigma times 1, 100, 1e4, 1e6), the
     mixture moments (Ey, Cy), G = P1 S^-1, mu2 = mu1 + G (Ey - m).  Writes mu2 and the
     factors of Sigma_2 = Sigma_bar + (U W' + W U') / 2 with W = [Ph, G],
-    U = [-Ph / s, G (Cy - S)] (exactly ``feedback_update`` after ``ktd_update``).
-    Returns (0, log Z), (1, nan) if S stays indefinite, (2, nan) for a label of zero probability.
+    U = [-Ph / s, G (Cy - S)] (exactly ``feedback_update`` after ``ktd_update``).  When
+    Cy - S is negative semidefinite (the label's truncation shrank y's covariance, the
+    common case) it also writes Z = [Ph / sqrt(s), G V |lambda|^(1/2)] (Cy - S =
+    V diag(lambda) V'), so that the same update is Sigma_bar - Z Z' (one ``dsyrk``, half
+    the flops of ``dsyr2k``); the two blocks are factored apart, so a tiny Cy - S beside
+    a large 1 / s keeps its own relative accuracy.
+    Returns (0, log Z, has_Z), (1, nan, False) if S stays indefinite, (2, nan, False) for a
+    label of zero probability.
     """
     d, M = Cs.shape
     k = M - 1
@@ -213,14 +248,26 @@ def _fused_feedback(Cs, Phi, action, h, Ph, s, mu1, beta, diag_add, L_sigma, w_i
                 ok = True
                 break
         if not ok:
-            return 1, math.nan
+            return 1, math.nan, False
     Ey = np.empty(k)
     Cy = np.empty((k, k))
     logZ = _mixture_item(m, S, w_in, w_out, sob_v, sob_s, rtol, nmax, Ey, Cy, np.empty((2, k)),
                          np.empty((2, k, k)), np.empty(2))
     if math.isnan(logZ):
-        return 2, math.nan
+        return 2, math.nan, False
+    rs = 1.0 / math.sqrt(s)
     D = Cy - S
+    Dsym = np.empty((k, k))
+    for a in range(k):
+        for b in range(k):
+            Dsym[a, b] = 0.5 * (D[a, b] + D[b, a])
+    lam, V = np.linalg.eigh(Dsym)
+    has_z = lam[k - 1] <= 1e-14 * abs(lam[0])
+    if has_z:
+        for a in range(k):
+            f = math.sqrt(max(-lam[a], 0.0))
+            for b in range(k):
+                V[b, a] *= f
     dm = Ey - m
     Gt = P1.T.copy()             # G' = S^-1 P1', (k, d)
     chol_solve(Lc, Gt)
@@ -237,7 +284,14 @@ def _fused_feedback(Cs, Phi, action, h, Ph, s, mu1, beta, diag_add, L_sigma, w_i
                 v += g[b] * D[b, a]
             U[i, a + 1] = v
         mu2[i] = mu1[i] + acc
-    return 0, logZ
+        if has_z:
+            Z[i, 0] = Ph[i] * rs
+            for a in range(k):
+                v = 0.0
+                for b in range(k):
+                    v += g[b] * V[b, a]
+                Z[i, a + 1] = v
+    return 0, logZ, has_z
 
 
 def feedback_y_posterior(m, S, good, rho_tp, rho_tn, *, rng=None):
