@@ -149,18 +149,25 @@ def _mixture_kernel(ms, Ss, w_in, w_out, sob_v, sob_s, rtol, nmax, Ey, Cy, logZ)
 
 
 @jit
+def _other_actions(M, action):
+    """The actions b != action in increasing order (the rows of D_a)."""
+    bs = np.empty(M - 1, np.int64)
+    j = 0
+    for b in range(M):
+        if b != action:
+            bs[j] = b
+            j += 1
+    return bs
+
+
+@jit
 def difference_gram_min_eig(Phi, action):
     """(smallest eigenvalue, trace) of A A' for A = D_a Phi (the rank check of the
     agents: A has full row rank iff the smallest eigenvalue is positive), without
     forming D_a or A."""
     M, d = Phi.shape
     k = M - 1
-    bs = np.empty(k, np.int64)
-    j = 0
-    for b in range(M):
-        if b != action:
-            bs[j] = b
-            j += 1
+    bs = _other_actions(M, action)
     G = np.zeros((k, k))
     for i in range(d):
         pa = Phi[action, i]
@@ -201,12 +208,7 @@ def _fused_feedback(Cs, Phi, action, h, Ph, s, mu1, beta, diag_add, L_sigma, w_i
     """
     d, M = Cs.shape
     k = M - 1
-    bs = np.empty(k, np.int64)
-    j = 0
-    for b in range(M):
-        if b != action:
-            bs[j] = b
-            j += 1
+    bs = _other_actions(M, action)
     P1 = np.empty((d, k))
     hBA = np.zeros(k)
     for jj in range(k):
