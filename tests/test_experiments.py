@@ -212,3 +212,29 @@ def test_store_key_changes_with_the_shipped_references(tmp_path, monkeypatch):
     runner.code_fingerprint.cache_clear()
     assert cfg.key != k1
     runner.code_fingerprint.cache_clear()
+
+
+def test_report_reads_a_part_finished_store_and_counts_each_cell(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    store = tmp_path / "part.sqlite"
+    cfgs = ([TrialConfig("pendulum", a, 1.0, 1.0, s, 2000) for a in ("ktd", "ktd-fb") for s in range(2)]
+            + [TrialConfig("pendulum", "ktd-fb", r, r, 0, 2000) for r in (0.0, 0.5)]
+            + [TrialConfig("pendulum", "ktd", 1.0, 1.0, 9, 300)])     # too short for Table 2: left out
+    with Store(store) as st:
+        recs = run_sweep(cfgs, store=st, jobs=1, quiet=True)
+    before = store.read_bytes()
+    out = tmp_path / "rep"
+    assert main(["report", "--store", str(store), "--out", str(out)]) == 0
+    assert store.read_bytes() == before                      # read only
+    md = (out / "table2.md").read_text()
+    want = sum(finished_at(recs[c.key], 2000) for c in cfgs[2:4]) / 2
+    assert f"| pendulum | ktd-fb | {want:.2f}" in md and "| pendulum | ktd | " in md
+    assert "| pendulum | ktd | " in md and "| 2 | 104.70" in md        # 2 trials, not the short one
+    assert "| pendulum | bql-ps | not run | 0 |" in md
+    rows = (out / "figure3.csv").read_text().splitlines()
+    assert rows[0] == "domain,rho,mean,se,trials" and len(rows) == 4  # rho 0, 0.5, 1
+    assert (out / "figure2.png").stat().st_size > 0
+    with pytest.raises(SystemExit, match="no such file"):
+        main(["report", "--store", str(tmp_path / "none.sqlite"), "--out", str(out)])
+    with pytest.raises(SystemExit, match="holds no trials of acrobot"):
+        main(["report", "--store", str(store), "--out", str(out), "--domains", "acrobot"])

@@ -95,6 +95,12 @@ def _parser():
     lv.add_argument("--rho-tp", type=_rho, default=1.0, help="accuracy the known-rho agent assumes")
     lv.add_argument("--rho-tn", type=_rho, default=1.0)
     lv.add_argument("--max-steps", type=_positive, default=None, help="end the session after N steps")
+    rs = sub.add_parser("report", help="Table 2 and Figures 2-3 from whatever trials a store holds "
+                                       "(a sweep still running, or one stopped part-way)")
+    rs.add_argument("--store", type=pathlib.Path, required=True, help="SQLite store of finished trials")
+    rs.add_argument("--out", type=pathlib.Path, required=True, help="directory for table2.md, PNGs and CSVs")
+    rs.add_argument("--domains", nargs="+", choices=DOMAIN_NAMES, default=None,
+                    help="default: every domain with trials in the store")
     rp = sub.add_parser("replay", help="re-run a logged live session and compare its final posterior")
     rp.add_argument("session")
     rp.add_argument("--store", type=pathlib.Path, required=True)
@@ -272,6 +278,63 @@ def cmd_live(args) -> int:
     return 0
 
 
+def cmd_report(args) -> int:
+    """The reproduce outputs from the stored trials only: nothing is run, every cell says
+    how many trials it has, and a trial counts only where it is at least as long as the
+    horizon (Table 2: 2000 steps, Figure 3: 2000, Figure 2: 5000 or the longest stored)."""
+    from .experiments.analysis import horizons, table2_markdown
+    from .experiments.store import Store, StoreError
+
+    if not args.store.is_file():
+        raise SystemExit(f"ktdfb: error: --store {args.store}: no such file")
+    _check_writable_dir(args.out)
+    try:
+        with Store(args.store) as store:
+            records = store.records()
+    except StoreError as e:
+        raise SystemExit(f"ktdfb: error: {e}") from None
+    domains = args.domains or [d for d in DOMAIN_NAMES if any(r["config"]["domain"] == d for r in records)]
+    records = [r for r in records if r["config"]["domain"] in domains]
+    if not records:
+        raise SystemExit(f"ktdfb: error: --store {args.store} holds no trials of {', '.join(domains) or 'any domain'}")
+    versions = sorted({r.get("version", "?") for r in records})
+    hz = {d: horizons(d) for d in domains}
+
+    def longest(d, rho=1.0):
+        return max((r["config"]["steps"] for r in records if r["config"]["domain"] == d
+                    and r["config"]["rho_tp"] == rho == r["config"]["rho_tn"]), default=0)
+
+    f2 = {d: min(hz[d]["figure2"], longest(d)) for d in domains}
+    t2_recs = [r for r in records if r["config"]["steps"] >= hz[r["config"]["domain"]]["table2"]]
+    f3_recs = [r for r in t2_recs if r["config"]["agent"] == "ktd-fb"
+               and r["config"]["rho_tp"] == r["config"]["rho_tn"]]
+    rhos = sorted({r["config"]["rho_tp"] for r in f3_recs})
+    args.out.mkdir(parents=True, exist_ok=True)
+    md, rows = table2_markdown(t2_recs, domains, {d: hz[d]["table2"] for d in domains})
+    head = (f"# Table 2 (from a store)\n\n`ktdfb report --store {args.store} --out {args.out}`: "
+            f"{len(records)} stored trials of {', '.join(domains)} (code {', '.join(versions)}); "
+            "the trials column says how many each cell has.\n\n")
+    (args.out / "table2.md").write_text(head + md)
+    _write_csv(args.out / "table2.csv", rows)
+    written = ["table2.md", "table2.csv"]
+    print(md)
+    try:
+        from .experiments.plots import figure2, figure3
+
+        if any(f2.values()):
+            _write_csv(args.out / "figure2.csv", figure2(records, domains, f2, args.out / "figure2.png"))
+            written += ["figure2.png", "figure2.csv"]
+        if len(rhos) > 1:
+            _write_csv(args.out / "figure3.csv", figure3(f3_recs, domains, rhos, {d: hz[d]["figure3"] for d in domains},
+                                                         args.out / "figure3.png"))
+            written += ["figure3.png", "figure3.csv"]
+    except ImportError as e:
+        print(f"ktdfb: figures skipped: {e}", file=sys.stderr)
+    print(f"wrote {', '.join(written)} to {args.out} (Figure 2 horizon: "
+          + ", ".join(f"{d} {f2[d]}" for d in domains) + ")")
+    return 0
+
+
 def cmd_replay(args) -> int:
     import numpy as np
 
@@ -307,6 +370,8 @@ def main(argv=None) -> int:
         return cmd_live(args)
     if args.cmd == "replay":
         return cmd_replay(args)
+    if args.cmd == "report":
+        return cmd_report(args)
     return cmd_reproduce(args)
 
 
