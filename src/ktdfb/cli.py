@@ -226,7 +226,8 @@ def cmd_reproduce(args) -> int:
         head = (f"# Table 2 (reproduced)\n\n`ktdfb reproduce {args.what}"
                 f"{f' --trials {args.trials}' if args.trials else ''}{' --quick' if args.quick else ''}"
                 f" --domains {' '.join(args.domains)}`: {len(cfgs)} trials ({per} per setting), "
-                f"{wall:.0f} s on this machine.\n\n")
+                f"{wall:.0f} s on this machine (the trials' own run times sum to "
+                f"{sum(r['wall_s'] for r in records):.0f} s; a trial read back from the store costs nothing).\n\n")
         (args.out / "table2.md").write_text(head + md)
         _write_csv(args.out / "table2.csv", rows)
         written += ["table2.md", "table2.csv"]
