@@ -301,9 +301,9 @@ def cmd_report(args) -> int:
     versions = sorted({r.get("version", "?") for r in records})
     hz = {d: horizons(d) for d in domains}
 
-    def longest(d, rho=1.0):
+    def longest(d):   # the longest perfect-trainer trial of domain d
         return max((r["config"]["steps"] for r in records if r["config"]["domain"] == d
-                    and r["config"]["rho_tp"] == rho == r["config"]["rho_tn"]), default=0)
+                    and r["config"]["rho_tp"] == 1.0 == r["config"]["rho_tn"]), default=0)
 
     f2 = {d: min(hz[d]["figure2"], longest(d)) for d in domains}
     t2_recs = [r for r in records if r["config"]["steps"] >= hz[r["config"]["domain"]]["table2"]]

@@ -259,10 +259,8 @@ def _fused_feedback(Cs, Phi, action, h, Ph, s, mu1, beta, diag_add, L_sigma, w_i
         return 2, math.nan, False
     rs = 1.0 / math.sqrt(s)
     D = Cy - S
-    Dsym = np.empty((k, k))
-    for a in range(k):
-        for b in range(k):
-            Dsym[a, b] = 0.5 * (D[a, b] + D[b, a])
+    Dsym = D.copy()
+    symmetrize(Dsym)
     lam, V = np.linalg.eigh(Dsym)
     has_z = lam[k - 1] <= 1e-14 * abs(lam[0])
     if has_z:

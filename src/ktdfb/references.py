@@ -66,8 +66,8 @@ def _features(domain: str) -> ActionBlockedRBF:
                             periodic=spec["periodic"])
 
 
-def _make_env(domain: str):
-    p = PRESETS[domain]
+def _make_env(domain: str, preset=None):
+    p = PRESETS[domain] if preset is None else preset
     return gym.make(p.env_id, **p.env_kwargs)
 
 
@@ -122,9 +122,11 @@ def train_reference(domain: str, steps: int, seed: int = 0, *, gamma: float | No
 
 
 def evaluate_policy(policy, domain: str, episodes: int = 100, seed: int = 1000,
-                    cap: int = MAX_EPISODE_STEPS) -> dict:
-    """Mean, s.e. and max of steps per episode (capped at ``cap``), episodes from seeds seed, seed + 1, ..."""
-    env = _make_env(domain)
+                    cap: int = MAX_EPISODE_STEPS, *, preset=None) -> dict:
+    """Mean, s.e. and max of steps per episode (capped at ``cap``), episodes from seeds seed, seed + 1, ...
+
+    ``preset``: the environment of this domain preset instead of the shipped one (a variant)."""
+    env = _make_env(domain, preset)
     lengths = []
     for e in range(episodes):
         s, _ = env.reset(seed=seed + e)

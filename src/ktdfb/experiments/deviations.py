@@ -26,12 +26,11 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 
-import gymnasium as gym
 import numpy as np
 from threadpoolctl import threadpool_limits
 
 from ..presets import PRESETS
-from ..references import LinearGreedyPolicy, _features, reference_policy, train_reference
+from ..references import LinearGreedyPolicy, _features, evaluate_policy, reference_policy, train_reference
 from ..session import Session, SessionConfig
 from ..trainers import SimulatedTrainer
 from .analysis import PAPER_TABLE2, mean_se
@@ -65,21 +64,6 @@ VARIANTS = [
     ("acrobot", "RBF width 2 x spacing", {"rbf_width": 2.0}, {}),
 ]
 AGENTS = ("ktd-fb", "ktd")
-VARIANT_QUALITY: dict = {}
-
-
-def _evaluate_in(preset, policy, episodes: int = 100) -> float:
-    """Mean steps per episode of ``policy`` in the variant's environment (seeds 1000..)."""
-    env = gym.make(preset.env_id, **preset.env_kwargs)
-    total = 0
-    for e in range(episodes):
-        s, _ = env.reset(seed=1000 + e)
-        for n in range(1, 5001):
-            s, _, term, _, _ = env.step(policy(s))
-            if term:
-                break
-        total += n
-    return total / episodes
 
 
 @functools.lru_cache(maxsize=None)
@@ -132,24 +116,21 @@ def main(argv=None) -> int:
              "(pendulum: failures, fewer is better) with a perfect trainer, mean +- s.e.\n",
              "| domain | variant | KTD+FB | paper KTD+FB | KTD | paper KTD | reference steps/episode |",
              "|---|---|---|---|---|---|---|"]
-    quality = {}
-    for i, v in enumerate(VARIANTS):
-        ref = v[4] if len(v) > 4 else None
-        key = (v[0], json.dumps(ref, sort_keys=True), json.dumps(v[2].get("env_kwargs"), sort_keys=True))
-        if key not in quality and v[0] != "pendulum":
+    quality = {}   # reference steps per episode, per (domain, reference, environment)
+    for i, (domain, name, preset_changes, *rest) in enumerate(VARIANTS):
+        key = (domain, json.dumps(rest[1] if len(rest) > 1 else None, sort_keys=True),
+               json.dumps(preset_changes.get("env_kwargs"), sort_keys=True))
+        if key not in quality and domain != "pendulum":
             with threadpool_limits(limits=1, user_api="blas"):
-                preset = dataclasses.replace(PRESETS[v[0]], **v[2])
-                quality[key] = _evaluate_in(preset, variant_reference(i))
-        v_quality = quality.get(key)
-        v_cell = "-" if v_quality is None else f"{v_quality:.1f}"
-        VARIANT_QUALITY[i] = v_cell
-    for i, (domain, name, *_) in enumerate(VARIANTS):
+                preset = dataclasses.replace(PRESETS[domain], **preset_changes)
+                quality[key] = evaluate_policy(variant_reference(i), domain, preset=preset)["mean_steps"]
+        q_cell = f"{quality[key]:.1f}" if key in quality else "-"
         cells = []
         for ag in AGENTS:
             m, se = mean_se(by[(i, ag)])
             pm, pse = PAPER_TABLE2[domain][ag]
             cells += [f"{m:.2f} +- {se if not math.isnan(se) else 0:.2f}", f"{pm:.2f}"]
-        lines.append(f"| {domain} | {name} | " + " | ".join(cells) + f" | {VARIANT_QUALITY[i]} |")
+        lines.append(f"| {domain} | {name} | " + " | ".join(cells) + f" | {q_cell} |")
     text = "\n".join(lines) + "\n"
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(text)
