@@ -401,6 +401,47 @@ def test_stacked_and_per_posterior_unknown_rho_agents_agree(noise, monkeypatch):
         assert np.abs(x - y).max() < 1e-10
 
 
+
+def test_grid_posteriors_with_act_between_steps_agree_with_stacked(monkeypatch):
+    # act() between observe() calls: the grid's cached products and the updates applied
+    # inside the product pass (``_linalg.sym_update_prod_t``) give the stacked posteriors
+    feats = TableFeatures(3, 2)
+    kw = dict(seed=0, rho_grid=(0.5, 0.8, 1.0), gamma=0.9)
+    stacked = ag.UnknownRhoKTDFBAgent(feats, **kw)
+    monkeypatch.setattr(ag.UnknownRhoKTDFBAgent, "STACK_MAX_DIM", 0)
+    listed = ag.UnknownRhoKTDFBAgent(feats, **kw)
+    for s, a, r, s2, a2, term, f in _transitions(40, np.random.default_rng(5)):
+        for agent in (stacked, listed):
+            agent.act(s2)
+            agent.observe(s, a, r, s2, a2, term, f)
+    assert np.abs(stacked.weights - listed.weights).max() < 1e-10
+    assert np.abs(stacked.mu - listed.mu).max() < 1e-10
+    assert np.abs(stacked.Sigma - listed.Sigma).max() < 1e-10
+
+
+@pytest.mark.parametrize("same", [True, False])
+def test_fused_update_and_product_kernel_against_dense_algebra(same):
+    # every size around the 4-row blocks, with and without forgetting and diagonal noise,
+    # 0 to 9 right-hand sides; the upper triangle is never touched
+    from ktdfb._linalg import sym_update_prod_t
+
+    rng = np.random.default_rng(3)
+    for d in (1, 2, 3, 4, 5, 7, 9, 64, 101):
+        for beta, diag_add in ((1.0, 0.0), (1.01, 0.3)):
+            for m in (0, 1, 3, 9):
+                A = rng.normal(size=(d, d))
+                S = A @ A.T
+                F = rng.normal(size=(3, d))
+                G = F if same else rng.normal(size=(3, d))
+                XT = rng.normal(size=(m, d))
+                L, out = S.copy(), np.empty((m, d))
+                sym_update_prod_t(L, beta, -0.3, F, G, same, diag_add, XT, out)
+                new = beta * S - 0.3 * (F.T @ G + G.T @ F) + diag_add * np.eye(d)
+                assert np.abs(np.tril(L) - np.tril(new)).max() < 1e-12 * np.abs(new).max()
+                assert np.array_equal(np.triu(L, 1), np.triu(S, 1))
+                if m:
+                    assert np.abs(out - (new @ XT.T).T).max() < 1e-12 * np.abs(new).max() * np.abs(XT).max() * d
+
 def test_rank_check_matches_the_gram_eigenvalues():
     # the compiled check equals numpy's eigenvalues of (D_a Phi)(D_a Phi)' and their trace
     from ktdfb.feedback import difference_gram_min_eig, difference_matrix

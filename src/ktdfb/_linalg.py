@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 
+import numba as nb
 import numpy as np
 from scipy.linalg import blas
 
@@ -86,3 +87,111 @@ def is_symmetric_finite(S, rtol):
         if bad != 0.0:  # NaN: stop at the first tile row with a non-finite entry
             return False, math.inf
     return True, (worst if worst > rtol * big else 0.0)
+
+
+# reassociation and contraction only (no nnan/ninf): the dot products of the fused pass
+# below are vectorised; NaN and infinity propagate as without the flags
+_jit_reassoc = nb.njit(cache=True, fastmath={"reassoc", "contract"}, error_model="numpy", boundscheck=False)
+
+
+@_jit_reassoc
+def sym_update_prod_t(L, beta, c, F, G, same, diag_add, XT, outT):
+    """One pass over the lower triangle of the C-ordered L: update, then product.
+
+    L <- beta L + c (F' G + G' F) + diag_add I on the lower triangle (F, G (r, d): the
+    update's factors transposed; ``same``: G is F, and c (F' G + G' F) = 2 c F' F is
+    computed as such), and, with the new values of each block of 4 rows while they are
+    in cache, outT <- (Sigma X)' for XT = X' (m, d) (m = 0: the update only).  Sigma is
+    read and written once, and the 4 rows of a block share their loads of F, G, X and
+    their stores of outT; BLAS needs an update pass (dsyr/dsyrk/dsyr2k) and then one
+    dsymv pass per column of X.  Used for the unknown-accuracy agent's grid with up to
+    ``FUSED_MAX_COLUMNS`` actions, whose triangles do not fit in L2 (docs/performance.md).
+    Rounding differs from the BLAS path in the last bits only.
+    """
+    d, r, m = L.shape[0], F.shape[0], XT.shape[0]
+    for q in range(m):
+        for j in range(d):
+            outT[q, j] = 0.0
+    cf = 2.0 * c if same else c
+    i0 = 0
+    while i0 + 4 <= d:
+        # rows i0 .. i0 + 3 over the columns j < i0 that all four hold (the rows are
+        # taken from L here, not passed in: LLVM then vectorises these loops)
+        R0, R1, R2, R3 = L[i0], L[i0 + 1], L[i0 + 2], L[i0 + 3]
+        if beta != 1.0:
+            for j in range(i0):
+                R0[j] *= beta
+                R1[j] *= beta
+                R2[j] *= beta
+                R3[j] *= beta
+        for t in range(r):
+            Ft, Gt = F[t], G[t]
+            f0, f1, f2, f3 = cf * Ft[i0], cf * Ft[i0 + 1], cf * Ft[i0 + 2], cf * Ft[i0 + 3]
+            if same:
+                for j in range(i0):
+                    f = Ft[j]
+                    R0[j] += f0 * f
+                    R1[j] += f1 * f
+                    R2[j] += f2 * f
+                    R3[j] += f3 * f
+            else:
+                g0, g1, g2, g3 = c * Gt[i0], c * Gt[i0 + 1], c * Gt[i0 + 2], c * Gt[i0 + 3]
+                for j in range(i0):
+                    f, g = Ft[j], Gt[j]
+                    R0[j] += f0 * g + g0 * f
+                    R1[j] += f1 * g + g1 * f
+                    R2[j] += f2 * g + g2 * f
+                    R3[j] += f3 * g + g3 * f
+        for b in range(4):   # the block's own lower triangle
+            _row_update(L[i0 + b], i0, i0 + b, beta, cf, c, F, G, same, diag_add)
+        for q in range(m):
+            xq, oq = XT[q], outT[q]
+            x0, x1, x2, x3 = xq[i0], xq[i0 + 1], xq[i0 + 2], xq[i0 + 3]
+            s0 = 0.0
+            s1 = 0.0
+            s2 = 0.0
+            s3 = 0.0
+            for j in range(i0):
+                xj = xq[j]
+                v0, v1, v2, v3 = R0[j], R1[j], R2[j], R3[j]
+                s0 += v0 * xj
+                s1 += v1 * xj
+                s2 += v2 * xj
+                s3 += v3 * xj
+                oq[j] += (v0 * x0 + v1 * x1) + (v2 * x2 + v3 * x3)
+            oq[i0] += s0
+            oq[i0 + 1] += s1
+            oq[i0 + 2] += s2
+            oq[i0 + 3] += s3
+            for b in range(4):
+                _row_prod(L[i0 + b], i0, i0 + b, xq, oq)
+        i0 += 4
+    for i in range(i0, d):   # the last d % 4 rows, one at a time
+        _row_update(L[i], 0, i, beta, cf, c, F, G, same, diag_add)
+        for q in range(m):
+            _row_prod(L[i], 0, i, XT[q], outT[q])
+
+
+@_jit_reassoc
+def _row_update(Ri, j0, i, beta, cf, c, F, G, same, diag_add):
+    """Row i of the triangle, columns j0 .. i: the update of sym_update_prod_t."""
+    for j in range(j0, i + 1):
+        v = beta * Ri[j]
+        for t in range(F.shape[0]):
+            if same:
+                v += cf * F[t, i] * F[t, j]
+            else:
+                v += c * (F[t, i] * G[t, j] + G[t, i] * F[t, j])
+        Ri[j] = v
+    Ri[i] += diag_add
+
+
+@_jit_reassoc
+def _row_prod(Ri, j0, i, xq, oq):
+    """Row i's entries j0 .. i (and their mirror images) in (Sigma x)'s entries."""
+    xi = xq[i]
+    s = Ri[i] * xi
+    for j in range(j0, i):
+        s += Ri[j] * xq[j]
+        oq[j] += Ri[j] * xi
+    oq[i] += s

@@ -37,10 +37,10 @@ import scipy.optimize
 from scipy.linalg import blas
 
 from . import tmvn
-from ._linalg import mirror_lower
+from ._linalg import mirror_lower, sym_update_prod_t
 from .exploration import EXPLORATION_RULES
-from .feedback import (_fused_feedback, check_rho, difference_gram_min_eig, difference_matrix,
-                       feedback_y_posterior, label_weights)
+from .feedback import (_fused_feedback, _fused_feedback_grid, check_rho, difference_gram_min_eig,
+                       difference_matrix, feedback_y_posterior, label_weights)
 from .ktd import ProcessNoise
 
 __all__ = [
@@ -116,6 +116,68 @@ class AgentConfig:
 _SYMV_MAX_COLUMNS = 8
 
 
+def _apply_update(L, pending):
+    """Apply a recorded update (kind, beta, c, U, W, diag_add) to the triangle L in place."""
+    kind, beta, c, U, W, diag_add = pending
+    if kind == "syr":      # beta = 1, Sigma + c u u'
+        blas.dsyr(c, U, a=L.T, lower=0, overwrite_a=1)
+    elif kind == "syrk":   # beta Sigma + c Z Z' (Z = U)
+        blas.dsyrk(c, U, beta=beta, c=L.T, trans=0, lower=0, overwrite_c=1)
+    else:                  # beta Sigma + (U W' + W U') / 2
+        blas.dsyr2k(0.5, U, W, beta=beta, c=L.T, trans=0, lower=0, overwrite_c=1)
+    if diag_add:
+        L[np.diag_indices_from(L)] += diag_add
+
+
+def _sym_prod_t(L, XT, out):
+    """out <- (Sigma X)' for the triangle-stored Sigma L and XT = X' (c, d): one dsymv per
+    row of XT written in place, or one dsymm above _SYMV_MAX_COLUMNS."""
+    if XT.shape[0] <= _SYMV_MAX_COLUMNS:
+        for j in range(XT.shape[0]):
+            blas.dsymv(1.0, L.T, XT[j], lower=0, y=out[j], overwrite_y=1)
+    else:
+        out[...] = blas.dsymm(1.0, L.T, np.asfortranarray(XT.T), side=0, lower=0).T
+
+
+def _cached_product(post, Phi, carry, compute):
+    """A posterior's product with Phi (``post``: a :class:`_Posterior` or
+    :class:`_PosteriorGrid`): cached for the last two feature arrays, carried across one
+    recorded update by ``carry(C, Phi, post.last)``, else ``compute()``."""
+    for i, (P, C, ver) in enumerate(post.cache):
+        if P is Phi:
+            if ver == post.version:
+                return C
+            if ver == post.version - 1 and post.last is not None:
+                C = carry(C, Phi, post.last)
+                post.cache[i] = (P, C, post.version)
+                return C
+    C = compute()
+    post.cache = [(Phi, C, post.version)] + [e for e in post.cache if e[0] is not Phi][:1]
+    return C
+
+
+def _carry_product(C, Phi, last):
+    """Sigma_new Phi' from C = Sigma Phi' across one recorded update (beta, q, U, W):
+    Sigma_new = beta Sigma + q I + (U W' + W U') / 2."""
+    beta, q, U, W = last
+    C = beta * C + (U @ (W.T @ Phi.T) + W @ (U.T @ Phi.T)) * 0.5
+    if q:
+        C += q * Phi.T
+    return C
+
+
+def _carry_product_t(CT, Phi, last):
+    """(Sigma_new Phi')' from CT = (Sigma Phi')' across one recorded update last = (beta,
+    q, U, W) with Sigma_new = beta Sigma + q I + (U W' + W U') / 2; U, W (d, r), or
+    stacked (n, d, r) with CT (n, M, d)."""
+    beta, q, U, W = last
+    UT, WT = np.swapaxes(U, -1, -2), np.swapaxes(W, -1, -2)
+    C = beta * CT + ((Phi @ W) @ UT + (Phi @ U) @ WT) * 0.5
+    if q:
+        C += q * Phi
+    return C
+
+
 class _Posterior:
     """N(mu, Sigma) with Sigma's lower triangle (C order) authoritative.
 
@@ -150,43 +212,18 @@ class _Posterior:
         return self._L
 
     def _apply(self):
-        kind, beta, c, U, W, diag_add = self._pending
-        self._pending = None
-        if kind == "syr":      # beta = 1, Sigma + c u u'
-            blas.dsyr(c, U, a=self._L.T, lower=0, overwrite_a=1)
-        elif kind == "syrk":   # beta Sigma + c Z Z' (Z = U)
-            blas.dsyrk(c, U, beta=beta, c=self._L.T, trans=0, lower=0, overwrite_c=1)
-        else:                  # beta Sigma + (U W' + W U') / 2
-            blas.dsyr2k(0.5, U, W, beta=beta, c=self._L.T, trans=0, lower=0, overwrite_c=1)
-        if diag_add:
-            self._L[np.diag_indices_from(self._L)] += diag_add
+        pending, self._pending = self._pending, None
+        _apply_update(self._L, pending)
 
     def prod(self, X):
         """Sigma @ X for X (d, c), reading one triangle (dsymv per column, or dsymm)."""
-        L = self.L
-        if X.shape[1] <= _SYMV_MAX_COLUMNS:
-            out = np.empty(X.shape, order="F")
-            for j in range(X.shape[1]):
-                out[:, j] = blas.dsymv(1.0, L.T, X[:, j], lower=0)
-            return out
-        return blas.dsymm(1.0, L.T, np.asfortranarray(X), side=0, lower=0)
+        out = np.empty(X.shape[::-1])
+        _sym_prod_t(self.L, X.T, out)
+        return out.T
 
     def prod_phi(self, Phi):
         """Sigma Phi' (d, M) at the current version, from the cache when possible."""
-        for i, (P, C, ver) in enumerate(self.cache):
-            if P is Phi:
-                if ver == self.version:
-                    return C
-                if ver == self.version - 1 and self.last is not None:
-                    beta, q, U, W = self.last
-                    C = beta * C + (U @ (W.T @ Phi.T) + W @ (U.T @ Phi.T)) * 0.5
-                    if q:
-                        C += q * Phi.T
-                    self.cache[i] = (P, C, self.version)
-                    return C
-        C = self.prod(Phi.T)
-        self.cache = [(Phi, C, self.version)] + [e for e in self.cache if e[0] is not Phi][:1]
-        return C
+        return _cached_product(self, Phi, _carry_product, lambda: self.prod(Phi.T))
 
     def full(self):
         S = self.L.copy()
@@ -219,6 +256,101 @@ class _Posterior:
         self._record(pending, beta, diag_add, Uf, Wf)
 
 
+class _PosteriorGrid:
+    """n posteriors N(mu_i, Sigma_i) updated in lockstep: the unknown-accuracy agent's grid
+    above ``STACK_MAX_DIM``.
+
+    The scheme of :class:`_Posterior` (triangles authoritative, an update recorded at once
+    and applied at the next read, Sigma_i Phi' carried across one update by its factors),
+    with two differences measured in docs/performance.md:
+
+    * everything that is not a pass over a triangle is done for all grid points at once:
+      means (n, d), cached products (n, M, d) = (Sigma_i Phi')', factors (n, r, d), one
+      compiled feedback call (``feedback._fused_feedback_grid``); the Python and numpy
+      overhead per step no longer grows with n (it was ~5 ms of a 44 ms step at d = 768);
+    * the recorded update and the next product are one compiled pass over each triangle
+      (``_linalg.sym_update_prod_t``), not BLAS's update pass and one dsymv pass per
+      action: the n triangles do not fit in L2, so each is read and written once per step.
+      Every application of an update (``L``, ``full``, the product) goes through that
+      kernel, so a posterior does not depend on which read applied it.
+    """
+
+    __slots__ = ("mus", "Ls", "version", "last", "cache", "pending")
+
+    def __init__(self, mus, Sigmas):
+        self.mus = np.array(mus, dtype=float)
+        self.Ls = np.array(Sigmas, dtype=float, order="C")     # (n, d, d), lower triangles
+        self.version = 0
+        self.last = None
+        self.cache: list = []
+        self.pending: list = [None] * self.mus.shape[0]
+
+    def L(self, i) -> np.ndarray:
+        """Grid point i's current triangle (its recorded update applied first)."""
+        if self.pending[i] is not None:
+            none = np.empty((0, self.Ls.shape[1]))
+            sym_update_prod_t(self.Ls[i], *self.pending[i], none, none)
+            self.pending[i] = None
+        return self.Ls[i]
+
+    def apply_all(self):
+        for i in range(len(self.pending)):
+            self.L(i)
+
+    def full(self, i):
+        S = self.L(i).copy()
+        mirror_lower(S)
+        return S
+
+    def prod_phi(self, Phi):
+        """(Sigma_i Phi')' for every grid point, (n, M, d), at the current version."""
+        return _cached_product(self, Phi, _carry_product_t, lambda: self._products(Phi))
+
+    def _products(self, Phi):
+        n, (M, d) = self.mus.shape[0], Phi.shape
+        CT = np.empty((n, M, d))
+        none = np.empty((0, d))
+        for i in range(n):   # the recorded update and the product in one pass over the triangle
+            upd = self.pending[i] or (1.0, 0.0, none, none, True, 0.0)
+            sym_update_prod_t(self.Ls[i], *upd, Phi, CT[i])
+            self.pending[i] = None
+        return CT
+
+    def _record(self, pendings, last):
+        for i, p in enumerate(self.pending):   # a step without a read in between
+            if p is not None:
+                self.L(i)
+        self.pending = pendings
+        self.version += 1
+        self.last = last
+
+    def update_rank1(self, beta, c, Ph, diag_add):
+        """Sigma_i <- beta Sigma_i + c_i Ph_i Ph_i' (+ diag_add I) for all i (c (n,), Ph (n, d))."""
+        pend = [(beta, 0.5 * float(c[i]), Ph[i:i + 1], Ph[i:i + 1], True, diag_add) for i in range(len(c))]
+        self._record(pend, (beta, diag_add, (c[:, None] * Ph)[:, :, None], Ph[:, :, None]))
+
+    def update(self, beta, UT, WT, ZT, has_z, diag_add):
+        """Sigma_i <- beta Sigma_i + (U_i W_i' + W_i U_i') / 2 (+ diag_add I), or - Z_i Z_i'
+        where has_z[i]; factors given transposed, (n, r, d)."""
+        pend = [(beta, -0.5, ZT[i], ZT[i], True, diag_add) if has_z[i]
+                else (beta, 0.5, UT[i], WT[i], False, diag_add) for i in range(UT.shape[0])]
+        self._record(pend, (beta, diag_add, np.swapaxes(UT, 1, 2), np.swapaxes(WT, 1, 2)))
+
+
+class _PostView:
+    """Read-only view of one grid posterior of the unknown-rho agent (tests, inspection):
+    ``mu`` and ``full()`` read the agent's current state through the two callables."""
+
+    def __init__(self, mu_of, full_of):
+        self._mu_of, self._full_of = mu_of, full_of
+
+    @property
+    def mu(self):
+        return self._mu_of()
+
+    def full(self):
+        return self._full_of()
+
 def _fused_terms(post, noise, h, r, sigma_r, Phi_s, action, phi_next_cols):
     """The KTD part of one fused step (Alg. 1), without reading Sigma.
 
@@ -228,7 +360,13 @@ def _fused_terms(post, noise, h, r, sigma_r, Phi_s, action, phi_next_cols):
     The feedback part (Alg. 2) is ``feedback._fused_feedback``.
     """
     Cs = post.prod_phi(Phi_s)
-    Sh = Cs[:, action] if phi_next_cols is None else Cs[:, action] - phi_next_cols
+    return _ktd_terms(post.mu, Cs[:, action], phi_next_cols, noise, h, r, sigma_r)
+
+
+def _ktd_terms(mu, Sphi, phi_next_cols, noise, h, r, sigma_r):
+    """Alg. 1's (beta, diag_add, mu1, Ph, s) from Sigma phi(s, a) = ``Sphi``: one posterior
+    (mu (d,)) or a grid of them (mu, Sphi, phi_next_cols (n, d); mu1, Ph (n, d), s (n,))."""
+    Sh = Sphi if phi_next_cols is None else Sphi - phi_next_cols
     beta, diag_add = 1.0, 0.0
     if noise.kind == "forgetting":
         beta = 1.0 + noise.value
@@ -236,8 +374,9 @@ def _fused_terms(post, noise, h, r, sigma_r, Phi_s, action, phi_next_cols):
         diag_add = noise.value
     # P = Sigma_bar h;  s = sigma_r^2 + h' P;  gain = P / s
     Ph = beta * Sh + diag_add * h
-    s = sigma_r**2 + h @ Ph
-    mu1 = post.mu + Ph * ((r - h @ post.mu) / s)
+    s = sigma_r**2 + Ph @ h
+    innov = (r - mu @ h) / s
+    mu1 = mu + Ph * (innov[:, None] if np.ndim(innov) else innov)
     return beta, diag_add, mu1, Ph, s
 
 
@@ -499,20 +638,6 @@ def _prob_optimal(q_mean, q_cov, rng):
     return tmvn.upper_orthant_prob(means, covs, np.zeros(M - 1), rng=rng)
 
 
-class _StackView:
-    """Read-only view of grid posterior i of a stacked unknown-rho agent (tests, inspection)."""
-
-    def __init__(self, agent, i):
-        self._a, self._i = agent, i
-
-    @property
-    def mu(self):
-        return self._a._mus[self._i]
-
-    def full(self):
-        return self._a._Sigmas[self._i].copy()
-
-
 class UnknownRhoKTDFBAgent(KTDAgent):
     """KTD+FB with unknown trainer accuracy: the N x N grid filter of Sec. 4.
 
@@ -541,7 +666,9 @@ class UnknownRhoKTDFBAgent(KTDAgent):
             self._mus = np.full((n, self.dim), self.config.prior_mean)
             self._Sigmas = np.broadcast_to(self.config.prior_var * np.eye(self.dim), (n, self.dim, self.dim)).copy()
         else:
-            self._posts = [self._prior() for _ in range(n)]
+            self._grid = _PosteriorGrid(np.full((n, self.dim), self.config.prior_mean),
+                                        np.broadcast_to(self.config.prior_var * np.eye(self.dim),
+                                                        (n, self.dim, self.dim)))
         self.log_weights = np.full(n, -math.log(n))
         self.t = 0
 
@@ -549,8 +676,10 @@ class UnknownRhoKTDFBAgent(KTDAgent):
     def posts(self):
         """The grid posteriors (objects with ``mu`` and ``full()``), aligned with the grid."""
         if self._stacked:
-            return [_StackView(self, i) for i in range(self._mus.shape[0])]
-        return self._posts
+            return [_PostView(lambda i=i: self._mus[i], lambda i=i: self._Sigmas[i].copy())
+                    for i in range(self._mus.shape[0])]
+        g = self._grid
+        return [_PostView(lambda i=i: g.mus[i], lambda i=i: g.full(i)) for i in range(g.mus.shape[0])]
 
     @property
     def weights(self) -> np.ndarray:
@@ -565,7 +694,8 @@ class UnknownRhoKTDFBAgent(KTDAgent):
     def _all_moments(self):
         if self._stacked:
             return self._mus, self._Sigmas
-        return np.stack([p.mu for p in self._posts]), np.stack([p.full() for p in self._posts])
+        g = self._grid
+        return g.mus, np.stack([g.full(i) for i in range(g.mus.shape[0])])
 
     @property
     def mu(self):
@@ -586,9 +716,9 @@ class UnknownRhoKTDFBAgent(KTDAgent):
             qm = self._mus @ Phi.T                                   # (n, M)
             qc = Phi @ (self._Sigmas @ Phi.T)                        # (n, M, M)
         else:
-            qs = [self._q_of(p, Phi) for p in self._posts]
-            qm = np.stack([q[0] for q in qs])
-            qc = np.stack([q[1] for q in qs])
+            qm = self._grid.mus @ Phi.T
+            qc = self._grid.prod_phi(Phi) @ Phi.T                    # (Phi Sigma_i Phi')'
+            qc = 0.5 * (qc + np.swapaxes(qc, 1, 2))
         q_mean = w @ qm
         q_cov = np.einsum("n,nij->ij", w, qc) + (qm.T * w) @ qm - np.outer(q_mean, q_mean)
         return q_mean, 0.5 * (q_cov + q_cov.T)
@@ -599,42 +729,39 @@ class UnknownRhoKTDFBAgent(KTDAgent):
         if self._stacked:
             A = None if feedback is None else difference_matrix(self.n_actions, action) @ Phi
             return self._update_stacked(A, reward, h, feedback)
-        cfg = self.config
-        terms = [_fused_terms(p, self.noise, h, reward, cfg.sigma_r, Phi, action, self._next_cols(p))
-                 for p in self._posts]
+        cfg, g = self.config, self._grid
+        nc = None
+        if self._next is not None:
+            Phi_next, a2 = self._next
+            nc = cfg.gamma * g.prod_phi(Phi_next)[:, a2, :]
+        CT = g.prod_phi(Phi)
+        beta, diag_add, mu1, Ph, s = _ktd_terms(g.mus, CT[:, action, :], nc, self.noise, h, reward, cfg.sigma_r)
         if feedback is None:
-            for p, (beta, diag_add, mu1, Ph, s) in zip(self._posts, terms):
-                p.mu = mu1
-                p.update_rank1(beta, -1.0 / s, Ph, diag_add)
+            g.mus = mu1
+            g.update_rank1(beta, -1.0 / s, Ph, diag_add)
             return
-        # per grid point: the compiled Alg. 2 step (feedback._fused_feedback), one QMC
-        # point set for all; nothing is written until every grid point has succeeded
-        d, k = self.dim, self.n_actions - 1
+        # the compiled Alg. 2 step for every grid point in one call
+        # (feedback._fused_feedback_grid), one QMC point set for all; nothing is written
+        # until every grid point has succeeded
+        n, d, k = g.mus.shape[0], self.dim, self.n_actions - 1
         sob_v, sob_s = tmvn.qmc_points(k, self.rng)
         w_in = np.where(feedback, self.rho_tp_grid, 1.0 - self.rho_tp_grid)
         w_out = np.where(feedback, 1.0 - self.rho_tn_grid, self.rho_tn_grid)
-        lw = self.log_weights.copy()
-        updates = []
-        for i, (p, (beta, diag_add, mu1, Ph, s)) in enumerate(zip(self._posts, terms)):
-            W = np.empty((d, k + 1), order="F")
-            U = np.empty((d, k + 1), order="F")
-            Z = np.empty((d, k + 1), order="F")
-            mu2 = np.empty(d)
-            st, logZ, has_z = _fused_feedback(np.asfortranarray(p.prod_phi(Phi)), Phi, action, h, Ph, s, mu1,
-                                              beta, diag_add, p.L, float(w_in[i]), float(w_out[i]), sob_v, sob_s,
-                                              tmvn.DEFAULT_QMC_RTOL, tmvn.DEFAULT_QMC_MAX_POINTS, S_JITTER, W, U,
-                                              Z, mu2)
-            if st == 1:
-                raise ValueError("the posterior covariance has lost positive definiteness beyond rounding")
-            if st == 2:
-                raise ValueError("the label has zero probability under rho_tp, rho_tn "
-                                 f"(good={bool(feedback)}, rho_tp={self.rho_tp_grid[i]}, "
-                                 f"rho_tn={self.rho_tn_grid[i]})")
-            lw[i] += logZ
-            updates.append((mu2, U, W, Z if has_z else None, beta, diag_add))
-        for p, (mu2, U, W, Z, beta, diag_add) in zip(self._posts, updates):
-            p.mu = mu2
-            p.update(beta, U, W, diag_add, Z)
+        WT, UT, ZT = (np.empty((n, k + 1, d)) for _ in range(3))
+        mu2, logZ, has_z = np.empty((n, d)), np.empty(n), np.zeros(n, dtype=bool)
+        g.apply_all()   # a no-op after act(); the kernel may read the diagonals
+        st, i = _fused_feedback_grid(CT, Phi, action, h, Ph, s, mu1, beta, diag_add, g.Ls, w_in, w_out,
+                                     sob_v, sob_s, tmvn.DEFAULT_QMC_RTOL, tmvn.DEFAULT_QMC_MAX_POINTS, S_JITTER,
+                                     WT, UT, ZT, mu2, logZ, has_z)
+        if st == 1:
+            raise ValueError("the posterior covariance has lost positive definiteness beyond rounding")
+        if st == 2:
+            raise ValueError("the label has zero probability under rho_tp, rho_tn "
+                             f"(good={bool(feedback)}, rho_tp={self.rho_tp_grid[i]}, "
+                             f"rho_tn={self.rho_tn_grid[i]})")
+        g.mus = mu2
+        g.update(beta, UT, WT, ZT, has_z, diag_add)
+        lw = self.log_weights + logZ
         self.log_weights = lw - np.logaddexp.reduce(lw)
 
     def _update_stacked(self, A, reward, h, feedback):
@@ -694,7 +821,7 @@ class UnknownRhoKTDFBAgent(KTDAgent):
             self._mus = np.array(arrays["mus"], dtype=float)
             self._Sigmas = np.array(arrays["Sigmas"], dtype=float)
         else:
-            self._posts = [_Posterior(m, S) for m, S in zip(arrays["mus"], arrays["Sigmas"])]
+            self._grid = _PosteriorGrid(arrays["mus"], arrays["Sigmas"])
         self.log_weights = np.array(arrays["log_weights"], dtype=float)
 
 

@@ -294,6 +294,27 @@ def _fused_feedback(Cs, Phi, action, h, Ph, s, mu1, beta, diag_add, L_sigma, w_i
     return 0, logZ, has_z
 
 
+
+@jit
+def _fused_feedback_grid(CT, Phi, action, h, Ph, s, mu1, beta, diag_add, Ls, w_in, w_out, sob_v, sob_s,
+                         rtol, nmax, jitter, WT, UT, ZT, mu2, logZ, has_z):
+    """:func:`_fused_feedback` for n posteriors in one call (the unknown-accuracy agent's grid).
+
+    Grid point i: CT[i] = (Sigma_i Phi_s')' (M, d), Ph[i], s[i], mu1[i], Ls[i] (its
+    triangle), w_in[i], w_out[i]; writes WT[i], UT[i], ZT[i] (the transposed factors,
+    (M, d)), mu2[i], logZ[i], has_z[i].  Returns (0, -1), or (status, i) for the first grid
+    point that failed (status as :func:`_fused_feedback`'s; outputs of later points unset).
+    """
+    for i in range(CT.shape[0]):
+        st, lz, hz = _fused_feedback(CT[i].T, Phi, action, h, Ph[i], s[i], mu1[i], beta, diag_add, Ls[i],
+                                     w_in[i], w_out[i], sob_v, sob_s, rtol, nmax, jitter, WT[i].T, UT[i].T,
+                                     ZT[i].T, mu2[i])
+        if st != 0:
+            return st, i
+        logZ[i] = lz
+        has_z[i] = hz
+    return 0, -1
+
 def feedback_y_posterior(m, S, good, rho_tp, rho_tn, *, rng=None):
     """Moment-matched posterior of y ~ N(m, S) given the label: (E[y], Cov[y], log Z).
 
