@@ -219,7 +219,8 @@ def test_report_reads_a_part_finished_store_and_counts_each_cell(tmp_path, capsy
     store = tmp_path / "part.sqlite"
     cfgs = ([TrialConfig("pendulum", a, 1.0, 1.0, s, 2000) for a in ("ktd", "ktd-fb") for s in range(2)]
             + [TrialConfig("pendulum", "ktd-fb", r, r, 0, 2000) for r in (0.0, 0.5)]
-            + [TrialConfig("pendulum", "ktd", 1.0, 1.0, 9, 300)])     # too short for Table 2: left out
+            + [TrialConfig("pendulum", "ktd", 1.0, 1.0, 9, 300)]      # too short for Table 2: left out
+            + [TrialConfig("pendulum", "ktd-fb", 1.0, 1.0, 0, 2300)])  # seed 0 again, longer: counts once
     with Store(store) as st:
         recs = run_sweep(cfgs, store=st, jobs=1, quiet=True)
     before = store.read_bytes()
@@ -227,8 +228,11 @@ def test_report_reads_a_part_finished_store_and_counts_each_cell(tmp_path, capsy
     assert main(["report", "--store", str(store), "--out", str(out)]) == 0
     assert store.read_bytes() == before                      # read only
     md = (out / "table2.md").read_text()
+    # a longer run of a seed is that seed's trial continued: the same episodes up to 2000
+    assert finished_at(recs[cfgs[-1].key], 2000) == finished_at(recs[cfgs[2].key], 2000)
     want = sum(finished_at(recs[c.key], 2000) for c in cfgs[2:4]) / 2
-    assert f"| pendulum | ktd-fb | {want:.2f}" in md and "| pendulum | ktd | " in md
+    assert f"| pendulum | ktd-fb | {want:.2f} +- " in md and "| pendulum | ktd | " in md
+    assert md.count("| 2 | 4.09") == 1                                  # ktd-fb: 2 seeds, not 3
     assert "| pendulum | ktd | " in md and "| 2 | 104.70" in md        # 2 trials, not the short one
     assert "| pendulum | bql-ps | not run | 0 |" in md
     rows = (out / "figure3.csv").read_text().splitlines()

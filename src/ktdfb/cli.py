@@ -281,8 +281,10 @@ def cmd_live(args) -> int:
 
 def cmd_report(args) -> int:
     """The reproduce outputs from the stored trials only: nothing is run, every cell says
-    how many trials it has, and a trial counts only where it is at least as long as the
-    horizon (Table 2: 2000 steps, Figure 3: 2000, Figure 2: 5000 or the longest stored)."""
+    how many trials it has, a seed counts once per (agent, rho) (its longest stored trial;
+    a shorter run of the same seed is its truncation), and a trial counts only where it is
+    at least as long as the horizon (Table 2: 2000 steps, Figure 3: 2000, Figure 2: 5000
+    or the longest stored)."""
     from .experiments.analysis import horizons, table2_markdown
     from .experiments.store import Store, StoreError
 
@@ -299,6 +301,15 @@ def cmd_report(args) -> int:
     if not records:
         raise SystemExit(f"ktdfb: error: --store {args.store} holds no trials of {', '.join(domains) or 'any domain'}")
     versions = sorted({r.get("version", "?") for r in records})
+    # one trial per (domain, agent, rho, seed): the longest (a seed run for 2000 steps and
+    # again for 5000 is the same trial, truncated, and counts once)
+    longest_of = {}
+    for r in records:
+        c = r["config"]
+        k = (c["domain"], c["agent"], c["rho_tp"], c["rho_tn"], c["seed"])
+        if k not in longest_of or c["steps"] > longest_of[k]["config"]["steps"]:
+            longest_of[k] = r
+    n_stored, records = len(records), list(longest_of.values())
     hz = {d: horizons(d) for d in domains}
 
     def longest(d):   # the longest perfect-trainer trial of domain d
@@ -313,8 +324,8 @@ def cmd_report(args) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     md, rows = table2_markdown(t2_recs, domains, {d: hz[d]["table2"] for d in domains})
     head = (f"# Table 2 (from a store)\n\n`ktdfb report --store {args.store} --out {args.out}`: "
-            f"{len(records)} stored trials of {', '.join(domains)} (code {', '.join(versions)}); "
-            "the trials column says how many each cell has.\n\n")
+            f"{n_stored} stored trials of {', '.join(domains)} (code {', '.join(versions)}), {len(records)} after "
+            "keeping the longest of each (agent, rho, seed); the trials column says how many each cell has.\n\n")
     (args.out / "table2.md").write_text(head + md)
     _write_csv(args.out / "table2.csv", rows)
     written = ["table2.md", "table2.csv"]
