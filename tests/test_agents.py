@@ -476,3 +476,14 @@ def test_rank_deficient_features_raise_and_leave_the_agent_unchanged(name):
         agent.observe(s, 0, 1.0, s, 1, False, True)
     assert np.array_equal(agent.mu, before[0]) and np.array_equal(agent.Sigma, before[1])
     agent.observe(s, 0, 1.0, s, 1, False, None)   # without a label the rank does not matter
+
+
+def test_act_on_an_overflowed_posterior_raises_a_clear_error():
+    # forgetting (Sigma_w = eta Sigma) can overflow unobserved variances; act() says so
+    feats = TableFeatures(3, 2)
+    for name in ("ktd", "bql-ps"):
+        agent = ag.make_agent(name, feats, seed=0, noise_kind="forgetting", noise_value=0.01)
+        agent.act(np.array([0.1, 0.2]))
+        agent.post.mu[:] = np.nan
+        with pytest.raises(FloatingPointError, match="forgetting with noise_value=0.01"):
+            agent.act(np.array([0.1, 0.2]))

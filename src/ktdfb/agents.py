@@ -388,6 +388,17 @@ def _ktd_terms(mu, Sphi, phi_next_cols, noise, h, r, sigma_r):
 S_JITTER = 1e-13
 
 
+def _check_q_finite(q_mean, q_cov, cfg):
+    """The posterior overflowed: say so, instead of acting on NaN (forgetting, Sigma_w =
+    eta Sigma, multiplies the variance of every direction the data do not reach by
+    1 + eta per step)."""
+    if not (np.isfinite(q_mean).all() and np.isfinite(q_cov).all()):
+        raise FloatingPointError(
+            "the posterior's Q-values are not finite (the covariance overflowed"
+            + (f": forgetting with noise_value={cfg.noise_value} grows unobserved variances by "
+               f"{1 + cfg.noise_value} per step)" if cfg.noise_kind == "forgetting" else ")"))
+
+
 def _check_rank(Phi, action):
     lam_min, trace = difference_gram_min_eig(np.ascontiguousarray(Phi, dtype=float), int(action))
     if lam_min <= 1e-12 * trace:
@@ -494,6 +505,7 @@ class KTDAgent:
     def act(self, state) -> int:
         """Action by the exploration rule (UCB with c = 2 by default)."""
         q_mean, q_cov = self.q_posterior(state)
+        _check_q_finite(q_mean, q_cov, self.config)
         return self._rule(q_mean, q_cov, self.rng, self.config.ucb_c)
 
     def greedy(self, state) -> int:
@@ -857,6 +869,7 @@ class BQLPSAgent(KTDAgent):
     def act(self, state) -> int:
         Phi = self._phi(state)
         q_mean, q_cov = self._q_of(self.post, Phi)
+        _check_q_finite(q_mean, q_cov, self.config)
         pi_r = _prob_optimal(q_mean, q_cov, self.rng)
         pi = pi_r * self.feedback_policy(Phi)
         tot = pi.sum()

@@ -1,6 +1,6 @@
 """Which unstated setting moves a Table 2 entry, and by how much.
 
-    python -m ktdfb.experiments.deviations --out docs/results/deviations.md [--trials 10] [--jobs 2]
+    python -m ktdfb.experiments.deviations --out docs/results/deviations.md [--trials 10] [--jobs 2] [--match TEXT]
 
 Table 2's setting (2000 steps, perfect trainer) is rerun with one setting the paper does
 not give changed at a time, for the agents whose entries differ most from the paper's
@@ -62,6 +62,17 @@ VARIANTS = [
     ("acrobot", "sigma_r = 2", {"sigma_r": 2.0}, {}),
     ("acrobot", "RBF width 0.5 x spacing", {"rbf_width": 0.5}, {}),
     ("acrobot", "RBF width 2 x spacing", {"rbf_width": 2.0}, {}),
+    # process noise: the paper's KTD (Alg. 1) has none written, KTD in general has one
+    ("pendulum", "process noise 0.01 I", {}, {"noise_kind": "isotropic", "noise_value": 0.01}),
+    ("mountain-car", "process noise 0.001 I", {}, {"noise_kind": "isotropic", "noise_value": 0.001}),
+    ("acrobot", "process noise 0.001 I", {}, {"noise_kind": "isotropic", "noise_value": 0.001}),
+    ("acrobot", "process noise 0.01 I", {}, {"noise_kind": "isotropic", "noise_value": 0.01}),
+    ("acrobot", "process noise 0.03 I", {}, {"noise_kind": "isotropic", "noise_value": 0.03}),
+    ("acrobot", "forgetting (Sigma_w = 0.005 Sigma)", {}, {"noise_kind": "forgetting", "noise_value": 0.005}),
+    ("acrobot", "forgetting (Sigma_w = 0.01 Sigma)", {}, {"noise_kind": "forgetting", "noise_value": 0.01}),
+    ("acrobot", "forgetting (Sigma_w = 0.02 Sigma)", {}, {"noise_kind": "forgetting", "noise_value": 0.02}),
+    ("pendulum", "forgetting (Sigma_w = 0.01 Sigma)", {}, {"noise_kind": "forgetting", "noise_value": 0.01}),
+    ("mountain-car", "forgetting (Sigma_w = 0.01 Sigma)", {}, {"noise_kind": "forgetting", "noise_value": 0.01}),
 ]
 AGENTS = ("ktd-fb", "ktd")
 
@@ -79,8 +90,9 @@ def variant_reference(idx: int):
     return train_reference(domain, progress=False, **ref["train"])
 
 
-def run_variant(args) -> int:
-    """Finished episodes of one (variant, agent, seed) in 2000 steps with a perfect trainer."""
+def run_variant(args) -> int | None:
+    """Finished episodes of one (variant, agent, seed) in 2000 steps with a perfect trainer
+    (None: the posterior overflowed, as forgetting can)."""
     idx, agent, seed, steps = args
     domain, _, preset_changes, agent_changes = VARIANTS[idx][:4]
     preset = dataclasses.replace(PRESETS[domain], **preset_changes)
@@ -88,8 +100,11 @@ def run_variant(args) -> int:
     trainer = (SimulatedTrainer(variant_reference(idx), 1.0, 1.0, seed=sess.trainer_seed)
                if sess.agent.uses_feedback else None)
     with threadpool_limits(limits=1, user_api="blas"):   # as run_trial
-        for _ in range(steps):
-            sess.step(trainer)
+        try:
+            for _ in range(steps):
+                sess.step(trainer)
+        except FloatingPointError:
+            return None
     return sess.finished
 
 
@@ -99,10 +114,14 @@ def main(argv=None) -> int:
     p.add_argument("--trials", type=int, default=10)
     p.add_argument("--steps", type=int, default=2000)
     p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--match", default="", help="only the variants whose 'domain variant' contains this text")
     a = p.parse_args(argv)
     if a.trials < 2 or a.steps < 1 or a.jobs < 1:
         p.error("--trials must be >= 2, --steps and --jobs >= 1")
-    jobs = [(i, ag, s, a.steps) for i in range(len(VARIANTS)) for ag in AGENTS for s in range(a.trials)]
+    chosen = [i for i, v in enumerate(VARIANTS) if a.match in f"{v[0]} {v[1]}"]
+    if not chosen:
+        p.error(f"--match {a.match!r}: no variant matches")
+    jobs = [(i, ag, s, a.steps) for i in chosen for ag in AGENTS for s in range(a.trials)]
     t0 = time.time()
     with ProcessPoolExecutor(a.jobs) as ex:
         res = list(ex.map(run_variant, jobs, chunksize=4))
@@ -111,13 +130,16 @@ def main(argv=None) -> int:
     for (i, ag, _, _), n in zip(jobs, res):
         by.setdefault((i, ag), []).append(n)
     lines = ["# Unstated settings against Table 2\n",
-             f"`python -m ktdfb.experiments.deviations --out {a.out} --trials {a.trials} --jobs {a.jobs}`: "
+             f"`python -m ktdfb.experiments.deviations --out {a.out} --trials {a.trials} --jobs {a.jobs}"
+             f"{f' --match {a.match!r}' if a.match else ''}`: "
              f"{len(jobs)} trials of {a.steps} steps, {wall:.0f} s on this machine. Finished episodes "
              "(pendulum: failures, fewer is better) with a perfect trainer, mean +- s.e.\n",
              "| domain | variant | KTD+FB | paper KTD+FB | KTD | paper KTD | reference steps/episode |",
              "|---|---|---|---|---|---|---|"]
     quality = {}   # reference steps per episode, per (domain, reference, environment)
     for i, (domain, name, preset_changes, *rest) in enumerate(VARIANTS):
+        if i not in chosen:
+            continue
         key = (domain, json.dumps(rest[1] if len(rest) > 1 else None, sort_keys=True),
                json.dumps(preset_changes.get("env_kwargs"), sort_keys=True))
         if key not in quality and domain != "pendulum":
@@ -127,9 +149,15 @@ def main(argv=None) -> int:
         q_cell = f"{quality[key]:.1f}" if key in quality else "-"
         cells = []
         for ag in AGENTS:
-            m, se = mean_se(by[(i, ag)])
+            ok = [n for n in by[(i, ag)] if n is not None]
             pm, pse = PAPER_TABLE2[domain][ag]
-            cells += [f"{m:.2f} +- {se if not math.isnan(se) else 0:.2f}", f"{pm:.2f}"]
+            bad = len(by[(i, ag)]) - len(ok)
+            if len(ok) >= 2:
+                m, se = mean_se(ok)
+                cell = f"{m:.2f} +- {se if not math.isnan(se) else 0:.2f}"
+            else:
+                cell = "-"
+            cells += [cell + (f" ({bad} of {len(by[(i, ag)])} overflowed)" if bad else ""), f"{pm:.2f}"]
         lines.append(f"| {domain} | {name} | " + " | ".join(cells) + f" | {q_cell} |")
     text = "\n".join(lines) + "\n"
     a.out.parent.mkdir(parents=True, exist_ok=True)
