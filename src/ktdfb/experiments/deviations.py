@@ -75,6 +75,7 @@ VARIANTS = [
     ("mountain-car", "forgetting (Sigma_w = 0.01 Sigma)", {}, {"noise_kind": "forgetting", "noise_value": 0.01}),
 ]
 AGENTS = ("ktd-fb", "ktd")
+LABELS = {"ktd-fb": "KTD+FB", "ktd-fb-unknown": "unknown rho", "ktd": "KTD"}
 
 
 @functools.lru_cache(maxsize=None)
@@ -115,13 +116,15 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=2000)
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--match", default="", help="only the variants whose 'domain variant' contains this text")
+    p.add_argument("--agents", nargs="+", default=list(AGENTS), choices=list(LABELS),
+                   help=f"agents to run (default: {' '.join(AGENTS)})")
     a = p.parse_args(argv)
     if a.trials < 2 or a.steps < 1 or a.jobs < 1:
         p.error("--trials must be >= 2, --steps and --jobs >= 1")
     chosen = [i for i, v in enumerate(VARIANTS) if a.match in f"{v[0]} {v[1]}"]
     if not chosen:
         p.error(f"--match {a.match!r}: no variant matches")
-    jobs = [(i, ag, s, a.steps) for i in chosen for ag in AGENTS for s in range(a.trials)]
+    jobs = [(i, ag, s, a.steps) for i in chosen for ag in a.agents for s in range(a.trials)]
     t0 = time.time()
     with ProcessPoolExecutor(a.jobs) as ex:
         res = list(ex.map(run_variant, jobs, chunksize=4))
@@ -131,11 +134,13 @@ def main(argv=None) -> int:
         by.setdefault((i, ag), []).append(n)
     lines = ["# Unstated settings against Table 2\n",
              f"`python -m ktdfb.experiments.deviations --out {a.out} --trials {a.trials} --jobs {a.jobs}"
-             f"{f' --match {a.match!r}' if a.match else ''}`: "
+             f"{f' --match {a.match!r}' if a.match else ''}"
+             f"{' --agents ' + ' '.join(a.agents) if list(a.agents) != list(AGENTS) else ''}`: "
              f"{len(jobs)} trials of {a.steps} steps, {wall:.0f} s on this machine. Finished episodes "
              "(pendulum: failures, fewer is better) with a perfect trainer, mean +- s.e.\n",
-             "| domain | variant | KTD+FB | paper KTD+FB | KTD | paper KTD | reference steps/episode |",
-             "|---|---|---|---|---|---|---|"]
+             "| domain | variant | " + " | ".join(f"{LABELS[ag]} | paper {LABELS[ag]}" for ag in a.agents)
+             + " | reference steps/episode |",
+             "|---|---|" + "---|---|" * len(a.agents) + "---|"]
     quality = {}   # reference steps per episode, per (domain, reference, environment)
     for i, (domain, name, preset_changes, *rest) in enumerate(VARIANTS):
         if i not in chosen:
@@ -148,7 +153,7 @@ def main(argv=None) -> int:
                 quality[key] = evaluate_policy(variant_reference(i), domain, preset=preset)["mean_steps"]
         q_cell = f"{quality[key]:.1f}" if key in quality else "-"
         cells = []
-        for ag in AGENTS:
+        for ag in a.agents:
             ok = [n for n in by[(i, ag)] if n is not None]
             pm, pse = PAPER_TABLE2[domain][ag]
             bad = len(by[(i, ag)]) - len(ok)
