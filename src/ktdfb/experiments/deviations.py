@@ -75,7 +75,7 @@ VARIANTS = [
     ("mountain-car", "forgetting (Sigma_w = 0.01 Sigma)", {}, {"noise_kind": "forgetting", "noise_value": 0.01}),
 ]
 AGENTS = ("ktd-fb", "ktd")
-LABELS = {"ktd-fb": "KTD+FB", "ktd-fb-unknown": "unknown rho", "ktd": "KTD"}
+LABELS = {"ktd-fb": "KTD+FB", "ktd-fb-unknown": "unknown rho", "ktd": "KTD", "bql-ps": "BQL+PS"}
 
 
 @functools.lru_cache(maxsize=None)
@@ -155,14 +155,15 @@ def main(argv=None) -> int:
         cells = []
         for ag in a.agents:
             ok = [n for n in by[(i, ag)] if n is not None]
-            pm, pse = PAPER_TABLE2[domain][ag]
+            pm = PAPER_TABLE2[domain][ag][0] if ag in PAPER_TABLE2[domain] else math.nan   # no BQL+PS column
             bad = len(by[(i, ag)]) - len(ok)
             if len(ok) >= 2:
                 m, se = mean_se(ok)
                 cell = f"{m:.2f} +- {se if not math.isnan(se) else 0:.2f}"
             else:
                 cell = "-"
-            cells += [cell + (f" ({bad} of {len(by[(i, ag)])} overflowed)" if bad else ""), f"{pm:.2f}"]
+            cells += [cell + (f" ({bad} of {len(by[(i, ag)])} overflowed)" if bad else ""),
+                      "-" if math.isnan(pm) else f"{pm:.2f}"]
         lines.append(f"| {domain} | {name} | " + " | ".join(cells) + f" | {q_cell} |")
     text = "\n".join(lines) + "\n"
     a.out.parent.mkdir(parents=True, exist_ok=True)
