@@ -6,7 +6,8 @@ Table 2's setting (2000 steps, perfect trainer) is rerun with one setting the pa
 not give changed at a time, for the agents whose entries differ most from the paper's
 (see docs/results/README.md): the mountain car's start distribution, discount, prior and
 the quality of the trainer's reference; the pendulum's RBF width; the acrobot's integrator,
-start, discount, reference and RBF width.  The exploration constant (c = 2) and the reward
+start, discount, reference and RBF width; process noise (none, q I or forgetting, in every
+domain and the octopus).  The exploration constant (c = 2) and the reward
 noise (sigma_r) are given by the paper; their variants are sensitivities, not candidates.  The reference is the
 shipped one unless the variant says otherwise (its mean steps per episode in the
 variant's environment, 100 episodes, is printed beside).  Each variant is applied to
@@ -73,6 +74,8 @@ VARIANTS = [
     ("acrobot", "forgetting (Sigma_w = 0.02 Sigma)", {}, {"noise_kind": "forgetting", "noise_value": 0.02}),
     ("pendulum", "forgetting (Sigma_w = 0.01 Sigma)", {}, {"noise_kind": "forgetting", "noise_value": 0.01}),
     ("mountain-car", "forgetting (Sigma_w = 0.01 Sigma)", {}, {"noise_kind": "forgetting", "noise_value": 0.01}),
+    ("octopus", "default (no process noise)", {}, {}),
+    ("octopus", "forgetting (Sigma_w = 0.01 Sigma)", {}, {"noise_kind": "forgetting", "noise_value": 0.01}),
 ]
 AGENTS = ("ktd-fb", "ktd")
 LABELS = {"ktd-fb": "KTD+FB", "ktd-fb-unknown": "unknown rho", "ktd": "KTD", "bql-ps": "BQL+PS"}
