@@ -242,3 +242,16 @@ def test_report_reads_a_part_finished_store_and_counts_each_cell(tmp_path, capsy
         main(["report", "--store", str(tmp_path / "none.sqlite"), "--out", str(out)])
     with pytest.raises(SystemExit, match="holds no trials of acrobot"):
         main(["report", "--store", str(store), "--out", str(out), "--domains", "acrobot"])
+
+
+def test_welch_has_no_test_for_a_single_trial():
+    import math
+
+    from scipy import stats
+
+    from ktdfb.experiments.analysis import welch
+
+    assert math.isnan(welch([1.0, 2.0, 3.0], [5.0]))           # one trial: no variance, no test
+    a, b = [1.0, 2.5, 3.0, 4.2], [2.0, 5.0, 6.5]
+    assert welch(a, b) == stats.ttest_ind(a, b, equal_var=False).pvalue
+    assert welch([2.0, 2.0], [3.0, 3.0]) == 0.0 and welch([2.0, 2.0], [2.0, 2.0]) == 1.0

@@ -64,9 +64,12 @@ def mean_se(x) -> tuple[float, float]:
 
 
 def welch(a, b) -> float:
-    """Two-sided p-value of Welch's t-test of equal means."""
+    """Two-sided p-value of Welch's t-test of equal means (NaN: a group has fewer than 2
+    values, so there is no test)."""
     a, b = np.asarray(a, float), np.asarray(b, float)
-    if a.size < 2 or b.size < 2 or (a.std() == 0 and b.std() == 0):
+    if a.size < 2 or b.size < 2:
+        return math.nan
+    if a.std() == 0 and b.std() == 0:
         return 0.0 if a.mean() != b.mean() else 1.0
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # one constant group is fine for Welch
@@ -99,7 +102,9 @@ def table2_markdown(records, domains, step_of: dict) -> tuple[str, list[list]]:
         cells = []
         for other in ("bql-ps", "ktd"):
             if fb and vals[other]:
-                cells.append(f"{welch(fb, vals[other]):.2g} ({np.mean(fb):.2f} vs {np.mean(vals[other]):.2f})")
+                p_value = welch(fb, vals[other])
+                cells.append(("too few trials" if math.isnan(p_value) else f"{p_value:.2g}")
+                             + f" ({np.mean(fb):.2f} vs {np.mean(vals[other]):.2f})")
             else:
                 cells.append("not run")
         tests.append(f"| {d} | {cells[0]} | {cells[1]} |")
