@@ -104,8 +104,8 @@ def sym_update_prod_t(L, beta, c, F, G, same, diag_add, XT, outT):
     in cache, outT <- (Sigma X)' for XT = X' (m, d) (m = 0: the update only).  Sigma is
     read and written once, and the 4 rows of a block share their loads of F, G, X and
     their stores of outT; BLAS needs an update pass (dsyr/dsyrk/dsyr2k) and then one
-    dsymv pass per column of X.  Used for the unknown-accuracy agent's grid with up to
-    ``FUSED_MAX_COLUMNS`` actions, whose triangles do not fit in L2 (docs/performance.md).
+    dsymv pass per column of X.  Used for the unknown-accuracy agent's grid, whose
+    triangles do not fit in L2 (docs/performance.md).
     Rounding differs from the BLAS path in the last bits only.
     """
     d, r, m = L.shape[0], F.shape[0], XT.shape[0]

@@ -116,29 +116,6 @@ class AgentConfig:
 _SYMV_MAX_COLUMNS = 8
 
 
-def _apply_update(L, pending):
-    """Apply a recorded update (kind, beta, c, U, W, diag_add) to the triangle L in place."""
-    kind, beta, c, U, W, diag_add = pending
-    if kind == "syr":      # beta = 1, Sigma + c u u'
-        blas.dsyr(c, U, a=L.T, lower=0, overwrite_a=1)
-    elif kind == "syrk":   # beta Sigma + c Z Z' (Z = U)
-        blas.dsyrk(c, U, beta=beta, c=L.T, trans=0, lower=0, overwrite_c=1)
-    else:                  # beta Sigma + (U W' + W U') / 2
-        blas.dsyr2k(0.5, U, W, beta=beta, c=L.T, trans=0, lower=0, overwrite_c=1)
-    if diag_add:
-        L[np.diag_indices_from(L)] += diag_add
-
-
-def _sym_prod_t(L, XT, out):
-    """out <- (Sigma X)' for the triangle-stored Sigma L and XT = X' (c, d): one dsymv per
-    row of XT written in place, or one dsymm above _SYMV_MAX_COLUMNS."""
-    if XT.shape[0] <= _SYMV_MAX_COLUMNS:
-        for j in range(XT.shape[0]):
-            blas.dsymv(1.0, L.T, XT[j], lower=0, y=out[j], overwrite_y=1)
-    else:
-        out[...] = blas.dsymm(1.0, L.T, np.asfortranarray(XT.T), side=0, lower=0).T
-
-
 def _cached_product(post, Phi, carry, compute):
     """A posterior's product with Phi (``post``: a :class:`_Posterior` or
     :class:`_PosteriorGrid`): cached for the last two feature arrays, carried across one
@@ -212,14 +189,26 @@ class _Posterior:
         return self._L
 
     def _apply(self):
-        pending, self._pending = self._pending, None
-        _apply_update(self._L, pending)
+        kind, beta, c, U, W, diag_add = self._pending
+        self._pending = None
+        if kind == "syr":      # beta = 1, Sigma + c u u'
+            blas.dsyr(c, U, a=self._L.T, lower=0, overwrite_a=1)
+        elif kind == "syrk":   # beta Sigma + c Z Z' (Z = U)
+            blas.dsyrk(c, U, beta=beta, c=self._L.T, trans=0, lower=0, overwrite_c=1)
+        else:                  # beta Sigma + (U W' + W U') / 2
+            blas.dsyr2k(0.5, U, W, beta=beta, c=self._L.T, trans=0, lower=0, overwrite_c=1)
+        if diag_add:
+            self._L[np.diag_indices_from(self._L)] += diag_add
 
     def prod(self, X):
         """Sigma @ X for X (d, c), reading one triangle (dsymv per column, or dsymm)."""
-        out = np.empty(X.shape[::-1])
-        _sym_prod_t(self.L, X.T, out)
-        return out.T
+        L = self.L
+        if X.shape[1] <= _SYMV_MAX_COLUMNS:
+            out = np.empty(X.shape, order="F")
+            for j in range(X.shape[1]):
+                out[:, j] = blas.dsymv(1.0, L.T, X[:, j], lower=0)
+            return out
+        return blas.dsymm(1.0, L.T, np.asfortranarray(X), side=0, lower=0)
 
     def prod_phi(self, Phi):
         """Sigma Phi' (d, M) at the current version, from the cache when possible."""
@@ -317,9 +306,7 @@ class _PosteriorGrid:
         return CT
 
     def _record(self, pendings, last):
-        for i, p in enumerate(self.pending):   # a step without a read in between
-            if p is not None:
-                self.L(i)
+        self.apply_all()   # a step without a read in between
         self.pending = pendings
         self.version += 1
         self.last = last
@@ -350,6 +337,7 @@ class _PostView:
 
     def full(self):
         return self._full_of()
+
 
 def _fused_terms(post, noise, h, r, sigma_r, Phi_s, action, phi_next_cols):
     """The KTD part of one fused step (Alg. 1), without reading Sigma.
@@ -674,13 +662,12 @@ class UnknownRhoKTDFBAgent(KTDAgent):
         self.rho_tp_grid, self.rho_tn_grid = (a.ravel() for a in np.meshgrid(g, g, indexing="ij"))
         n = self.rho_tp_grid.size
         self._stacked = self.dim <= self.STACK_MAX_DIM
+        mus = np.full((n, self.dim), self.config.prior_mean)
+        Sigmas = np.broadcast_to(self.config.prior_var * np.eye(self.dim), (n, self.dim, self.dim))
         if self._stacked:
-            self._mus = np.full((n, self.dim), self.config.prior_mean)
-            self._Sigmas = np.broadcast_to(self.config.prior_var * np.eye(self.dim), (n, self.dim, self.dim)).copy()
+            self._mus, self._Sigmas = mus, Sigmas.copy()
         else:
-            self._grid = _PosteriorGrid(np.full((n, self.dim), self.config.prior_mean),
-                                        np.broadcast_to(self.config.prior_var * np.eye(self.dim),
-                                                        (n, self.dim, self.dim)))
+            self._grid = _PosteriorGrid(mus, Sigmas)
         self.log_weights = np.full(n, -math.log(n))
         self.t = 0
 

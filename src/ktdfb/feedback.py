@@ -294,7 +294,6 @@ def _fused_feedback(Cs, Phi, action, h, Ph, s, mu1, beta, diag_add, L_sigma, w_i
     return 0, logZ, has_z
 
 
-
 @jit
 def _fused_feedback_grid(CT, Phi, action, h, Ph, s, mu1, beta, diag_add, Ls, w_in, w_out, sob_v, sob_s,
                          rtol, nmax, jitter, WT, UT, ZT, mu2, logZ, has_z):
@@ -314,6 +313,7 @@ def _fused_feedback_grid(CT, Phi, action, h, Ph, s, mu1, beta, diag_add, Ls, w_i
         logZ[i] = lz
         has_z[i] = hz
     return 0, -1
+
 
 def feedback_y_posterior(m, S, good, rho_tp, rho_tn, *, rng=None):
     """Moment-matched posterior of y ~ N(m, S) given the label: (E[y], Cov[y], log Z).

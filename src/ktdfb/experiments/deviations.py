@@ -162,7 +162,7 @@ def main(argv=None) -> int:
             bad = len(by[(i, ag)]) - len(ok)
             if len(ok) >= 2:
                 m, se = mean_se(ok)
-                cell = f"{m:.2f} +- {se if not math.isnan(se) else 0:.2f}"
+                cell = f"{m:.2f} +- {se:.2f}"   # two or more trials: se is defined
             else:
                 cell = "-"
             cells += [cell + (f" ({bad} of {len(by[(i, ag)])} overflowed)" if bad else ""),
