@@ -1,6 +1,7 @@
 """Runner, store, backends and CLI: determinism, resumption, the Dask path, errors."""
 
 import json
+import shutil
 import signal
 import sqlite3
 import subprocess
@@ -242,6 +243,38 @@ def test_report_reads_a_part_finished_store_and_counts_each_cell(tmp_path, capsy
         main(["report", "--store", str(tmp_path / "none.sqlite"), "--out", str(out)])
     with pytest.raises(SystemExit, match="holds no trials of acrobot"):
         main(["report", "--store", str(store), "--out", str(out), "--domains", "acrobot"])
+
+
+def test_report_reads_several_stores_counting_each_trial_once(tmp_path):
+    pytest.importorskip("matplotlib")
+    cfgs = [TrialConfig("pendulum", "ktd", 1.0, 1.0, s, 2000) for s in range(3)]
+    a, b = tmp_path / "a.sqlite", tmp_path / "b.sqlite"
+    with Store(a) as st:
+        recs = run_sweep(cfgs[:2], store=st, jobs=1, quiet=True)
+    with Store(b) as st:
+        recs |= run_sweep(cfgs[1:], store=st, jobs=1, quiet=True)      # seed 1 in both stores
+    counts = [recs[c.key]["finished"] for c in cfgs]
+    out = tmp_path / "rep"
+    assert main(["report", "--store", str(a), str(b), "--out", str(out)]) == 0
+    md = (out / "table2.md").read_text()
+    assert f"| pendulum | ktd | {sum(counts) / 3:.2f} +- " in md and "| 3 | 104.70" in md
+    # seed 2 also stored by older code with another count: the newest code's trial counts
+    old = tmp_path / "old.sqlite"
+    shutil.copy(b, old)
+    with sqlite3.connect(old) as conn:
+        conn.execute("UPDATE trials SET key = key || 'old', version = '0.0.1', finished = 999 WHERE seed = 2")
+    assert main(["report", "--store", str(old), str(a), str(b), "--out", str(out)]) == 0
+    assert f"| pendulum | ktd | {sum(counts) / 3:.2f} +- " in (out / "table2.md").read_text()
+    # the same key with another record: not the same computation, so no table
+    bad = tmp_path / "bad.sqlite"
+    shutil.copy(b, bad)
+    with sqlite3.connect(bad) as conn:
+        conn.execute("UPDATE trials SET finished = finished + 1 WHERE seed = 1")
+    with pytest.raises(SystemExit, match="hold different records for the same trial .*seed 1"):
+        main(["report", "--store", str(a), str(bad), "--out", str(tmp_path / "rep2")])
+    assert not (tmp_path / "rep2").exists()
+    with pytest.raises(SystemExit, match="none.sqlite: no such file"):
+        main(["report", "--store", str(a), str(tmp_path / "none.sqlite"), "--out", str(out)])
 
 
 def test_welch_has_no_test_for_a_single_trial():

@@ -97,7 +97,9 @@ def _parser():
     lv.add_argument("--max-steps", type=_positive, default=None, help="end the session after N steps")
     rs = sub.add_parser("report", help="Table 2 and Figures 2-3 from whatever trials a store holds "
                                        "(a sweep still running, or one stopped part-way)")
-    rs.add_argument("--store", type=pathlib.Path, required=True, help="SQLite store of finished trials")
+    rs.add_argument("--store", type=pathlib.Path, nargs="+", required=True,
+                    help="SQLite store(s) of finished trials (several: e.g. one per machine; a trial "
+                         "stored in two counts once)")
     rs.add_argument("--out", type=pathlib.Path, required=True, help="directory for table2.md, PNGs and CSVs")
     rs.add_argument("--domains", nargs="+", choices=DOMAIN_NAMES, default=None,
                     help="default: every domain with trials in the store")
@@ -279,35 +281,75 @@ def cmd_live(args) -> int:
     return 0
 
 
+def _version_key(version: str) -> tuple:
+    """'0.10.1' -> (0, 10, 1): versions compared as numbers, not as text."""
+    return tuple(int(x) if x.isdigit() else -1 for x in str(version).split("."))
+
+
+def _newer(r, than) -> bool:
+    """Whether stored trial r replaces ``than`` (the same domain, agent, rho and seed):
+    it is longer, or as long and of newer code."""
+    a, b = r["config"]["steps"], than["config"]["steps"]
+    return a > b or (a == b and _version_key(r.get("version", "")) > _version_key(than.get("version", "")))
+
+
+def _records_of(paths) -> list[dict]:
+    """The trials of one or more stores, each key once.  A key is a configuration and the
+    code that ran it, so a key stored twice must hold the same record (trials are pure
+    functions of their key); where the records differ the stores are not the same
+    computation, and this raises rather than pick one."""
+    from .experiments.store import Store, StoreError
+
+    seen: dict[str, tuple] = {}
+    out = []
+    for path in paths:
+        with Store(path) as store:
+            for r in store.records():
+                if r["key"] in seen:
+                    first, where = seen[r["key"]]
+                    if (first["finished"], first["episode_ends"]) != (r["finished"], r["episode_ends"]):
+                        c = r["config"]
+                        raise StoreError(f"{path} and {where} hold different records for the same trial "
+                                         f"({c['domain']} {c['agent']} rho=({c['rho_tp']}, {c['rho_tn']}) "
+                                         f"seed {c['seed']}, {c['steps']} steps, code {r.get('version')})")
+                    continue
+                seen[r["key"]] = (r, path)
+                out.append(r)
+    return out
+
+
 def cmd_report(args) -> int:
-    """The reproduce outputs from the stored trials only: nothing is run, every cell says
-    how many trials it has, a seed counts once per (agent, rho) (its longest stored trial;
-    a shorter run of the same seed is its truncation), and a trial counts only where it is
+    """The reproduce outputs from the stored trials only (of one store or several):
+    nothing is run, every cell says how many trials it has, a seed counts once per
+    (agent, rho) (its longest stored trial; a shorter run of the same seed is its
+    truncation; of equal length, the newest code's), and a trial counts only where it is
     at least as long as the horizon (Table 2: 2000 steps, Figure 3: 2000, Figure 2: 5000
     or the longest stored)."""
     from .experiments.analysis import horizons, table2_markdown
-    from .experiments.store import Store, StoreError
+    from .experiments.store import StoreError
 
-    if not args.store.is_file():
-        raise SystemExit(f"ktdfb: error: --store {args.store}: no such file")
+    for path in args.store:
+        if not path.is_file():
+            raise SystemExit(f"ktdfb: error: --store {path}: no such file")
     _check_writable_dir(args.out)
     try:
-        with Store(args.store) as store:
-            records = store.records()
+        records = _records_of(args.store)
     except StoreError as e:
         raise SystemExit(f"ktdfb: error: {e}") from None
+    stores = " ".join(str(p) for p in args.store)
     domains = args.domains or [d for d in DOMAIN_NAMES if any(r["config"]["domain"] == d for r in records)]
     records = [r for r in records if r["config"]["domain"] in domains]
     if not records:
-        raise SystemExit(f"ktdfb: error: --store {args.store} holds no trials of {', '.join(domains) or 'any domain'}")
+        raise SystemExit(f"ktdfb: error: --store {stores} holds no trials of {', '.join(domains) or 'any domain'}")
     versions = sorted({r.get("version", "?") for r in records})
     # one trial per (domain, agent, rho, seed): the longest (a seed run for 2000 steps and
-    # again for 5000 is the same trial, truncated, and counts once)
+    # again for 5000 is the same trial, truncated, and counts once); of equal length, the
+    # one of the newest code
     longest_of = {}
     for r in records:
         c = r["config"]
         k = (c["domain"], c["agent"], c["rho_tp"], c["rho_tn"], c["seed"])
-        if k not in longest_of or c["steps"] > longest_of[k]["config"]["steps"]:
+        if k not in longest_of or _newer(r, longest_of[k]):
             longest_of[k] = r
     n_stored, records = len(records), list(longest_of.values())
     hz = {d: horizons(d) for d in domains}
@@ -323,7 +365,7 @@ def cmd_report(args) -> int:
     rhos = sorted({r["config"]["rho_tp"] for r in f3_recs})
     args.out.mkdir(parents=True, exist_ok=True)
     md, rows = table2_markdown(t2_recs, domains, {d: hz[d]["table2"] for d in domains})
-    head = (f"# Table 2 (from a store)\n\n`ktdfb report --store {args.store} --out {args.out}`: "
+    head = (f"# Table 2 (from a store)\n\n`ktdfb report --store {stores} --out {args.out}`: "
             f"{n_stored} stored trials of {', '.join(domains)} (code {', '.join(versions)}), {len(records)} after "
             "keeping the longest of each (agent, rho, seed); the trials column says how many each cell has.\n\n")
     (args.out / "table2.md").write_text(head + md)
