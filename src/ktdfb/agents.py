@@ -911,12 +911,16 @@ class BQLPSAgent(KTDAgent):
         self._hist_phi.append(Phi[action, action * nf:(action + 1) * nf].copy() if self._blocked() else Phi)
         self._hist_a.append(action)
         self._hist_f.append(bool(feedback))
-        Phis = np.stack(self._hist_phi)
-        res = scipy.optimize.minimize(self._objective, self.v, jac=True, method="L-BFGS-B",
-                                      args=(Phis, np.array(self._hist_a), np.array(self._hist_f)),
-                                      options={"maxiter": self.config.bqlps_maxiter})
+        res = self._refit(np.stack(self._hist_phi), np.array(self._hist_a), np.array(self._hist_f))
         if np.isfinite(res.x).all():
             self.v = res.x
+
+    def _refit(self, Phis, acts, good):
+        """L-BFGS on the whole label history from the current v (warm start): each of its
+        ~maxiter evaluations reads the history once, so a label costs O(labels so far)
+        and a trial O(T^2) (docs/performance.md, benchmarks/bqlps.py)."""
+        return scipy.optimize.minimize(self._objective, self.v, jac=True, method="L-BFGS-B",
+                                       args=(Phis, acts, good), options={"maxiter": self.config.bqlps_maxiter})
 
     def _arrays(self):
         out = super()._arrays()

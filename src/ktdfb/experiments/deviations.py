@@ -30,6 +30,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from ..envs.octopus import octopus_inputs
 from ..presets import PRESETS
 from ..references import LinearGreedyPolicy, _features, evaluate_policy, reference_policy, train_reference
 from ..session import Session, SessionConfig
@@ -37,6 +38,14 @@ from ..trainers import SimulatedTrainer
 from .analysis import PAPER_TABLE2, mean_se
 
 __all__ = ["VARIANTS", "run_variant", "main"]
+
+def octopus_inputs_constant(obs) -> np.ndarray:
+    """The octopus' feature inputs with the 83rd (the tip-to-target distance) held at 0:
+    its 4 RBFs become constant features, as a bias channel would be."""
+    x = octopus_inputs(obs)
+    x[-1] = 0.0
+    return x
+
 
 # (domain, variant name, preset changes, agent setting changes[, the trainer's reference])
 # reference: {"file": name in ktdfb/data} or {"train": train_reference keyword arguments}
@@ -76,6 +85,8 @@ VARIANTS = [
     ("mountain-car", "forgetting (Sigma_w = 0.01 Sigma)", {}, {"noise_kind": "forgetting", "noise_value": 0.01}),
     ("octopus", "default (no process noise)", {}, {}),
     ("octopus", "forgetting (Sigma_w = 0.01 Sigma)", {}, {"noise_kind": "forgetting", "noise_value": 0.01}),
+    # the 83rd feature input is our guess (specs/octopus.md Sec. 12): the tip-to-target distance
+    ("octopus", "83rd input constant (no tip-to-target distance)", {"rbf_inputs": octopus_inputs_constant}, {}),
 ]
 AGENTS = ("ktd-fb", "ktd")
 LABELS = {"ktd-fb": "KTD+FB", "ktd-fb-unknown": "unknown rho", "ktd": "KTD", "bql-ps": "BQL+PS"}

@@ -1,0 +1,79 @@
+"""The BQL+PS refit against its floor, one read of the label history, side by side.
+
+Run:  .venv/bin/python benchmarks/bqlps.py
+
+After every label BQL+PS refits its feedback policy v by L-BFGS on the whole history
+(``BQLPSAgent._refit``, ``bqlps_maxiter`` = 20).  Each evaluation of the objective and
+its gradient reads the T stored state features (T x n, action-blocked features) at
+least once; that read (``Psi.sum()``) is the floor's unit here, as one np.copyto of Sigma
+is for a covariance update.  Printed per (n, M, T): the read, one objective evaluation,
+one refit (median of rounds, measured in alternating blocks), the evaluations a refit
+makes, and the refit over its evaluations' cost (above 1: the optimizer's own work).
+The history is random positive features and random labels with a perfect trainer's
+likelihood; the cost does not depend on the values.  A trial's BQL+PS cost is the sum
+over its labels, so it grows as T^2 (docs/performance.md).  BLAS on one thread.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from ktdfb.agents import BQLPSAgent
+
+
+class _Blocked:
+    """Just enough of an action-blocked feature map for BQLPSAgent: n features per action."""
+
+    def __init__(self, n_actions, n_features):
+        self.n_actions, self.n_features, self.dim = n_actions, n_features, n_actions * n_features
+
+    def state_features(self, s):
+        return np.asarray(s, dtype=float)
+
+    def __call__(self, s):
+        Phi = np.zeros((self.n_actions, self.dim))
+        for a in range(self.n_actions):
+            Phi[a, a * self.n_features:(a + 1) * self.n_features] = s
+        return Phi
+
+
+def main():
+    rng = np.random.default_rng(0)
+    print("BQL+PS refit on a history of T labels (median of rounds; ms unless said)")
+    print("  n    M      T |  read  | objective (x read) | refit (evaluations) | refit / (evaluations x objective)")
+    for n, M, label in [(25, 3, "pendulum / mountain car"), (256, 3, "acrobot"), (332, 8, "octopus")]:
+        agent = BQLPSAgent(_Blocked(M, n), seed=0, rho_tp=1.0, rho_tn=1.0)
+        v0 = 0.1 * rng.normal(size=M * n)
+        for T in (500, 2000, 5000):
+            Psi = rng.random((T, n)) / n
+            acts = rng.integers(0, M, T)
+            good = rng.random(T) < 0.5
+            res = {"read": [], "objective": [], "refit": []}
+            evals = []
+            rounds = 5
+            for _ in range(rounds):
+                t0 = time.perf_counter()
+                for _ in range(10):
+                    Psi.sum()
+                res["read"].append((time.perf_counter() - t0) / 10)
+                t0 = time.perf_counter()
+                for _ in range(5):
+                    agent._objective(v0, Psi, acts, good)
+                res["objective"].append((time.perf_counter() - t0) / 5)
+                agent.v = v0.copy()
+                t0 = time.perf_counter()
+                r = agent._refit(Psi, acts, good)
+                res["refit"].append(time.perf_counter() - t0)
+                evals.append(r.nfev)
+            m = {k: float(np.median(x)) * 1e3 for k, x in res.items()}
+            ne = float(np.median(evals))
+            print(f"{n:4d} {M:4d} {T:6d} | {m['read']:6.3f} | {m['objective']:7.3f} ({m['objective'] / m['read']:5.1f} x) "
+                  f"| {m['refit']:8.2f} ({ne:4.0f})     | {m['refit'] / (ne * m['objective']):5.2f}   {label}")
+
+
+if __name__ == "__main__":
+    with threadpool_limits(limits=1, user_api="blas"):
+        main()
