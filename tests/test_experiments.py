@@ -176,6 +176,23 @@ def test_reproduce_plan_uses_each_domains_horizons_and_trials():
     assert {c.steps for c in t2} == {4000} and len(t2) == 4 * 3 and hz2["octopus"]["table2"] == 4000
 
 
+def test_octopus_deviation_variants_change_their_guess_only():
+    import numpy as np
+
+    from ktdfb.envs.octopus import OctopusArmEnv, octopus_heuristic, octopus_inputs
+    from ktdfb.experiments import deviations
+
+    obs, _ = OctopusArmEnv().reset(seed=0)
+    obs = obs + 0.3 * np.random.default_rng(0).normal(size=obs.shape)   # bent, away from the target
+    x, y = octopus_inputs(obs), deviations.octopus_inputs_constant(obs)
+    assert y[-1] == 0.0 != x[-1] and np.array_equal(x[:-1], y[:-1])
+    names = [v[1] for v in deviations.VARIANTS]
+    for th in (3.0, 10.0):
+        ref = deviations.variant_reference(names.index(f"reference: heuristic, bend threshold {th:g}"))
+        assert ref.keywords == {"threshold": th} and ref.func is octopus_heuristic
+    assert deviations.variant_reference(names.index("default (no process noise)")) is octopus_heuristic
+
+
 def test_deviation_variants_are_valid_and_change_only_their_setting():
     import dataclasses
 

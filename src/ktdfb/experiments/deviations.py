@@ -7,11 +7,12 @@ not give changed at a time, for the agents whose entries differ most from the pa
 (see docs/results/README.md): the mountain car's start distribution, discount, prior and
 the quality of the trainer's reference; the pendulum's RBF width; the acrobot's integrator,
 start, discount, reference and RBF width; process noise (none, q I or forgetting, in every
-domain and the octopus).  The exploration constant (c = 2) and the reward
-noise (sigma_r) are given by the paper; their variants are sensitivities, not candidates.  The reference is the
-shipped one unless the variant says otherwise (its mean steps per episode in the
-variant's environment, 100 episodes, is printed beside).  Each variant is applied to
-every agent of its domain alike (nothing is tuned per agent).
+domain and the octopus); the octopus' 83rd feature input and its trainer's heuristic.
+The exploration constant (c = 2) and the reward noise (sigma_r) are given by the paper;
+their variants are sensitivities, not candidates.  The reference is the shipped one
+unless the variant says otherwise (its mean steps per episode in the variant's
+environment, 100 episodes, is printed beside).  Each variant is applied to every agent of
+its domain alike (nothing is tuned per agent).
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from ..envs.octopus import octopus_inputs
+from ..envs.octopus import octopus_heuristic, octopus_inputs
 from ..presets import PRESETS
 from ..references import LinearGreedyPolicy, _features, evaluate_policy, reference_policy, train_reference
 from ..session import Session, SessionConfig
@@ -48,7 +49,8 @@ def octopus_inputs_constant(obs) -> np.ndarray:
 
 
 # (domain, variant name, preset changes, agent setting changes[, the trainer's reference])
-# reference: {"file": name in ktdfb/data} or {"train": train_reference keyword arguments}
+# reference: {"file": name in ktdfb/data}, {"train": train_reference keyword arguments} or
+# {"heuristic": octopus_heuristic keyword arguments}
 VARIANTS = [
     ("mountain-car", "default (1998 start, gamma 0.95)", {}, {}),
     ("mountain-car", "Gymnasium start", {"env_kwargs": {"start": "gymnasium"}}, {}),
@@ -87,6 +89,9 @@ VARIANTS = [
     ("octopus", "forgetting (Sigma_w = 0.01 Sigma)", {}, {"noise_kind": "forgetting", "noise_value": 0.01}),
     # the 83rd feature input is our guess (specs/octopus.md Sec. 12): the tip-to-target distance
     ("octopus", "83rd input constant (no tip-to-target distance)", {"rbf_inputs": octopus_inputs_constant}, {}),
+    # the trainer's heuristic is a guess too (specs/octopus.md Sec. 11): weaker versions of it
+    ("octopus", "reference: heuristic, bend threshold 3", {}, {}, {"heuristic": {"threshold": 3.0}}),
+    ("octopus", "reference: heuristic, bend threshold 10", {}, {}, {"heuristic": {"threshold": 10.0}}),
 ]
 AGENTS = ("ktd-fb", "ktd")
 LABELS = {"ktd-fb": "KTD+FB", "ktd-fb-unknown": "unknown rho", "ktd": "KTD", "bql-ps": "BQL+PS"}
@@ -98,6 +103,8 @@ def variant_reference(idx: int):
     domain, ref = VARIANTS[idx][0], (VARIANTS[idx][4] if len(VARIANTS[idx]) > 4 else None)
     if ref is None:
         return reference_policy(domain)
+    if "heuristic" in ref:
+        return functools.partial(octopus_heuristic, **ref["heuristic"])
     if "file" in ref:
         res = importlib.resources.files("ktdfb") / "data" / ref["file"]
         with importlib.resources.as_file(res) as path, np.load(path) as f:
