@@ -89,6 +89,8 @@ VARIANTS = [
     ("octopus", "forgetting (Sigma_w = 0.01 Sigma)", {}, {"noise_kind": "forgetting", "noise_value": 0.01}),
     # the 83rd feature input is our guess (specs/octopus.md Sec. 12): the tip-to-target distance
     ("octopus", "83rd input constant (no tip-to-target distance)", {"rbf_inputs": octopus_inputs_constant}, {}),
+    ("octopus", "83rd input constant and forgetting (Sigma_w = 0.01 Sigma)", {"rbf_inputs": octopus_inputs_constant},
+     {"noise_kind": "forgetting", "noise_value": 0.01}),
     # the trainer's heuristic is a guess too (specs/octopus.md Sec. 11): weaker versions of it
     ("octopus", "reference: heuristic, bend threshold 3", {}, {}, {"heuristic": {"threshold": 3.0}}),
     ("octopus", "reference: heuristic, bend threshold 10", {}, {}, {"heuristic": {"threshold": 10.0}}),
