@@ -253,6 +253,8 @@ def test_report_reads_a_part_finished_store_and_counts_each_cell(tmp_path, capsy
     assert md.count("| 2 | 4.09") == 1                                  # ktd-fb: 2 seeds, not 3
     assert "| pendulum | ktd | " in md and "| 2 | 104.70" in md        # 2 trials, not the short one
     assert "| pendulum | bql-ps | not run | 0 |" in md
+    kept = sum(recs[c.key]["wall_s"] for c in cfgs if c is not cfgs[2])   # cfgs[2]: superseded by the 2300 steps
+    assert f"own run times sum to {kept:.0f} s" in md
     rows = (out / "figure3.csv").read_text().splitlines()
     assert rows[0] == "domain,rho,mean,se,trials" and len(rows) == 4  # rho 0, 0.5, 1
     assert (out / "figure2.png").stat().st_size > 0

@@ -367,7 +367,8 @@ def cmd_report(args) -> int:
     md, rows = table2_markdown(t2_recs, domains, {d: hz[d]["table2"] for d in domains})
     head = (f"# Table 2 (from a store)\n\n`ktdfb report --store {stores} --out {args.out}`: "
             f"{n_stored} stored trials of {', '.join(domains)} (code {', '.join(versions)}), {len(records)} after "
-            "keeping the longest of each (agent, rho, seed); the trials column says how many each cell has.\n\n")
+            "keeping the longest of each (agent, rho, seed); the trials column says how many each cell has. "
+            f"The kept trials' own run times sum to {sum(r['wall_s'] for r in records):.0f} s (one core each).\n\n")
     (args.out / "table2.md").write_text(head + md)
     _write_csv(args.out / "table2.csv", rows)
     written = ["table2.md", "table2.csv"]
