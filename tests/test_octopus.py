@@ -176,6 +176,22 @@ def test_continuous_actions_time_limit_and_errors():
         OctopusArmEnv(max_steps=0)
     with pytest.raises(RuntimeError, match="reset"):
         OctopusArmEnv().step(0)
+    for bad in (0, 2.5, True):
+        with pytest.raises(ValueError, match="substeps"):
+            OctopusArmEnv(substeps=bad)
+
+
+def test_substeps_hold_the_action_for_that_many_rk4_steps():
+    short, default = OctopusArmEnv(substeps=5), OctopusArmEnv()
+    s0, _ = short.reset()
+    default.reset()
+    a = DISCRETE_ACTIONS[3]
+    s1 = short.step(3)[0]
+    assert np.array_equal(s1, om.integrate(s0, a, 5))
+    assert np.array_equal(default.step(3)[0], om.integrate(s0, a))             # 25, the 2009 task
+    for _ in range(4):
+        s1 = short.step(3)[0]
+    assert np.array_equal(s1, default.state)          # 5 short steps are one default step, bit for bit
 
 
 def test_state_is_settable_and_angle_wraps_at_the_next_step():

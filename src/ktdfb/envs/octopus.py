@@ -82,7 +82,8 @@ class OctopusArmEnv(gym.Env):
         (clamped to [0, 1] inside the simulator).
     Transition Dynamics
         25 classic RK4 steps of 0.2 (5 time units) per step, actions held constant;
-        deterministic.
+        deterministic.  ``substeps=n`` holds an action for n RK4 steps instead (a
+        shorter or longer control step: not the 2009 task, a sensitivity).
     Reward
         ``R - sum(a) / 32`` with R = 20 on the step that touches the target, else -1
         (discrete actions: -1.03125 for 0-1, -1.15625 for 2-7).
@@ -100,14 +101,18 @@ class OctopusArmEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, continuous: bool = False, max_steps: int = TIME_LIMIT, render_mode: str | None = None):
+    def __init__(self, continuous: bool = False, max_steps: int = TIME_LIMIT, render_mode: str | None = None,
+                 substeps: int = model.N_SUBSTEPS):
         if not isinstance(continuous, (bool, np.bool_)):
             raise ValueError(f"continuous must be a bool, got {continuous!r}")
         if not (isinstance(max_steps, (int, np.integer)) and max_steps >= 1):
             raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        if not (isinstance(substeps, (int, np.integer)) and not isinstance(substeps, bool) and substeps >= 1):
+            raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
         self.continuous, self.max_steps, self.render_mode = bool(continuous), int(max_steps), render_mode
+        self.substeps = int(substeps)
         self.action_space = (spaces.Box(0.0, 1.0, (model.ACTION_DIM,), dtype=np.float64) if self.continuous
                              else spaces.Discrete(len(DISCRETE_ACTIONS)))
         self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, dtype=np.float64)
@@ -141,7 +146,7 @@ class OctopusArmEnv(gym.Env):
             return self.state.copy(), 0.0, True, False, {"touched": False}
         s = np.array(self.state, dtype=float)
         s[0] = _wrap_angle(float(s[0]))
-        s = model.integrate(s, a)
+        s = model.integrate(s, a, self.substeps)
         self.state = s
         touched = model.contains_target(s)
         reward = (TOUCH_REWARD if touched else STEP_REWARD) - float(a.sum()) / model.ACTION_DIM

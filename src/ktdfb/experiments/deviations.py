@@ -7,7 +7,7 @@ not give changed at a time, for the agents whose entries differ most from the pa
 (see docs/results/README.md): the mountain car's start distribution, discount, prior and
 the quality of the trainer's reference; the pendulum's RBF width; the acrobot's integrator,
 start, discount, reference and RBF width; process noise (none, q I or forgetting, in every
-domain and the octopus); the octopus' 83rd feature input and its trainer's heuristic.
+domain and the octopus); the octopus' 83rd feature input, control step and trainer's heuristic.
 The exploration constant (c = 2) and the reward noise (sigma_r) are given by the paper;
 their variants are sensitivities, not candidates.  The reference is the shipped one
 unless the variant says otherwise (its mean steps per episode in the variant's
@@ -91,6 +91,8 @@ VARIANTS = [
     ("octopus", "83rd input constant (no tip-to-target distance)", {"rbf_inputs": octopus_inputs_constant}, {}),
     ("octopus", "83rd input constant and forgetting (Sigma_w = 0.01 Sigma)", {"rbf_inputs": octopus_inputs_constant},
      {"noise_kind": "forgetting", "noise_value": 0.01}),
+    # the paper's "time step" may be a shorter control step than the 2009 release's 25 RK4 sub-steps
+    ("octopus", "control step of 5 RK4 sub-steps (2009 release: 25)", {"env_kwargs": {"substeps": 5}}, {}),
     # the trainer's heuristic is a guess too (specs/octopus.md Sec. 11): weaker versions of it
     ("octopus", "reference: heuristic, bend threshold 3", {}, {}, {"heuristic": {"threshold": 3.0}}),
     ("octopus", "reference: heuristic, bend threshold 10", {}, {}, {"heuristic": {"threshold": 10.0}}),
