@@ -93,6 +93,7 @@ VARIANTS = [
      {"noise_kind": "forgetting", "noise_value": 0.01}),
     # the paper's "time step" may be a shorter control step than the 2009 release's 25 RK4 sub-steps
     ("octopus", "control step of 5 RK4 sub-steps (2009 release: 25)", {"env_kwargs": {"substeps": 5}}, {}),
+    ("octopus", "control step of 2 RK4 sub-steps (2009 release: 25)", {"env_kwargs": {"substeps": 2}}, {}),
     # the trainer's heuristic is a guess too (specs/octopus.md Sec. 11): weaker versions of it
     ("octopus", "reference: heuristic, bend threshold 3", {}, {}, {"heuristic": {"threshold": 3.0}}),
     ("octopus", "reference: heuristic, bend threshold 10", {}, {}, {"heuristic": {"threshold": 10.0}}),
