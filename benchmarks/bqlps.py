@@ -24,28 +24,13 @@ from threadpoolctl import threadpool_limits
 from ktdfb.agents import BQLPSAgent
 
 
-class _Blocked:
-    """Just enough of an action-blocked feature map for BQLPSAgent: n features per action."""
-
-    def __init__(self, n_actions, n_features):
-        self.n_actions, self.n_features, self.dim = n_actions, n_features, n_actions * n_features
-
-    def state_features(self, s):
-        return np.asarray(s, dtype=float)
-
-    def __call__(self, s):
-        Phi = np.zeros((self.n_actions, self.dim))
-        for a in range(self.n_actions):
-            Phi[a, a * self.n_features:(a + 1) * self.n_features] = s
-        return Phi
-
-
 def main():
     rng = np.random.default_rng(0)
     print("BQL+PS refit on a history of T labels (median of rounds; ms unless said)")
     print("  n    M      T |  read  | objective (x read) | refit (evaluations) | refit / (evaluations x objective)")
     for n, M, label in [(25, 3, "pendulum / mountain car"), (256, 3, "acrobot"), (332, 8, "octopus")]:
-        agent = BQLPSAgent(_Blocked(M, n), seed=0, rho_tp=1.0, rho_tn=1.0)
+        # the refit sees only the stored (T, n) history, so the agent needs no real features
+        agent = BQLPSAgent(lambda s: None, n_actions=M, dim=M * n, seed=0, rho_tp=1.0, rho_tn=1.0)
         v0 = 0.1 * rng.normal(size=M * n)
         for T in (500, 2000, 5000):
             Psi = rng.random((T, n)) / n

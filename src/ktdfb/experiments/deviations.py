@@ -40,6 +40,7 @@ from .analysis import PAPER_TABLE2, mean_se
 
 __all__ = ["VARIANTS", "run_variant", "main"]
 
+
 def octopus_inputs_constant(obs) -> np.ndarray:
     """The octopus' feature inputs with the 83rd (the tip-to-target distance) held at 0:
     its 4 RBFs become constant features, as a bias channel would be."""
