@@ -307,3 +307,56 @@ def test_welch_has_no_test_for_a_single_trial():
     a, b = [1.0, 2.5, 3.0, 4.2], [2.0, 5.0, 6.5]
     assert welch(a, b) == stats.ttest_ind(a, b, equal_var=False).pvalue
     assert welch([2.0, 2.0], [3.0, 3.0]) == 0.0 and welch([2.0, 2.0], [2.0, 2.0]) == 1.0
+
+
+def test_export_gives_back_every_record_and_report_reads_it(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    from ktdfb.experiments.store import StoreError, read_csv_export
+
+    cfgs = [TrialConfig("pendulum", "ktd", 1.0, 1.0, s, 2000) for s in range(2)]
+    cfgs += [TrialConfig("pendulum", "ktd-fb", r, r, 0, 2000) for r in (0.3, 1.0)]
+    store, csv_path = tmp_path / "s.sqlite", tmp_path / "s.csv"
+    with Store(store) as st:
+        run_sweep(cfgs, store=st, jobs=1, quiet=True)
+        want = st.records()
+    before = store.read_bytes()
+    assert main(["export", "--store", str(store), "--out", str(csv_path)]) == 0
+    assert store.read_bytes() == before and "wrote 4 trials" in capsys.readouterr().out
+    assert read_csv_export(csv_path) == want                      # every field, floats exactly
+    a, b, both = tmp_path / "a", tmp_path / "b", tmp_path / "both"
+    assert main(["report", "--store", str(store), "--out", str(a)]) == 0
+    assert main(["report", "--store", str(csv_path), "--out", str(b)]) == 0
+    assert main(["report", "--store", str(store), str(csv_path), "--out", str(both)]) == 0
+    body = [(d / "table2.md").read_text().split("\n\n", 2)[2] for d in (a, b, both)]   # after the header
+    assert body[0] == body[1] == body[2] and "| 2 | 104.70" in body[0]
+    for name in ("table2.csv", "figure2.csv", "figure3.csv"):
+        assert (a / name).read_text() == (b / name).read_text() == (both / name).read_text()
+    # an edited record under a stored key: not the same computation as the store's
+    import csv
+
+    with open(csv_path, newline="") as f:
+        rows = list(csv.reader(f))
+    ends = rows[0].index("episode_ends")
+    edited = [rows[0], rows[1][:ends] + [json.dumps([e + 1 for e in json.loads(rows[1][ends])])] + rows[1][ends + 1:]]
+    bad = tmp_path / "bad.csv"
+    with open(bad, "w", newline="") as f:
+        csv.writer(f).writerows(edited)
+    with pytest.raises(SystemExit, match="bad.csv and .*s.sqlite hold different records for the same trial"):
+        main(["report", "--store", str(store), str(bad), "--out", str(tmp_path / "rep")])
+    edited[1][6] = str(int(edited[1][6]) + 1)                     # finished no longer counts the ends
+    with open(bad, "w", newline="") as f:
+        csv.writer(f).writerows(edited)
+    with pytest.raises(StoreError, match="bad.csv line 2: finished = "):
+        read_csv_export(bad)
+    # errors name the argument or the file, and write nothing
+    for argv, msg in [(["--store", str(tmp_path / "none.sqlite"), "--out", str(tmp_path / "x.csv")], "no such file"),
+                      (["--store", str(store), "--out", str(tmp_path / "x.txt")], "must end in .csv or .parquet"),
+                      (["--store", str(store), "--out", str(tmp_path / "nodir" / "x.csv")], "not writable")]:
+        with pytest.raises(SystemExit, match=msg):
+            main(["export", *argv])
+    assert not (tmp_path / "x.csv").exists() and not (tmp_path / "x.txt").exists()
+    old = tmp_path / "old.csv"
+    old.write_text("domain,agent,rho_tp,rho_tn,seed,steps,finished,wall_s,counts,version,episode_ends\n")
+    with pytest.raises(SystemExit, match="old.csv is not a trial export of this version .*restarts, key"):
+        main(["report", "--store", str(old), "--out", str(tmp_path / "rep")])
+    assert not (tmp_path / "rep").exists()

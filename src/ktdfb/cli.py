@@ -6,6 +6,8 @@
               [--quick] [--jobs J] [--store PATH] [--address A]
     ktdfb live DOMAIN [--agent A] [--port P] [--store PATH] [--steps-per-second N] [--window W]
     ktdfb replay SESSION --store PATH
+    ktdfb report --store PATH... --out DIR [--domains ...]
+    ktdfb export --store PATH --out FILE.csv|FILE.parquet
 
 Bad arguments give a one-line error and exit status 2 before any store is opened.
 """
@@ -98,11 +100,15 @@ def _parser():
     rs = sub.add_parser("report", help="Table 2 and Figures 2-3 from whatever trials a store holds "
                                        "(a sweep still running, or one stopped part-way)")
     rs.add_argument("--store", type=pathlib.Path, nargs="+", required=True,
-                    help="SQLite store(s) of finished trials (several: e.g. one per machine; a trial "
-                         "stored in two counts once)")
+                    help="SQLite store(s) of finished trials, or their CSV exports (several: e.g. one "
+                         "per machine; a trial stored in two counts once)")
     rs.add_argument("--out", type=pathlib.Path, required=True, help="directory for table2.md, PNGs and CSVs")
     rs.add_argument("--domains", nargs="+", choices=DOMAIN_NAMES, default=None,
                     help="default: every domain with trials in the store")
+    ex = sub.add_parser("export", help="every trial of a store, every field, as CSV (or Parquet)")
+    ex.add_argument("--store", type=pathlib.Path, required=True, help="SQLite store of finished trials")
+    ex.add_argument("--out", type=pathlib.Path, required=True,
+                    help="FILE.csv (readable again by ktdfb report --store) or FILE.parquet (needs pyarrow)")
     rp = sub.add_parser("replay", help="re-run a logged live session and compare its final posterior")
     rp.add_argument("session")
     rp.add_argument("--store", type=pathlib.Path, required=True)
@@ -294,27 +300,32 @@ def _newer(r, than) -> bool:
 
 
 def _records_of(paths) -> list[dict]:
-    """The trials of one or more stores, each key once.  A key is a configuration and the
+    """The trials of one or more stores (SQLite, or CSV exports of one: ``*.csv``), each
+    key once.  A key is a configuration and the
     code that ran it, so a key stored twice must hold the same record (trials are pure
     functions of their key); where the records differ the stores are not the same
     computation, and this raises rather than pick one."""
-    from .experiments.store import Store, StoreError
+    from .experiments.store import Store, StoreError, read_csv_export
 
     seen: dict[str, tuple] = {}
     out = []
     for path in paths:
-        with Store(path) as store:
-            for r in store.records():
-                if r["key"] in seen:
-                    first, where = seen[r["key"]]
-                    if (first["finished"], first["episode_ends"]) != (r["finished"], r["episode_ends"]):
-                        c = r["config"]
-                        raise StoreError(f"{path} and {where} hold different records for the same trial "
-                                         f"({c['domain']} {c['agent']} rho=({c['rho_tp']}, {c['rho_tn']}) "
-                                         f"seed {c['seed']}, {c['steps']} steps, code {r.get('version')})")
-                    continue
-                seen[r["key"]] = (r, path)
-                out.append(r)
+        if path.suffix.lower() == ".csv":
+            stored = read_csv_export(path)
+        else:
+            with Store(path) as store:
+                stored = store.records()
+        for r in stored:
+            if r["key"] in seen:
+                first, where = seen[r["key"]]
+                if (first["finished"], first["episode_ends"]) != (r["finished"], r["episode_ends"]):
+                    c = r["config"]
+                    raise StoreError(f"{path} and {where} hold different records for the same trial "
+                                     f"({c['domain']} {c['agent']} rho=({c['rho_tp']}, {c['rho_tn']}) "
+                                     f"seed {c['seed']}, {c['steps']} steps, code {r.get('version')})")
+                continue
+            seen[r["key"]] = (r, path)
+            out.append(r)
     return out
 
 
@@ -390,6 +401,37 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    """Write every trial of a store to CSV or Parquet (by --out's suffix); the store is only read."""
+    from .experiments.store import StoreError
+
+    if not args.store.is_file():
+        raise SystemExit(f"ktdfb: error: --store {args.store}: no such file")
+    suffix = args.out.suffix.lower()
+    if suffix not in (".csv", ".parquet"):
+        raise SystemExit(f"ktdfb: error: --out {args.out}: must end in .csv or .parquet")
+    if args.out.exists() and not args.out.is_file():
+        raise SystemExit(f"ktdfb: error: --out {args.out} exists and is not a file")
+    parent = args.out.parent if str(args.out.parent) else pathlib.Path(".")
+    if not parent.is_dir() or not os.access(parent, os.W_OK):
+        raise SystemExit(f"ktdfb: error: --out {args.out} is not writable (no directory {parent} to write in)")
+    store = _open_store(args.store)
+    # written beside and renamed into place: an export that fails leaves no half file
+    tmp = args.out.with_name(args.out.name + ".part")
+    try:
+        n = store.export_csv(tmp) if suffix == ".csv" else store.export_parquet(tmp)
+        os.replace(tmp, args.out)
+    except (ImportError, StoreError) as e:
+        raise SystemExit(f"ktdfb: error: {e}") from None
+    except OSError as e:
+        raise SystemExit(f"ktdfb: error: --out {args.out}: {e.strerror}") from None
+    finally:
+        store.close()
+        tmp.unlink(missing_ok=True)
+    print(f"wrote {n} trials to {args.out}")
+    return 0
+
+
 def cmd_replay(args) -> int:
     import numpy as np
 
@@ -427,6 +469,8 @@ def main(argv=None) -> int:
         return cmd_replay(args)
     if args.cmd == "report":
         return cmd_report(args)
+    if args.cmd == "export":
+        return cmd_export(args)
     return cmd_reproduce(args)
 
 

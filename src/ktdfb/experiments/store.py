@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-__all__ = ["Store", "StoreError", "check_store_path"]
+__all__ = ["Store", "StoreError", "check_store_path", "read_csv_export"]
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS trials (
@@ -45,6 +45,8 @@ _SESSION_SCHEMA = (
 _SELECT = ("key, domain, agent, rho_tp, rho_tn, seed, steps, finished, episode_ends, wall_s, counts, version, "
            "restarts")
 _COLUMNS = ("domain", "agent", "rho_tp", "rho_tn", "seed", "steps", "finished", "wall_s", "counts", "version")
+# an export holds every field of a record, so read_csv_export gives back what the store held
+_EXPORT_COLUMNS = _COLUMNS + ("episode_ends", "restarts", "key")
 
 
 class StoreError(ValueError):
@@ -172,15 +174,19 @@ class Store:
         return [s for (s,) in self.conn.execute("SELECT id FROM sessions ORDER BY created")]
 
     def export_csv(self, path) -> int:
-        """One row per trial (episode ends as a JSON list); returns the row count."""
+        """One row per trial, every field of it (episode ends and forced restarts as JSON
+        lists, the key last), so that :func:`read_csv_export` gives the records back
+        exactly; returns the row count.  A few kilobytes per hundred trials: small enough
+        to keep beside the results, where a store might be lost."""
         rows = self.records()
         with open(path, "w", newline="") as f:
             w = csv.writer(f)
-            w.writerow(_COLUMNS + ("episode_ends",))
+            w.writerow(_EXPORT_COLUMNS)
             for r in rows:
                 c = r["config"]
-                w.writerow([c["domain"], c["agent"], c["rho_tp"], c["rho_tn"], c["seed"], c["steps"], r["finished"],
-                            r["wall_s"], r["counts"], r["version"], json.dumps(r["episode_ends"])])
+                w.writerow([c["domain"], c["agent"], repr(c["rho_tp"]), repr(c["rho_tn"]), c["seed"], c["steps"],
+                            r["finished"], repr(r["wall_s"]), r["counts"], r["version"],
+                            json.dumps(r["episode_ends"]), json.dumps(r.get("restarts", [])), r["key"]])
         return len(rows)
 
     def export_parquet(self, path) -> int:
@@ -193,5 +199,40 @@ class Store:
         rows = self.records()
         cols = {k: [r["config"][k] if k in r["config"] else r[k] for r in rows] for k in _COLUMNS}
         cols["episode_ends"] = [r["episode_ends"] for r in rows]
+        cols["restarts"] = [r.get("restarts", []) for r in rows]
+        cols["key"] = [r["key"] for r in rows]
         pq.write_table(pa.table(cols), path)
         return len(rows)
+
+
+def read_csv_export(path) -> list[dict]:
+    """The trial records of a CSV written by :meth:`Store.export_csv`, as
+    :meth:`Store.records` gave them (floats round-trip exactly: they are written with
+    ``repr``).  Raises StoreError naming the file for a missing file, a missing column or
+    a row that does not parse; an export from before restarts and keys were written is
+    refused (its trials cannot be told apart from another code's)."""
+    path = pathlib.Path(path)
+    try:
+        f = open(path, newline="")
+    except OSError as e:
+        raise StoreError(f"export {path} cannot be read: {e.strerror}") from None
+    with f:
+        reader = csv.DictReader(f)
+        missing = [c for c in _EXPORT_COLUMNS if c not in (reader.fieldnames or [])]
+        if missing:
+            raise StoreError(f"{path} is not a trial export of this version (no column {', '.join(missing)})")
+        out = []
+        for line, row in enumerate(reader, start=2):
+            try:
+                config = {"domain": row["domain"], "agent": row["agent"], "rho_tp": float(row["rho_tp"]),
+                          "rho_tn": float(row["rho_tn"]), "seed": int(row["seed"]), "steps": int(row["steps"])}
+                rec = {"key": row["key"], "config": config, "finished": int(row["finished"]),
+                       "episode_ends": json.loads(row["episode_ends"]), "restarts": json.loads(row["restarts"]),
+                       "wall_s": float(row["wall_s"]), "counts": row["counts"], "version": row["version"]}
+            except (TypeError, ValueError) as e:   # json.JSONDecodeError is a ValueError
+                raise StoreError(f"{path} line {line}: not a trial record ({e})") from None
+            if rec["finished"] != len(rec["episode_ends"]):
+                raise StoreError(f"{path} line {line}: finished = {rec['finished']} but "
+                                 f"{len(rec['episode_ends'])} episode ends")
+            out.append(rec)
+    return out
