@@ -360,3 +360,12 @@ def test_export_gives_back_every_record_and_report_reads_it(tmp_path, capsys):
     with pytest.raises(SystemExit, match="old.csv is not a trial export of this version .*restarts, key"):
         main(["report", "--store", str(old), "--out", str(tmp_path / "rep")])
     assert not (tmp_path / "rep").exists()
+
+
+def test_run_json_is_strict_json_with_one_trial(capsys):
+    def no_constants(name):   # NaN / Infinity: Python's json accepts them, JSON does not
+        raise AssertionError(f"{name} in --json output")
+
+    assert main(["run", "pendulum", "ktd", "--steps", "30", "--trials", "1", "--jobs", "1", "--quiet", "--json"]) == 0
+    got = json.loads(capsys.readouterr().out.strip().splitlines()[-1], parse_constant=no_constants)
+    assert got["finished_se"] is None and got["trials"] == 1 and len(got["per_trial"]) == 1

@@ -172,10 +172,11 @@ def cmd_run(args) -> int:
     what = "failures" if args.domain == "pendulum" else "successes"
     print(f"{args.domain} {args.agent} rho=({args.rho_tp}, {args.rho_tn}): finished episodes ({what}) "
           f"in {args.steps} steps: {m:.2f} +- {se:.2f} (s.e., {len(per)} trials)")
-    if args.json:
+    if args.json:   # strict JSON: one trial has no s.e., written null (NaN is not JSON)
         print(json.dumps({"domain": args.domain, "agent": args.agent, "steps": args.steps, "trials": args.trials,
                           "rho_tp": args.rho_tp, "rho_tn": args.rho_tn, "seed": args.seed, "finished_mean": m,
-                          "finished_se": se, "per_trial": per, "wall_s": round(time.time() - t0, 3)}))
+                          "finished_se": None if math.isnan(se) else se, "per_trial": per,
+                          "wall_s": round(time.time() - t0, 3)}, allow_nan=False))
     return 0
 
 
