@@ -9,7 +9,8 @@ from collections import defaultdict
 import numpy as np
 from scipy import stats
 
-__all__ = ["PAPER_TABLE2", "PAPER_HORIZONS", "horizons", "finished_at", "curves", "group", "mean_se", "table2_markdown", "welch"]
+__all__ = ["PAPER_TABLE2", "PAPER_HORIZONS", "horizons", "finished_at", "curves", "group", "mean_se", "pooled",
+           "table2_markdown", "welch", "welch_from_stats"]
 
 # Table 2 of the paper: finished episodes after 2000 steps (octopus: 4000), perfect trainer
 PAPER_TABLE2 = {
@@ -74,6 +75,39 @@ def welch(a, b) -> float:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # one constant group is fine for Welch
         return float(stats.ttest_ind(a, b, equal_var=False).pvalue)
+
+
+def pooled(summaries) -> tuple[float, float, int]:
+    """(mean, s.e., n) of the union of disjoint groups of trials given only as
+    ``(mean, se, n)`` each: exact, as from the trials themselves (the sums of squares add,
+    with ``n_a n_b / (n_a + n_b) (m_a - m_b)^2`` for the gap between two means).  For a
+    cell whose earlier trials survive only as a table (a store that was lost); the groups
+    must hold different seeds.  A group of one trial has s.e. NaN and adds no spread of
+    its own."""
+    n, m, ss = 0, 0.0, 0.0
+    for mean_k, se_k, n_k in summaries:
+        n_k = int(n_k)
+        if n_k < 1:
+            continue
+        ss_k = 0.0 if n_k == 1 else (n_k - 1) * n_k * float(se_k) ** 2
+        ss += ss_k + (n * n_k / (n + n_k)) * (float(mean_k) - m) ** 2
+        m += (float(mean_k) - m) * n_k / (n + n_k)
+        n += n_k
+    if n == 0:
+        return math.nan, math.nan, 0
+    return m, (math.sqrt(ss / (n - 1) / n) if n > 1 else math.nan), n
+
+
+def welch_from_stats(a: tuple, b: tuple) -> float:
+    """:func:`welch` from ``(mean, se, n)`` summaries of the two groups (the same p-value
+    as from their trials)."""
+    (ma, sa, na), (mb, sb, nb) = a, b
+    if na < 2 or nb < 2:
+        return math.nan
+    if sa == 0 and sb == 0:
+        return 0.0 if ma != mb else 1.0
+    return float(stats.ttest_ind_from_stats(ma, sa * math.sqrt(na), na, mb, sb * math.sqrt(nb), nb,
+                                            equal_var=False).pvalue)
 
 
 def table2_markdown(records, domains, step_of: dict) -> tuple[str, list[list]]:
