@@ -386,3 +386,22 @@ def test_pooled_summaries_equal_the_trials_themselves():
     assert one[0] == 4.0 and one[2] == 1 and np.isnan(one[1])          # one trial: no s.e.
     y = rng.poisson(20.0, size=60).astype(float)
     assert welch_from_stats((*mean_se(x), 100), (*mean_se(y), 60)) == pytest.approx(welch(x, y), rel=1e-10)
+
+
+def test_export_parquet_holds_every_field_or_says_what_to_install(tmp_path, monkeypatch):
+    cfgs = [TrialConfig("pendulum", "ktd", 1.0, 1.0, s, 200) for s in range(2)]
+    store = tmp_path / "s.sqlite"
+    with Store(store) as st:
+        run_sweep(cfgs, store=st, jobs=1, quiet=True)
+        want = st.records()
+    out = tmp_path / "t.parquet"
+    monkeypatch.setitem(sys.modules, "pyarrow", None)         # as if not installed
+    with pytest.raises(SystemExit, match="pip install pyarrow"):
+        main(["export", "--store", str(store), "--out", str(out)])
+    assert not out.exists() and not (tmp_path / "t.parquet.part").exists()
+    monkeypatch.undo()
+    pq = pytest.importorskip("pyarrow.parquet")
+    assert main(["export", "--store", str(store), "--out", str(out)]) == 0
+    got = pq.read_table(out).to_pylist()
+    assert [(g["key"], g["seed"], g["episode_ends"], g["restarts"], g["wall_s"]) for g in got] == \
+        [(r["key"], r["config"]["seed"], r["episode_ends"], r["restarts"], r["wall_s"]) for r in want]
