@@ -16,3 +16,14 @@ BLOCKS = [(p.name, i, code) for p in sorted(DOCS.glob("*.md"))
 @pytest.mark.parametrize("name,i,code", BLOCKS, ids=[f"{n}-{i}" for n, i, _ in BLOCKS])
 def test_doc_example_runs(name, i, code):
     exec(compile(code, f"{name}[{i}]", "exec"), {})
+
+
+def test_pooled_results_table_is_what_its_script_computes():
+    """docs/results/session6/table2_pooled.md is pool.py's output from the committed records."""
+    import importlib.util
+
+    path = DOCS / "results" / "session6" / "pool.py"
+    spec = importlib.util.spec_from_file_location("pool", path)
+    pool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(pool)
+    assert pool.pooled_table() == (path.parent / "table2_pooled.md").read_text()

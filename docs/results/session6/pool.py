@@ -54,7 +54,8 @@ def fmt(m, se, n):
     return f"{m:.2f}" if math.isnan(se) else f"{m:.2f} +- {se:.2f}"
 
 
-def main():
+def pooled_table() -> str:
+    """The markdown of table2_pooled.md."""
     # this session: the longest perfect-trainer trial of each seed, counted at Table 2's horizon
     longest = {}
     for path in sorted((HERE / "records").glob("*.csv")):
@@ -106,6 +107,11 @@ def main():
             "disjoint; checked), exactly, and Welch's two-sided test is computed from the pooled summaries. "
             "Finished episodes after 2000 steps (octopus 4000), perfect trainer.\n\n"
             + "\n".join(lines + tests) + "\n")
+    return text
+
+
+def main():
+    text = pooled_table()
     (HERE / "table2_pooled.md").write_text(text)
     print(text)
 
