@@ -288,18 +288,6 @@ def cmd_live(args) -> int:
     return 0
 
 
-def _version_key(version: str) -> tuple:
-    """'0.10.1' -> (0, 10, 1): versions compared as numbers, not as text."""
-    return tuple(int(x) if x.isdigit() else -1 for x in str(version).split("."))
-
-
-def _newer(r, than) -> bool:
-    """Whether stored trial r replaces ``than`` (the same domain, agent, rho and seed):
-    it is longer, or as long and of newer code."""
-    a, b = r["config"]["steps"], than["config"]["steps"]
-    return a > b or (a == b and _version_key(r.get("version", "")) > _version_key(than.get("version", "")))
-
-
 def _records_of(paths) -> list[dict]:
     """The trials of one or more stores (SQLite, or CSV exports of one: ``*.csv``), each
     key once.  A key is a configuration and the
@@ -337,7 +325,7 @@ def cmd_report(args) -> int:
     truncation; of equal length, the newest code's), and a trial counts only where it is
     at least as long as the horizon (Table 2: 2000 steps, Figure 3: 2000, Figure 2: 5000
     or the longest stored)."""
-    from .experiments.analysis import horizons, table2_markdown
+    from .experiments.analysis import horizons, longest_trials, table2_markdown
     from .experiments.store import StoreError
 
     for path in args.store:
@@ -354,16 +342,7 @@ def cmd_report(args) -> int:
     if not records:
         raise SystemExit(f"ktdfb: error: --store {stores} holds no trials of {', '.join(domains) or 'any domain'}")
     versions = sorted({r.get("version", "?") for r in records})
-    # one trial per (domain, agent, rho, seed): the longest (a seed run for 2000 steps and
-    # again for 5000 is the same trial, truncated, and counts once); of equal length, the
-    # one of the newest code
-    longest_of = {}
-    for r in records:
-        c = r["config"]
-        k = (c["domain"], c["agent"], c["rho_tp"], c["rho_tn"], c["seed"])
-        if k not in longest_of or _newer(r, longest_of[k]):
-            longest_of[k] = r
-    n_stored, records = len(records), list(longest_of.values())
+    n_stored, records = len(records), longest_trials(records)
     hz = {d: horizons(d) for d in domains}
 
     def longest(d):   # the longest perfect-trainer trial of domain d

@@ -11,7 +11,7 @@ import csv
 import math
 import pathlib
 
-from ktdfb.experiments.analysis import PAPER_TABLE2, finished_at, horizons, mean_se, pooled, welch_from_stats
+from ktdfb.experiments.analysis import PAPER_TABLE2, finished_at, horizons, longest_trials, mean_se, pooled, welch_from_stats
 from ktdfb.experiments.store import read_csv_export
 
 HERE = pathlib.Path(__file__).resolve().parent
@@ -57,14 +57,12 @@ def fmt(m, se, n):
 def pooled_table() -> str:
     """The markdown of table2_pooled.md."""
     # this session: the longest perfect-trainer trial of each seed, counted at Table 2's horizon
+    records = [r for path in sorted((HERE / "records").glob("*.csv")) for r in read_csv_export(path)]
     longest = {}
-    for path in sorted((HERE / "records").glob("*.csv")):
-        for r in read_csv_export(path):
-            c = r["config"]
-            if c["rho_tp"] == 1.0 == c["rho_tn"] and c["steps"] >= horizons(c["domain"])["table2"]:
-                k = (c["domain"], c["agent"], c["seed"])
-                if k not in longest or c["steps"] > longest[k]["config"]["steps"]:
-                    longest[k] = r
+    for r in longest_trials(records):
+        c = r["config"]
+        if c["rho_tp"] == 1.0 == c["rho_tn"] and c["steps"] >= horizons(c["domain"])["table2"]:
+            longest[c["domain"], c["agent"], c["seed"]] = r
     domains = sorted({k[0] for k in longest} | {k[0] for k in EARLIER}, key=list(PAPER_TABLE2).index)
     lines = ["| domain | agent | ours (mean +- s.e.) | trials | from (seeds: trials) | paper | ours / paper |",
              "|---|---|---|---|---|---|---|"]

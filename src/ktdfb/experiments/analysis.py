@@ -9,7 +9,7 @@ from collections import defaultdict
 import numpy as np
 from scipy import stats
 
-__all__ = ["PAPER_TABLE2", "PAPER_HORIZONS", "horizons", "finished_at", "curves", "group", "mean_se", "pooled",
+__all__ = ["PAPER_TABLE2", "PAPER_HORIZONS", "horizons", "finished_at", "curves", "group", "longest_trials", "mean_se", "pooled",
            "table2_markdown", "welch", "welch_from_stats"]
 
 # Table 2 of the paper: finished episodes after 2000 steps (octopus: 4000), perfect trainer
@@ -55,6 +55,31 @@ def group(records, *, rho=None):
     for k in g:
         g[k].sort(key=lambda r: r["config"]["seed"])
     return g
+
+
+def _version_key(version: str) -> tuple:
+    """'0.10.1' -> (0, 10, 1): versions compared as numbers, not as text."""
+    return tuple(int(x) if x.isdigit() else -1 for x in str(version).split("."))
+
+
+def _newer(r, than) -> bool:
+    """Whether stored trial r replaces ``than`` (the same domain, agent, rho and seed):
+    it is longer, or as long and of newer code."""
+    a, b = r["config"]["steps"], than["config"]["steps"]
+    return a > b or (a == b and _version_key(r.get("version", "")) > _version_key(than.get("version", "")))
+
+
+def longest_trials(records) -> list[dict]:
+    """One trial per (domain, agent, rho, seed): the longest (a seed run for 2000 steps and
+    again for 5000 is the same trial, truncated, and counts once); of equal length, the
+    one of the newest code."""
+    longest_of = {}
+    for r in records:
+        c = r["config"]
+        k = (c["domain"], c["agent"], c["rho_tp"], c["rho_tn"], c["seed"])
+        if k not in longest_of or _newer(r, longest_of[k]):
+            longest_of[k] = r
+    return list(longest_of.values())
 
 
 def mean_se(x) -> tuple[float, float]:
