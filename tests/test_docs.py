@@ -18,12 +18,15 @@ def test_doc_example_runs(name, i, code):
     exec(compile(code, f"{name}[{i}]", "exec"), {})
 
 
-def test_pooled_results_table_is_what_its_script_computes():
-    """docs/results/session6/table2_pooled.md is pool.py's output from the committed records."""
+def test_pooled_results_tables_are_what_their_script_computes():
+    """Each docs/results/sessionN/table2_pooled.md is pool.py's output from the committed records."""
     import importlib.util
 
-    path = DOCS / "results" / "session6" / "pool.py"
+    path = DOCS / "results" / "pool.py"
     spec = importlib.util.spec_from_file_location("pool", path)
     pool = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(pool)
-    assert pool.pooled_table() == (path.parent / "table2_pooled.md").read_text()
+    out = pool.outputs()
+    assert DOCS / "results" / "session6" / "table2_pooled.md" in out
+    for target, text in out.items():
+        assert target.read_text() == text, target

@@ -296,6 +296,29 @@ def test_report_reads_several_stores_counting_each_trial_once(tmp_path):
         main(["report", "--store", str(a), str(tmp_path / "none.sqlite"), "--out", str(out)])
 
 
+def test_a_shorter_trial_must_be_the_longer_one_cut_at_its_length(tmp_path):
+    """A seed stored at 300 and at 900 steps counts once, and only if the 300-step trial is
+    the 900-step one's first 300 steps (the same code); report refuses a store where not."""
+    from ktdfb.experiments.analysis import longest_trials
+
+    short, long = (run_trial(TrialConfig("pendulum", "ktd", 1.0, 1.0, 0, n)) for n in (300, 900))
+    assert short["episode_ends"] and short["episode_ends"] == [e for e in long["episode_ends"] if e <= 300]
+    assert longest_trials([short, long]) == [long] == longest_trials([long, short])
+    bad = {**short, "episode_ends": short["episode_ends"][:-1]}
+    with pytest.raises(ValueError, match=r"pendulum ktd rho=\(1.0, 1.0\) seed 0: its 300-step trial's episode_ends"):
+        longest_trials([long, bad])
+    # another code's shorter trial (another fingerprint in its key) is not compared
+    other = {**bad, "key": bad["key"].replace('"code": "', '"code": "old-')}
+    assert longest_trials([other, long]) == [long]
+    store = tmp_path / "s.sqlite"
+    with Store(store) as st:
+        st.put(long)
+        st.put({**bad, "finished": len(bad["episode_ends"])})
+    with pytest.raises(SystemExit, match="s.sqlite: pendulum ktd .* not the same computation"):
+        main(["report", "--store", str(store), "--out", str(tmp_path / "rep")])
+    assert not (tmp_path / "rep").exists()
+
+
 def test_welch_has_no_test_for_a_single_trial():
     import math
 

@@ -342,7 +342,10 @@ def cmd_report(args) -> int:
     if not records:
         raise SystemExit(f"ktdfb: error: --store {stores} holds no trials of {', '.join(domains) or 'any domain'}")
     versions = sorted({r.get("version", "?") for r in records})
-    n_stored, records = len(records), longest_trials(records)
+    try:
+        n_stored, records = len(records), longest_trials(records)
+    except ValueError as e:
+        raise SystemExit(f"ktdfb: error: --store {stores}: {e}") from None
     hz = {d: horizons(d) for d in domains}
 
     def longest(d):   # the longest perfect-trainer trial of domain d

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import warnings
 from collections import defaultdict
@@ -69,17 +70,51 @@ def _newer(r, than) -> bool:
     return a > b or (a == b and _version_key(r.get("version", "")) > _version_key(than.get("version", "")))
 
 
+def _key_but_steps(r):
+    """A stored trial's key (its configuration and code fingerprint) without its length;
+    None for a record without a key."""
+    if "key" not in r:
+        return None
+    k = json.loads(r["key"])
+    k.pop("steps", None)
+    return k
+
+
+def _check_truncation(short, long) -> None:
+    """A trial of the same configuration and code as a longer one must be the longer one
+    cut at its length (trials are pure functions of their configuration, and no step
+    depends on how many follow): its episode ends and forced restarts, step for step."""
+    if short["config"]["steps"] >= long["config"]["steps"] or _key_but_steps(short) is None \
+            or _key_but_steps(short) != _key_but_steps(long):
+        return
+    n = short["config"]["steps"]
+    for field in ("episode_ends", "restarts"):
+        if list(short.get(field, [])) != [e for e in long.get(field, []) if e <= n]:
+            c = short["config"]
+            raise ValueError(f"{c['domain']} {c['agent']} rho=({c['rho_tp']}, {c['rho_tn']}) seed {c['seed']}: "
+                             f"its {n}-step trial's {field} are not those of its {long['config']['steps']}-step "
+                             f"trial up to step {n}: not the same computation")
+
+
 def longest_trials(records) -> list[dict]:
     """One trial per (domain, agent, rho, seed): the longest (a seed run for 2000 steps and
-    again for 5000 is the same trial, truncated, and counts once); of equal length, the
-    one of the newest code."""
-    longest_of = {}
+    again for 5000 is the same trial, truncated, and counts once: checked, for the same
+    code, by :func:`_check_truncation`, ValueError if not); of equal length, the one of
+    the newest code."""
+    by_trial = defaultdict(list)
     for r in records:
         c = r["config"]
-        k = (c["domain"], c["agent"], c["rho_tp"], c["rho_tn"], c["seed"])
-        if k not in longest_of or _newer(r, longest_of[k]):
-            longest_of[k] = r
-    return list(longest_of.values())
+        by_trial[c["domain"], c["agent"], c["rho_tp"], c["rho_tn"], c["seed"]].append(r)
+    out = []
+    for rs in by_trial.values():
+        best = rs[0]
+        for r in rs:
+            for other in rs:
+                _check_truncation(r, other)
+            if _newer(r, best):
+                best = r
+        out.append(best)
+    return out
 
 
 def mean_se(x) -> tuple[float, float]:

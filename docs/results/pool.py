@@ -1,10 +1,12 @@
-"""Table 2 cells pooled over sessions: this session's trials (their per-trial records,
-``records/*.csv``) with earlier sessions' whose records were lost (their stores went with
-the machine; their table2.csv survives).  Pooling (mean, se, n) summaries of disjoint seed
-sets is exact (``ktdfb.experiments.analysis.pooled``), and so is Welch's test from them;
-a seed of this session's inside an earlier cell's seeds is refused.
+"""Table 2 cells pooled over sessions: the per-trial records committed by sessions 6 on
+(``sessionN/records/*.csv``) with session 5's cells, whose records were lost (their stores
+went with the machine; their table2.csv survives).  Pooling (mean, se, n) summaries of
+disjoint seed sets is exact (``ktdfb.experiments.analysis.pooled``), and so is Welch's test
+from them; a recorded seed inside an earlier cell's seeds is refused unless every seed of
+that cell was run again and gives its numbers.  A seed recorded by several sessions counts
+once (``analysis.longest_trials``), under the session whose record is kept.
 
-    python docs/results/session6/pool.py    # writes docs/results/session6/table2_pooled.md
+    python docs/results/pool.py    # writes sessionN/table2_pooled.md: the records up to session N
 """
 
 import csv
@@ -14,8 +16,7 @@ import pathlib
 from ktdfb.experiments.analysis import PAPER_TABLE2, finished_at, horizons, longest_trials, mean_se, pooled, welch_from_stats
 from ktdfb.experiments.store import read_csv_export
 
-HERE = pathlib.Path(__file__).resolve().parent
-RESULTS = HERE.parent
+RESULTS = pathlib.Path(__file__).resolve().parent
 AGENTS = ("ktd-fb", "ktd-fb-unknown", "ktd", "bql-ps")
 # the earlier cells and the seeds each holds (docs/results/README.md, sessions 4-5)
 EARLIER = {
@@ -54,10 +55,22 @@ def fmt(m, se, n):
     return f"{m:.2f}" if math.isnan(se) else f"{m:.2f} +- {se:.2f}"
 
 
-def pooled_table() -> str:
-    """The markdown of table2_pooled.md."""
-    # this session: the longest perfect-trainer trial of each seed, counted at Table 2's horizon
-    records = [r for path in sorted((HERE / "records").glob("*.csv")) for r in read_csv_export(path)]
+def record_sessions() -> list[str]:
+    """The sessions with committed per-trial records, in order."""
+    return sorted((p.name for p in RESULTS.glob("session*") if (p / "records").is_dir()),
+                  key=lambda name: int(name.removeprefix("session")))
+
+
+def pooled_table(sessions=None) -> str:
+    """The markdown of table2_pooled.md from the records of ``sessions`` (default: all)."""
+    sessions = record_sessions() if sessions is None else list(sessions)
+    # the records: the longest perfect-trainer trial of each seed, counted at Table 2's horizon
+    records, session_of = [], {}
+    for name in sessions:
+        for path in sorted((RESULTS / name / "records").glob("*.csv")):
+            for r in read_csv_export(path):
+                records.append(r)
+                session_of[id(r)] = name
     longest = {}
     for r in longest_trials(records):
         c = r["config"]
@@ -88,7 +101,10 @@ def pooled_table() -> str:
                     frm.append(f"{path.split('/')[0]} {seeds_text(seeds)}: {before[2]}")
             if mine:
                 parts.append((*mean_se(list(mine.values())), len(mine)))
-                frm.append(f"session6 {seeds_text(mine)}: {len(mine)}")
+                for name in sessions:
+                    theirs = [s for s in mine if session_of[id(longest[d, agent, s])] == name]
+                    if theirs:
+                        frm.append(f"{name} {seeds_text(theirs)}: {len(theirs)}")
             if reproduced:
                 frm.append(reproduced)
             m, se, n = cells[d, agent] = pooled(parts)
@@ -100,17 +116,26 @@ def pooled_table() -> str:
     for d in domains:
         ps = [welch_from_stats(cells[d, "ktd-fb"], cells[d, other]) for other in ("bql-ps", "ktd")]
         tests.append(f"| {d} | " + " | ".join("too few trials" if math.isnan(p) else f"{p:.2g}" for p in ps) + " |")
-    text = ("# Table 2, pooled over sessions\n\n`python docs/results/session6/pool.py`: each cell pools this "
-            "session's trials (records/*.csv) with the earlier table2.csv cell named in its row (their seeds "
-            "disjoint; checked), exactly, and Welch's two-sided test is computed from the pooled summaries. "
+    text = ("# Table 2, pooled over sessions\n\n`python docs/results/pool.py`: each cell pools the trials "
+            f"recorded by {', '.join(sessions)} (sessionN/records/*.csv) with the earlier table2.csv cell named in "
+            "its row (their seeds disjoint; checked), exactly, and Welch's two-sided test is computed from the "
+            "pooled summaries. "
             "Finished episodes after 2000 steps (octopus 4000), perfect trainer.\n\n"
             + "\n".join(lines + tests) + "\n")
     return text
 
 
+def outputs() -> dict:
+    """Each table2_pooled.md this script writes, with its text: one per session with
+    records, pooling its records and the earlier sessions' (the latest: everything)."""
+    names = record_sessions()
+    return {RESULTS / name / "table2_pooled.md": pooled_table(names[:i + 1]) for i, name in enumerate(names)}
+
+
 def main():
-    text = pooled_table()
-    (HERE / "table2_pooled.md").write_text(text)
+    for path, text in outputs().items():
+        path.write_text(text)
+        print(path.relative_to(RESULTS.parent.parent))
     print(text)
 
 
