@@ -13,6 +13,8 @@ import csv
 import math
 import pathlib
 
+import numpy as np
+
 from ktdfb.experiments.analysis import PAPER_TABLE2, finished_at, horizons, longest_trials, mean_se, pooled, welch_from_stats
 from ktdfb.experiments.store import read_csv_export
 
@@ -29,6 +31,12 @@ EARLIER = {
     ("octopus", "bql-ps"): ("session5/octopus/table2.csv", range(1)),
 }
 
+# Figure 2 (5000 steps): session 5's figure2.csv (mean, se, n every 100 steps) and its seeds
+EARLIER_FIGURE2 = {
+    "acrobot": ("session5/acrobot/figure2.csv",
+                {"ktd-fb": range(100), "ktd": range(100), "ktd-fb-unknown": range(10), "bql-ps": [0]}),
+}
+
 
 def earlier_cell(path, domain, agent):
     with open(RESULTS / path, newline="") as f:
@@ -36,6 +44,30 @@ def earlier_cell(path, domain, agent):
             if (r["domain"], r["agent"]) == (domain, agent):
                 return float(r["mean"]), float(r["se"]), int(r["trials"])
     raise SystemExit(f"{path} has no cell {domain} {agent}")
+
+
+def _same(x, y) -> bool:
+    """Equal to the last digits kept; a one-trial s.e. is NaN here and 0 in a figure CSV."""
+    if math.isnan(x):
+        return math.isnan(y) or y == 0
+    return abs(x - y) <= 1e-9 * max(1.0, abs(y))
+
+
+def combine(mine, seeds, before, what):
+    """The parts to pool for one cell: ``mine`` {seed: value} from the records, and the
+    earlier cell, ``before`` = (mean, se, n) of ``seeds``.  Returns (parts, reproduced):
+    if every earlier seed is among mine, the earlier cell must be what they give (then it
+    is a reproduction, not more trials); a partial overlap is refused."""
+    overlap = set(mine) & set(seeds)
+    parts = [(*mean_se(list(mine.values())), len(mine))] if mine else []
+    if seeds and overlap == set(seeds):
+        again = mean_se([mine[s] for s in seeds])
+        if not all(_same(x, y) for x, y in zip(again, before[:2])):
+            raise SystemExit(f"{what}: seeds {seeds_text(seeds)} give {again}, the earlier cell {before}")
+        return parts, True
+    if overlap:
+        raise SystemExit(f"{what}: seeds {seeds_text(overlap)} are in the earlier cell already")
+    return ([before] if seeds else []) + parts, False
 
 
 def seeds_text(seeds):
@@ -84,23 +116,15 @@ def pooled_table(sessions=None) -> str:
         for agent in AGENTS:
             mine = {s: finished_at(r, horizons(d)["table2"]) for (dd, a, s), r in longest.items()
                     if (dd, a) == (d, agent)}
-            parts, frm, reproduced = [], [], None
-            if (d, agent) in EARLIER:
-                path, seeds = EARLIER[d, agent]
-                before = earlier_cell(path, d, agent)
-                overlap = set(mine) & set(seeds)
-                if overlap == set(seeds):   # every earlier seed run again: a reproduction, not more trials
-                    again = mean_se([mine[s] for s in seeds])
-                    if any(abs(x - y) > 1e-9 * max(1.0, abs(y)) for x, y in zip(again, before)):
-                        raise SystemExit(f"{d} {agent}: seeds {seeds_text(seeds)} give {again}, {path} {before}")
-                    reproduced = f"{path.split('/')[0]}'s cell reproduced exactly"
-                elif overlap:
-                    raise SystemExit(f"{d} {agent}: seeds {seeds_text(overlap)} are in {path} already")
-                else:
-                    parts.append(before)
-                    frm.append(f"{path.split('/')[0]} {seeds_text(seeds)}: {before[2]}")
+            frm, reproduced = [], None
+            path, seeds = EARLIER.get((d, agent), (None, ()))
+            before = earlier_cell(path, d, agent) if path else None
+            parts, again = combine(mine, seeds, before, f"{d} {agent}")
+            if path and not again:
+                frm.append(f"{path.split('/')[0]} {seeds_text(seeds)}: {before[2]}")
+            if again:
+                reproduced = f"{path.split('/')[0]}'s cell reproduced exactly"
             if mine:
-                parts.append((*mean_se(list(mine.values())), len(mine)))
                 for name in sessions:
                     theirs = [s for s in mine if session_of[id(longest[d, agent, s])] == name]
                     if theirs:
@@ -125,18 +149,103 @@ def pooled_table(sessions=None) -> str:
     return text
 
 
+def _records(sessions):
+    """The records of ``sessions``, one per seed (``longest_trials``), with the session of each."""
+    records, session_of = [], {}
+    for name in sessions:
+        for path in sorted((RESULTS / name / "records").glob("*.csv")):
+            for r in read_csv_export(path):
+                records.append(r)
+                session_of[id(r)] = name
+    return longest_trials(records), session_of
+
+
+def pooled_figure2(domain, sessions=None):
+    """Figure 2's curves of ``domain`` pooled like Table 2's cells, at the earlier CSV's
+    steps: {agent: [(step, mean, se, n), ...]} and the trials' origins {agent: text}."""
+    sessions = record_sessions() if sessions is None else list(sessions)
+    path, earlier_seeds = EARLIER_FIGURE2[domain]
+    horizon = horizons(domain)["figure2"]
+    before = {}
+    with open(RESULTS / path, newline="") as f:
+        for r in csv.DictReader(f):
+            before.setdefault(r["agent"], {})[int(r["step"])] = (float(r["mean"]), float(r["se"]), int(r["trials"]))
+    records, session_of = _records(sessions)
+    curves, origins = {}, {}
+    for agent in AGENTS:
+        mine = {r["config"]["seed"]: r for r in records if (r["config"]["domain"], r["config"]["agent"]) == (domain, agent)
+                and r["config"]["rho_tp"] == 1.0 == r["config"]["rho_tn"] and r["config"]["steps"] >= horizon}
+        seeds = earlier_seeds.get(agent, ())
+        steps = sorted(before.get(agent, {})) or list(range(100, horizon + 1, 100))
+        rows, again = [], False
+        for t in steps:
+            parts, again = combine({s: finished_at(r, t) for s, r in mine.items()}, seeds,
+                                   before.get(agent, {}).get(t, (math.nan, math.nan, 0)), f"{domain} {agent} step {t}")
+            rows.append((t, *pooled(parts)))
+        if rows[-1][3]:
+            curves[agent] = rows
+            frm = [] if again or not seeds else [f"{path.split('/')[0]} {seeds_text(seeds)}: {len(seeds)}"]
+            frm += [f"{name} {seeds_text(ss)}: {len(ss)}" for name in sessions
+                    if (ss := [s for s, r in mine.items() if session_of[id(r)] == name])]
+            if again:
+                frm.append(f"{path.split('/')[0]}'s curve reproduced exactly")
+            origins[agent] = "; ".join(frm)
+    return curves, origins
+
+
+def figure2_csv(domain, sessions=None) -> str:
+    curves, origins = pooled_figure2(domain, sessions)
+    lines = ["domain,agent,step,mean,se,trials,from"]
+    for agent, rows in curves.items():
+        lines += [f'{domain},{agent},{t},{m!r},{se!r},{n},"{origins[agent]}"' for t, m, se, n in rows]
+    return "\n".join(lines) + "\n"
+
+
+def figure2_png(domain, path, sessions=None):
+    """The pooled curves drawn as ``ktdfb report`` draws Figure 2 (mean, s.e. band)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from ktdfb.experiments.plots import AGENT_STYLE, TITLES
+
+    curves, _ = pooled_figure2(domain, sessions)
+    fig, ax = plt.subplots(figsize=(5.2, 3.8))
+    for agent, rows in curves.items():
+        label, color = AGENT_STYLE[agent]
+        t, m, se, n = (np.array(c, float) for c in zip(*rows))
+        se = np.nan_to_num(se)
+        trials = int(n[-1])
+        ax.plot(t, m, color=color, label=f"{label} ({trials} trial{'' if trials == 1 else 's'})", lw=1.5)
+        ax.fill_between(t, m - se, m + se, color=color, alpha=0.25, lw=0)
+    ax.set_title(TITLES.get(domain, domain) + ", pooled")
+    ax.set_xlabel("time step")
+    ax.set_ylabel("finished episodes")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def outputs() -> dict:
     """Each table2_pooled.md this script writes, with its text: one per session with
     records, pooling its records and the earlier sessions' (the latest: everything)."""
     names = record_sessions()
-    return {RESULTS / name / "table2_pooled.md": pooled_table(names[:i + 1]) for i, name in enumerate(names)}
+    out = {RESULTS / name / "table2_pooled.md": pooled_table(names[:i + 1]) for i, name in enumerate(names)}
+    # Figure 2 pooled from the records of every session (written since session 7)
+    for domain in EARLIER_FIGURE2:
+        out[RESULTS / names[-1] / f"{domain}_figure2_pooled.csv"] = figure2_csv(domain, names)
+    return out
 
 
 def main():
     for path, text in outputs().items():
         path.write_text(text)
         print(path.relative_to(RESULTS.parent.parent))
-    print(text)
+    for domain in EARLIER_FIGURE2:
+        png = RESULTS / record_sessions()[-1] / f"{domain}_figure2_pooled.png"
+        figure2_png(domain, png)
+        print(png.relative_to(RESULTS.parent.parent))
 
 
 if __name__ == "__main__":
