@@ -93,18 +93,24 @@ def record_sessions() -> list[str]:
                   key=lambda name: int(name.removeprefix("session")))
 
 
-def pooled_table(sessions=None) -> str:
-    """The markdown of table2_pooled.md from the records of ``sessions`` (default: all)."""
-    sessions = record_sessions() if sessions is None else list(sessions)
-    # the records: the longest perfect-trainer trial of each seed, counted at Table 2's horizon
+def _records(sessions):
+    """The records of ``sessions``, one per seed (``longest_trials``), with the session of each."""
     records, session_of = [], {}
     for name in sessions:
         for path in sorted((RESULTS / name / "records").glob("*.csv")):
             for r in read_csv_export(path):
                 records.append(r)
                 session_of[id(r)] = name
+    return longest_trials(records), session_of
+
+
+def pooled_table(sessions=None) -> str:
+    """The markdown of table2_pooled.md from the records of ``sessions`` (default: all)."""
+    sessions = record_sessions() if sessions is None else list(sessions)
+    # the records: the longest perfect-trainer trial of each seed, counted at Table 2's horizon
+    records, session_of = _records(sessions)
     longest = {}
-    for r in longest_trials(records):
+    for r in records:
         c = r["config"]
         if c["rho_tp"] == 1.0 == c["rho_tn"] and c["steps"] >= horizons(c["domain"])["table2"]:
             longest[c["domain"], c["agent"], c["seed"]] = r
@@ -116,21 +122,14 @@ def pooled_table(sessions=None) -> str:
         for agent in AGENTS:
             mine = {s: finished_at(r, horizons(d)["table2"]) for (dd, a, s), r in longest.items()
                     if (dd, a) == (d, agent)}
-            frm, reproduced = [], None
             path, seeds = EARLIER.get((d, agent), (None, ()))
             before = earlier_cell(path, d, agent) if path else None
             parts, again = combine(mine, seeds, before, f"{d} {agent}")
-            if path and not again:
-                frm.append(f"{path.split('/')[0]} {seeds_text(seeds)}: {before[2]}")
+            frm = [f"{path.split('/')[0]} {seeds_text(seeds)}: {before[2]}"] if path and not again else []
+            frm += [f"{name} {seeds_text(ss)}: {len(ss)}" for name in sessions
+                    if (ss := [s for s in mine if session_of[id(longest[d, agent, s])] == name])]
             if again:
-                reproduced = f"{path.split('/')[0]}'s cell reproduced exactly"
-            if mine:
-                for name in sessions:
-                    theirs = [s for s in mine if session_of[id(longest[d, agent, s])] == name]
-                    if theirs:
-                        frm.append(f"{name} {seeds_text(theirs)}: {len(theirs)}")
-            if reproduced:
-                frm.append(reproduced)
+                frm.append(f"{path.split('/')[0]}'s cell reproduced exactly")
             m, se, n = cells[d, agent] = pooled(parts)
             pm, pse = PAPER_TABLE2[d].get(agent, (math.nan, math.nan))
             paper = "-" if math.isnan(pm) else f"{pm:.2f} +- {pse:.2f}"
@@ -147,17 +146,6 @@ def pooled_table(sessions=None) -> str:
             "Finished episodes after 2000 steps (octopus 4000), perfect trainer.\n\n"
             + "\n".join(lines + tests) + "\n")
     return text
-
-
-def _records(sessions):
-    """The records of ``sessions``, one per seed (``longest_trials``), with the session of each."""
-    records, session_of = [], {}
-    for name in sessions:
-        for path in sorted((RESULTS / name / "records").glob("*.csv")):
-            for r in read_csv_export(path):
-                records.append(r)
-                session_of[id(r)] = name
-    return longest_trials(records), session_of
 
 
 def pooled_figure2(domain, sessions=None):
