@@ -71,22 +71,20 @@ def _newer(r, than) -> bool:
 
 
 def _key_but_steps(r):
-    """A stored trial's key (its configuration and code fingerprint) without its length;
-    None for a record without a key."""
+    """A stored trial's key (its configuration and code fingerprint) without its length,
+    as text; None for a record without a key."""
     if "key" not in r:
         return None
     k = json.loads(r["key"])
     k.pop("steps", None)
-    return k
+    return json.dumps(k, sort_keys=True)
 
 
 def _check_truncation(short, long) -> None:
-    """A trial of the same configuration and code as a longer one must be the longer one
-    cut at its length (trials are pure functions of their configuration, and no step
-    depends on how many follow): its episode ends and forced restarts, step for step."""
-    if short["config"]["steps"] >= long["config"]["steps"] or _key_but_steps(short) is None \
-            or _key_but_steps(short) != _key_but_steps(long):
-        return
+    """A trial of the same configuration and code as a longer one (the caller's to know)
+    must be the longer one cut at its length (trials are pure functions of their
+    configuration, and no step depends on how many follow): its episode ends and forced
+    restarts, step for step."""
     n = short["config"]["steps"]
     for field in ("episode_ends", "restarts"):
         if list(short.get(field, [])) != [e for e in long.get(field, []) if e <= n]:
@@ -98,19 +96,27 @@ def _check_truncation(short, long) -> None:
 
 def longest_trials(records) -> list[dict]:
     """One trial per (domain, agent, rho, seed): the longest (a seed run for 2000 steps and
-    again for 5000 is the same trial, truncated, and counts once: checked, for the same
-    code, by :func:`_check_truncation`, ValueError if not); of equal length, the one of
-    the newest code."""
+    again for 5000 is the same trial, truncated, and counts once: checked, for runs of the
+    same code, by :func:`_check_truncation` against the longest of them, ValueError if
+    not); of equal length, the one of the newest code."""
     by_trial = defaultdict(list)
     for r in records:
         c = r["config"]
         by_trial[c["domain"], c["agent"], c["rho_tp"], c["rho_tn"], c["seed"]].append(r)
     out = []
     for rs in by_trial.values():
+        same_code = defaultdict(list)   # the runs of one configuration and code, any length
+        if len({r["config"]["steps"] for r in rs}) > 1:   # (one length: nothing to compare)
+            for r in rs:
+                if (k := _key_but_steps(r)) is not None:
+                    same_code[k].append(r)
+        for runs in same_code.values():
+            longest = max(runs, key=lambda r: r["config"]["steps"])
+            for r in runs:
+                if r["config"]["steps"] < longest["config"]["steps"]:
+                    _check_truncation(r, longest)
         best = rs[0]
-        for r in rs:
-            for other in rs:
-                _check_truncation(r, other)
+        for r in rs[1:]:
             if _newer(r, best):
                 best = r
         out.append(best)
