@@ -70,6 +70,19 @@ def combine(mine, seeds, before, what):
     return ([before] if seeds else []) + parts, False
 
 
+def origins_of(path, seeds, n_earlier, again, what, sessions, session_of_seed) -> list[str]:
+    """Where a pooled cell's (or curve's) trials come from: the earlier file's seeds and
+    count (unless all were run again), each session's seeds, and whether the earlier
+    ``what`` was reproduced."""
+    earlier = path.split("/")[0] if path else None
+    frm = [f"{earlier} {seeds_text(seeds)}: {n_earlier}"] if seeds and not again else []
+    frm += [f"{name} {seeds_text(ss)}: {len(ss)}" for name in sessions
+            if (ss := [s for s, n in session_of_seed.items() if n == name])]
+    if again:
+        frm.append(f"{earlier}'s {what} reproduced exactly")
+    return frm
+
+
 def seeds_text(seeds):
     seeds, out, i = sorted(seeds), [], 0
     while i < len(seeds):
@@ -125,11 +138,8 @@ def pooled_table(sessions=None) -> str:
             path, seeds = EARLIER.get((d, agent), (None, ()))
             before = earlier_cell(path, d, agent) if path else None
             parts, again = combine(mine, seeds, before, f"{d} {agent}")
-            frm = [f"{path.split('/')[0]} {seeds_text(seeds)}: {before[2]}"] if path and not again else []
-            frm += [f"{name} {seeds_text(ss)}: {len(ss)}" for name in sessions
-                    if (ss := [s for s in mine if session_of[id(longest[d, agent, s])] == name])]
-            if again:
-                frm.append(f"{path.split('/')[0]}'s cell reproduced exactly")
+            frm = origins_of(path, seeds, before and before[2], again, "cell", sessions,
+                             {s: session_of[id(longest[d, agent, s])] for s in mine})
             m, se, n = cells[d, agent] = pooled(parts)
             pm, pse = PAPER_TABLE2[d].get(agent, (math.nan, math.nan))
             paper = "-" if math.isnan(pm) else f"{pm:.2f} +- {pse:.2f}"
@@ -172,12 +182,8 @@ def pooled_figure2(domain, sessions=None):
             rows.append((t, *pooled(parts)))
         if rows[-1][3]:
             curves[agent] = rows
-            frm = [] if again or not seeds else [f"{path.split('/')[0]} {seeds_text(seeds)}: {len(seeds)}"]
-            frm += [f"{name} {seeds_text(ss)}: {len(ss)}" for name in sessions
-                    if (ss := [s for s, r in mine.items() if session_of[id(r)] == name])]
-            if again:
-                frm.append(f"{path.split('/')[0]}'s curve reproduced exactly")
-            origins[agent] = "; ".join(frm)
+            origins[agent] = "; ".join(origins_of(path, seeds, len(seeds), again, "curve", sessions,
+                                                  {s: session_of[id(r)] for s, r in mine.items()}))
     return curves, origins
 
 
@@ -194,21 +200,17 @@ def figure2_png(domain, path, sessions=None):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from ktdfb.experiments.plots import AGENT_STYLE, TITLES
+    from ktdfb.experiments.plots import AGENT_STYLE, TITLES, draw_curve, figure2_axes
 
     curves, _ = pooled_figure2(domain, sessions)
     fig, ax = plt.subplots(figsize=(5.2, 3.8))
     for agent, rows in curves.items():
-        label, color = AGENT_STYLE[agent]
         t, m, se, n = (np.array(c, float) for c in zip(*rows))
-        se = np.nan_to_num(se)
         trials = int(n[-1])
-        ax.plot(t, m, color=color, label=f"{label} ({trials} trial{'' if trials == 1 else 's'})", lw=1.5)
-        ax.fill_between(t, m - se, m + se, color=color, alpha=0.25, lw=0)
+        draw_curve(ax, agent, f"{AGENT_STYLE[agent][0]} ({trials} trial{'' if trials == 1 else 's'})", t, m,
+                   np.nan_to_num(se))
+    figure2_axes(ax, domain)
     ax.set_title(TITLES.get(domain, domain) + ", pooled")
-    ax.set_xlabel("time step")
-    ax.set_ylabel("finished episodes")
-    ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="upper left")
     fig.tight_layout()
     fig.savefig(path, dpi=110)

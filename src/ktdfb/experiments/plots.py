@@ -6,7 +6,7 @@ import numpy as np
 
 from .analysis import curves, finished_at, group, mean_se
 
-__all__ = ["figure2", "figure3"]
+__all__ = ["draw_curve", "figure2", "figure2_axes", "figure3"]
 
 AGENT_STYLE = {"ktd-fb": ("KTD+FB", "tab:red"), "ktd-fb-unknown": ("KTD+FB (unknown rho)", "tab:orange"),
                "bql-ps": ("BQL+PS", "tab:blue"), "ktd": ("KTD", "tab:gray")}
@@ -29,6 +29,21 @@ def _steps(steps, domain) -> int:
     return int(steps[domain]) if isinstance(steps, dict) else int(steps)
 
 
+def draw_curve(ax, agent, label, t, mean, se) -> None:
+    """One agent's curve of Figure 2: its mean, and a band of one s.e. either side."""
+    color = AGENT_STYLE[agent][1]
+    ax.plot(t, mean, color=color, label=label, lw=1.5)
+    ax.fill_between(t, mean - se, mean + se, color=color, alpha=0.25, lw=0)
+
+
+def figure2_axes(ax, domain) -> None:
+    """Figure 2's title, axis labels and grid for one domain's panel."""
+    ax.set_title(TITLES.get(domain, domain))
+    ax.set_xlabel("time step")
+    ax.set_ylabel("finished episodes")
+    ax.grid(alpha=0.3)
+
+
 def figure2(records, domains, steps, path):
     """Finished episodes over time steps, mean and s.e. band per agent; returns CSV rows.
 
@@ -41,21 +56,17 @@ def figure2(records, domains, steps, path):
     for ax, d in zip(axes[0], domains):
         steps = _steps(all_steps, d)
         t = np.arange(1, steps + 1)
-        for agent, (label, color) in AGENT_STYLE.items():
+        for agent, (label, _) in AGENT_STYLE.items():
             recs = [r for r in g.get((d, agent, 1.0, 1.0), []) if r["config"]["steps"] >= steps]
             if not recs:
                 continue
             c = curves(recs, steps)
             m = c.mean(axis=0)
             se = c.std(axis=0, ddof=1) / np.sqrt(len(recs)) if len(recs) > 1 else np.zeros(steps)
-            ax.plot(t, m, color=color, label=label, lw=1.5)
-            ax.fill_between(t, m - se, m + se, color=color, alpha=0.25, lw=0)
+            draw_curve(ax, agent, label, t, m, se)
             for s in range(99, steps, max(steps // 50, 1)):
                 rows.append([d, agent, s + 1, float(m[s]), float(se[s]), len(recs)])
-        ax.set_title(TITLES.get(d, d))
-        ax.set_xlabel("time step")
-        ax.set_ylabel("finished episodes")
-        ax.grid(alpha=0.3)
+        figure2_axes(ax, d)
     axes[0][0].legend(fontsize=8, loc="upper left")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
