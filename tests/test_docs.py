@@ -19,7 +19,8 @@ def test_doc_example_runs(name, i, code):
 
 
 def test_pooled_results_tables_are_what_their_script_computes():
-    """Each docs/results/sessionN/table2_pooled.md is pool.py's output from the committed records."""
+    """Each docs/results/sessionN/table2_pooled.md (and pooled Figure 2 CSV) is pool.py's output from the
+    committed records."""
     import importlib.util
 
     path = DOCS / "results" / "pool.py"
@@ -28,5 +29,6 @@ def test_pooled_results_tables_are_what_their_script_computes():
     spec.loader.exec_module(pool)
     out = pool.outputs()
     assert DOCS / "results" / "session6" / "table2_pooled.md" in out
+    assert DOCS / "results" / "session7" / "acrobot_figure2_pooled.csv" in out
     for target, text in out.items():
         assert target.read_text() == text, target

@@ -6,7 +6,10 @@ from them; a recorded seed inside an earlier cell's seeds is refused unless ever
 that cell was run again and gives its numbers.  A seed recorded by several sessions counts
 once (``analysis.longest_trials``), under the session whose record is kept.
 
-    python docs/results/pool.py    # writes sessionN/table2_pooled.md: the records up to session N
+Figure 2's curves (acrobot, 5000 steps) are pooled the same way with session 5's figure2.csv,
+at its steps, into ``sessionN/acrobot_figure2_pooled.csv|png`` for each session from 7 on.
+
+    python docs/results/pool.py    # writes sessionN/table2_pooled.md (and the figure): the records up to session N
 """
 
 import csv
@@ -187,22 +190,19 @@ def pooled_figure2(domain, sessions=None):
     return curves, origins
 
 
-def figure2_csv(domain, sessions=None) -> str:
-    curves, origins = pooled_figure2(domain, sessions)
+def figure2_csv(curves, origins, domain) -> str:
+    """The CSV of ``pooled_figure2``'s curves: one row per agent and step."""
     lines = ["domain,agent,step,mean,se,trials,from"]
     for agent, rows in curves.items():
         lines += [f'{domain},{agent},{t},{m!r},{se!r},{n},"{origins[agent]}"' for t, m, se, n in rows]
     return "\n".join(lines) + "\n"
 
 
-def figure2_png(domain, path, sessions=None):
-    """The pooled curves drawn as ``ktdfb report`` draws Figure 2 (mean, s.e. band)."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from ktdfb.experiments.plots import AGENT_STYLE, TITLES, draw_curve, figure2_axes
+def figure2_png(curves, domain, path):
+    """``pooled_figure2``'s curves drawn as ``ktdfb report`` draws Figure 2 (mean, s.e. band)."""
+    from ktdfb.experiments.plots import AGENT_STYLE, TITLES, _plt, draw_curve, figure2_axes
 
-    curves, _ = pooled_figure2(domain, sessions)
+    plt = _plt()
     fig, ax = plt.subplots(figsize=(5.2, 3.8))
     for agent, rows in curves.items():
         t, m, se, n = (np.array(c, float) for c in zip(*rows))
@@ -217,24 +217,42 @@ def figure2_png(domain, path, sessions=None):
     plt.close(fig)
 
 
-def outputs() -> dict:
-    """Each table2_pooled.md this script writes, with its text: one per session with
-    records, pooling its records and the earlier sessions' (the latest: everything)."""
+# the first session whose records draw a pooled Figure 2
+FIGURE2_FROM = "session7"
+
+
+def figure2_sessions(names) -> list[list[str]]:
+    """The session lists each pooled Figure 2 is drawn from: the records up to each session
+    from FIGURE2_FROM on."""
+    first = names.index(FIGURE2_FROM)
+    return [names[:i + 1] for i in range(first, len(names))]
+
+
+def outputs(curves=None) -> dict:
+    """Each text file this script writes, with its text: one table2_pooled.md per session with
+    records, pooling its records and the earlier sessions' (the latest: everything), and from
+    session 7 on each session's pooled Figure 2 CSV.  ``curves``, if a dict, is filled with
+    each CSV's (curves, domain) for drawing."""
     names = record_sessions()
     out = {RESULTS / name / "table2_pooled.md": pooled_table(names[:i + 1]) for i, name in enumerate(names)}
-    # Figure 2 pooled from the records of every session (written since session 7)
-    for domain in EARLIER_FIGURE2:
-        out[RESULTS / names[-1] / f"{domain}_figure2_pooled.csv"] = figure2_csv(domain, names)
+    for upto in figure2_sessions(names):
+        for domain in EARLIER_FIGURE2:
+            c, origins = pooled_figure2(domain, upto)
+            path = RESULTS / upto[-1] / f"{domain}_figure2_pooled.csv"
+            out[path] = figure2_csv(c, origins, domain)
+            if curves is not None:
+                curves[path] = (c, domain)
     return out
 
 
 def main():
-    for path, text in outputs().items():
+    curves = {}
+    for path, text in outputs(curves).items():
         path.write_text(text)
         print(path.relative_to(RESULTS.parent.parent))
-    for domain in EARLIER_FIGURE2:
-        png = RESULTS / record_sessions()[-1] / f"{domain}_figure2_pooled.png"
-        figure2_png(domain, png)
+    for path, (c, domain) in curves.items():
+        png = path.with_suffix(".png")
+        figure2_png(c, domain, png)
         print(png.relative_to(RESULTS.parent.parent))
 
 
