@@ -31,6 +31,11 @@ def test_trials_are_deterministic_and_seed_dependent():
     c = run_trial(TrialConfig("pendulum", "ktd-fb", seed=4, steps=300))
     assert a["episode_ends"] == b["episode_ends"] and a["key"] == b["key"]
     assert a["episode_ends"] != c["episode_ends"]
+    # each record says the platform whose bits it has: this machine's, and not in the key
+    from ktdfb.experiments.runner import numerics_platform
+
+    assert a["platform"] == b["platform"] == numerics_platform() and "numpy " in a["platform"]
+    assert a["platform"] not in a["key"]
 
 
 def test_store_roundtrip_and_export(tmp_path):
@@ -64,9 +69,18 @@ def test_store_keeps_forced_restarts_and_opens_an_older_store(tmp_path):
     con.close()
     with Store(old) as st:
         got = st.get("a")
-        assert got["episode_ends"] == [3, 9] and got["restarts"] == []
-        st.put(rec)
-        assert st.get("k")["restarts"] == [1540, 3000]
+        assert got["episode_ends"] == [3, 9] and got["restarts"] == [] and got["platform"] == ""
+        st.put({**rec, "platform": "p"})
+        assert st.get("k")["restarts"] == [1540, 3000] and st.get("k")["platform"] == "p"
+    # a store from before the platform column (sessions 5-7's, code 0.4.0): migrated too
+    con = sqlite3.connect(old)
+    con.execute("ALTER TABLE trials DROP COLUMN platform")
+    con.commit()
+    con.close()
+    with Store(old) as st:
+        assert st.get("a")["platform"] == "" and st.get("k")["restarts"] == [1540, 3000]
+        st.put({**rec, "key": "k2", "platform": "q"})
+        assert st.get("k2")["platform"] == "q"
 
 
 def test_analysis_helpers():
@@ -292,21 +306,35 @@ def test_report_reads_several_stores_counting_each_trial_once(tmp_path):
     with pytest.raises(SystemExit, match="hold different records for the same trial .*seed 1"):
         main(["report", "--store", str(a), str(bad), "--out", str(tmp_path / "rep2")])
     assert not (tmp_path / "rep2").exists()
+    # ... unless it ran on another platform: then the first store's record is kept, and said
+    with sqlite3.connect(bad) as conn:
+        conn.execute("UPDATE trials SET platform = 'another machine' WHERE seed = 1")
+    assert main(["report", "--store", str(a), str(bad), "--out", str(tmp_path / "rep2")]) == 0
+    assert "1 stored trial(s) differ" in (tmp_path / "rep2" / "table2.md").read_text()
+    assert main(["report", "--store", str(a), str(b), "--out", str(tmp_path / "rep3")]) == 0
+    assert "differ" not in (tmp_path / "rep3" / "table2.md").read_text()
     with pytest.raises(SystemExit, match="none.sqlite: no such file"):
         main(["report", "--store", str(a), str(tmp_path / "none.sqlite"), "--out", str(out)])
 
 
-def test_a_shorter_trial_must_be_the_longer_one_cut_at_its_length(tmp_path):
+def test_a_shorter_trial_must_be_the_longer_one_cut_at_its_length(tmp_path, capsys):
     """A seed stored at 300 and at 900 steps counts once, and only if the 300-step trial is
-    the 900-step one's first 300 steps (the same code); report refuses a store where not."""
+    the 900-step one's first 300 steps (the same code, on the same platform); report refuses
+    a store where not.  Runs on two platforms may differ: the longest is kept, and said."""
     from ktdfb.experiments.analysis import longest_trials
 
     short, long = (run_trial(TrialConfig("pendulum", "ktd", 1.0, 1.0, 0, n)) for n in (300, 900))
     assert short["episode_ends"] and short["episode_ends"] == [e for e in long["episode_ends"] if e <= 300]
     assert longest_trials([short, long]) == [long] == longest_trials([long, short])
     bad = {**short, "episode_ends": short["episode_ends"][:-1]}
-    with pytest.raises(ValueError, match=r"pendulum ktd rho=\(1.0, 1.0\) seed 0: its 300-step trial's episode_ends"):
+    with pytest.raises(ValueError, match=r"pendulum ktd rho=\(1.0, 1.0\) seed 0: its 300-step trial's episode_ends"
+                                         r".* on the same platform"):
         longest_trials([long, bad])
+    # the same mismatch between two platforms, or records that do not say theirs: kept, reported
+    for there in ({**bad, "platform": bad["platform"] + " elsewhere"}, {**bad, "platform": ""}):
+        differing = []
+        assert longest_trials([there, long], differing) == [long] and differing == [(there, long)]
+    assert longest_trials([short, long], differing := []) == [long] and differing == []
     # another code's shorter trial (another fingerprint in its key) is not compared
     other = {**bad, "key": bad["key"].replace('"code": "', '"code": "old-')}
     assert longest_trials([other, long]) == [long]
@@ -317,6 +345,12 @@ def test_a_shorter_trial_must_be_the_longer_one_cut_at_its_length(tmp_path):
     with pytest.raises(SystemExit, match="s.sqlite: pendulum ktd .* not the same computation"):
         main(["report", "--store", str(store), "--out", str(tmp_path / "rep")])
     assert not (tmp_path / "rep").exists()
+    with Store(store) as st:
+        st.put({**bad, "finished": len(bad["episode_ends"]), "platform": "another machine"})
+    capsys.readouterr()
+    assert main(["report", "--store", str(store), "--out", str(tmp_path / "rep")]) == 0
+    note = "1 stored trial(s) differ from another run of the same seed and code on another platform"
+    assert note in capsys.readouterr().err and note in (tmp_path / "rep" / "table2.md").read_text()
 
 
 def test_welch_has_no_test_for_a_single_trial():
@@ -378,6 +412,14 @@ def test_export_gives_back_every_record_and_report_reads_it(tmp_path, capsys):
         with pytest.raises(SystemExit, match=msg):
             main(["export", *argv])
     assert not (tmp_path / "x.csv").exists() and not (tmp_path / "x.txt").exists()
+    # an export from before the platform column (sessions 6-7's): read, with platform ''
+    with open(csv_path, newline="") as f:
+        rows = list(csv.reader(f))
+    col = rows[0].index("platform")
+    no_platform = tmp_path / "no_platform.csv"
+    with open(no_platform, "w", newline="") as f:
+        csv.writer(f).writerows([r[:col] + r[col + 1:] for r in rows])
+    assert read_csv_export(no_platform) == [{**r, "platform": ""} for r in want] and want[0]["platform"]
     old = tmp_path / "old.csv"
     old.write_text("domain,agent,rho_tp,rho_tn,seed,steps,finished,wall_s,counts,version,episode_ends\n")
     with pytest.raises(SystemExit, match="old.csv is not a trial export of this version .*restarts, key"):

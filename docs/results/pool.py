@@ -15,6 +15,7 @@ at its steps, into ``sessionN/acrobot_figure2_pooled.csv|png`` for each session 
 import csv
 import math
 import pathlib
+from collections import defaultdict
 
 import numpy as np
 
@@ -109,22 +110,24 @@ def record_sessions() -> list[str]:
                   key=lambda name: int(name.removeprefix("session")))
 
 
-def _records(sessions):
-    """The records of ``sessions``, one per seed (``longest_trials``), with the session of each."""
+def _records(sessions, differing=None):
+    """The records of ``sessions``, one per seed (``longest_trials``; a seed's runs on two
+    platforms that differ are appended to ``differing``), with the session of each."""
     records, session_of = [], {}
     for name in sessions:
         for path in sorted((RESULTS / name / "records").glob("*.csv")):
             for r in read_csv_export(path):
                 records.append(r)
                 session_of[id(r)] = name
-    return longest_trials(records), session_of
+    return longest_trials(records, differing), session_of
 
 
 def pooled_table(sessions=None) -> str:
     """The markdown of table2_pooled.md from the records of ``sessions`` (default: all)."""
     sessions = record_sessions() if sessions is None else list(sessions)
     # the records: the longest perfect-trainer trial of each seed, counted at Table 2's horizon
-    records, session_of = _records(sessions)
+    differing = []
+    records, session_of = _records(sessions, differing)
     longest = {}
     for r in records:
         c = r["config"]
@@ -158,6 +161,17 @@ def pooled_table(sessions=None) -> str:
             "pooled summaries. "
             "Finished episodes after 2000 steps (octopus 4000), perfect trainer.\n\n"
             + "\n".join(lines + tests) + "\n")
+    if differing:
+        runs = defaultdict(list)
+        for short, long in differing:
+            c = short["config"]
+            runs[c["domain"], c["agent"], session_of[id(short)], c["steps"], session_of[id(long)], long["config"]["steps"]
+                 ].append(c["seed"])
+        text += ("\nRuns of one seed by two sessions (so on two machines) that differ within the shorter run's "
+                 "steps; the longer is kept (one code gives the same bits only on one platform, "
+                 "`ktdfb.experiments.runner`; records from before the platform was recorded do not say theirs):\n\n"
+                 + "".join(f"* {d} {a}: seeds {seeds_text(ss)} ({len(ss)}): {s1}'s {n1}-step runs, {s2}'s {n2}-step\n"
+                           for (d, a, s1, n1, s2, n2), ss in sorted(runs.items())))
     return text
 
 

@@ -288,12 +288,14 @@ def cmd_live(args) -> int:
     return 0
 
 
-def _records_of(paths) -> list[dict]:
+def _records_of(paths, differing: list) -> list[dict]:
     """The trials of one or more stores (SQLite, or CSV exports of one: ``*.csv``), each
-    key once.  A key is a configuration and the
-    code that ran it, so a key stored twice must hold the same record (trials are pure
-    functions of their key); where the records differ the stores are not the same
-    computation, and this raises rather than pick one."""
+    key once.  A key is a configuration and the code that ran it, so a key stored twice
+    on one platform must hold the same record (trials are pure functions of their key);
+    where such records differ the stores are not the same computation, and this raises
+    rather than pick one.  Records of other platforms (or that do not say theirs) may
+    differ: the first is kept and the pair appended to ``differing``."""
+    from .experiments.analysis import same_platform
     from .experiments.store import Store, StoreError, read_csv_export
 
     seen: dict[str, tuple] = {}
@@ -308,6 +310,9 @@ def _records_of(paths) -> list[dict]:
             if r["key"] in seen:
                 first, where = seen[r["key"]]
                 if (first["finished"], first["episode_ends"]) != (r["finished"], r["episode_ends"]):
+                    if not same_platform(first, r):
+                        differing.append((r, first))
+                        continue
                     c = r["config"]
                     raise StoreError(f"{path} and {where} hold different records for the same trial "
                                      f"({c['domain']} {c['agent']} rho=({c['rho_tp']}, {c['rho_tn']}) "
@@ -333,7 +338,8 @@ def cmd_report(args) -> int:
             raise SystemExit(f"ktdfb: error: --store {path}: no such file")
     _check_writable_dir(args.out)
     try:
-        records = _records_of(args.store)
+        differing = []
+        records = _records_of(args.store, differing)
     except StoreError as e:
         raise SystemExit(f"ktdfb: error: {e}") from None
     stores = " ".join(str(p) for p in args.store)
@@ -343,9 +349,15 @@ def cmd_report(args) -> int:
         raise SystemExit(f"ktdfb: error: --store {stores} holds no trials of {', '.join(domains) or 'any domain'}")
     versions = sorted({r.get("version", "?") for r in records})
     try:
-        n_stored, records = len(records), longest_trials(records)
+        n_stored, records = len(records), longest_trials(records, differing)
     except ValueError as e:
         raise SystemExit(f"ktdfb: error: --store {stores}: {e}") from None
+    note = ""
+    if differing:
+        seeds = ", ".join(f"{a['config']['agent']} seed {a['config']['seed']}" for a, _ in differing)
+        note = (f" {len(differing)} stored trial(s) differ from another run of the same seed and code on another "
+                f"platform, or one that does not say its platform ({seeds}): the longest (first) is kept.")
+        print(f"ktdfb: note:{note}", file=sys.stderr)
     hz = {d: horizons(d) for d in domains}
 
     def longest(d):   # the longest perfect-trainer trial of domain d
@@ -362,7 +374,7 @@ def cmd_report(args) -> int:
     head = (f"# Table 2 (from a store)\n\n`ktdfb report --store {stores} --out {args.out}`: "
             f"{n_stored} stored trials of {', '.join(domains)} (code {', '.join(versions)}), {len(records)} after "
             "keeping the longest of each (agent, rho, seed); the trials column says how many each cell has. "
-            f"The kept trials' own run times sum to {sum(r['wall_s'] for r in records):.0f} s (one core each).\n\n")
+            f"The kept trials' own run times sum to {sum(r['wall_s'] for r in records):.0f} s (one core each).{note}\n\n")
     (args.out / "table2.md").write_text(head + md)
     _write_csv(args.out / "table2.csv", rows)
     written = ["table2.md", "table2.csv"]

@@ -11,7 +11,7 @@ import numpy as np
 from scipy import stats
 
 __all__ = ["PAPER_TABLE2", "PAPER_HORIZONS", "horizons", "finished_at", "curves", "group", "longest_trials", "mean_se", "pooled",
-           "table2_markdown", "welch", "welch_from_stats"]
+           "same_platform", "table2_markdown", "welch", "welch_from_stats"]
 
 # Table 2 of the paper: finished episodes after 2000 steps (octopus: 4000), perfect trainer
 PAPER_TABLE2 = {
@@ -80,25 +80,34 @@ def _key_but_steps(r):
     return json.dumps(k, sort_keys=True)
 
 
-def _check_truncation(short, long) -> None:
-    """A trial of the same configuration and code as a longer one (the caller's to know)
-    must be the longer one cut at its length (trials are pure functions of their
-    configuration, and no step depends on how many follow): its episode ends and forced
-    restarts, step for step."""
+def same_platform(a, b) -> bool:
+    """Whether two stored trials say they ran on one platform
+    (:func:`ktdfb.experiments.runner.numerics_platform`): only then must two runs of one
+    configuration and code agree bit for bit.  A record from before the platform was
+    recorded (sessions 6-7's exports) says ''."""
+    return bool(a.get("platform")) and a.get("platform") == b.get("platform")
+
+
+def _truncation_mismatch(short, long) -> str | None:
+    """The first field (episode ends, forced restarts) in which ``short`` is not ``long``
+    cut at its length, or None: a trial of the same configuration and code as a longer one
+    is its first steps (trials are pure functions of their configuration, and no step
+    depends on how many follow), on one platform."""
     n = short["config"]["steps"]
     for field in ("episode_ends", "restarts"):
         if list(short.get(field, [])) != [e for e in long.get(field, []) if e <= n]:
-            c = short["config"]
-            raise ValueError(f"{c['domain']} {c['agent']} rho=({c['rho_tp']}, {c['rho_tn']}) seed {c['seed']}: "
-                             f"its {n}-step trial's {field} are not those of its {long['config']['steps']}-step "
-                             f"trial up to step {n}: not the same computation")
+            return field
+    return None
 
 
-def longest_trials(records) -> list[dict]:
+def longest_trials(records, differing: list | None = None) -> list[dict]:
     """One trial per (domain, agent, rho, seed): the longest (a seed run for 2000 steps and
-    again for 5000 is the same trial, truncated, and counts once: checked, for runs of the
-    same code, by :func:`_check_truncation` against the longest of them, ValueError if
-    not); of equal length, the one of the newest code."""
+    again for 5000 is the same trial, truncated, and counts once); of equal length, the one
+    of the newest code.  Each shorter run of the same code is checked against the longest:
+    on the same platform (:func:`same_platform`) a mismatch is an error (ValueError); on
+    another platform, or where a record does not say, the runs may differ (the last bits
+    of BLAS and vectorised reductions, runner module), and each (shorter, longer) pair that
+    does is appended to ``differing`` if given."""
     by_trial = defaultdict(list)
     for r in records:
         c = r["config"]
@@ -113,8 +122,16 @@ def longest_trials(records) -> list[dict]:
         for runs in same_code.values():
             longest = max(runs, key=lambda r: r["config"]["steps"])
             for r in runs:
-                if r["config"]["steps"] < longest["config"]["steps"]:
-                    _check_truncation(r, longest)
+                n = r["config"]["steps"]
+                if n >= longest["config"]["steps"] or (field := _truncation_mismatch(r, longest)) is None:
+                    continue
+                if same_platform(r, longest):
+                    c = r["config"]
+                    raise ValueError(f"{c['domain']} {c['agent']} rho=({c['rho_tp']}, {c['rho_tn']}) seed {c['seed']}: "
+                                     f"its {n}-step trial's {field} are not those of its {longest['config']['steps']}"
+                                     f"-step trial up to step {n}, on the same platform: not the same computation")
+                if differing is not None:
+                    differing.append((r, longest))
         best = rs[0]
         for r in rs[1:]:
             if _newer(r, best):

@@ -3,7 +3,12 @@
 A trial is a pure function of its :class:`TrialConfig`: the environment, the agent and
 the trainer draw from independent streams spawned from the trial's seed, and BLAS runs
 on one thread, so the same configuration gives the same record bit for bit, whichever
-process or machine runs it.
+process or backend runs it, on machines of one *platform* (:func:`numerics_platform`:
+the CPU that numba compiles for, the BLAS kernels and the library versions).  On another
+platform the last bits of BLAS and vectorised reductions differ, and a near-tie between
+two actions can go the other way: from there on the trial is another sample of the same
+algorithm (seen between two of our machines on a few acrobot seeds: docs/results/README.md,
+session 8).  Each record says its platform.
 After each episode end the environment is reset at once; finished episodes are
 counted as the paper does (pendulum: failures; the other domains: successes).  Where
 the preset has an ``episode_limit`` (octopus: 1500 steps, Fig. 2 caption) an episode
@@ -17,10 +22,11 @@ import functools
 import hashlib
 import importlib.resources
 import json
+import platform
 import time
 from dataclasses import asdict, dataclass
 
-from threadpoolctl import threadpool_limits
+from threadpoolctl import threadpool_info, threadpool_limits
 
 from .. import __version__
 from ..presets import PRESETS
@@ -28,7 +34,7 @@ from ..references import reference_policy
 from ..session import Session, SessionConfig
 from ..trainers import SimulatedTrainer
 
-__all__ = ["TrialConfig", "run_trial", "DOMAINS", "code_fingerprint"]
+__all__ = ["TrialConfig", "run_trial", "DOMAINS", "code_fingerprint", "numerics_platform"]
 
 DOMAINS = tuple(PRESETS)
 
@@ -84,6 +90,25 @@ def code_fingerprint() -> str:
     return f"{__version__}+{h.hexdigest()[:12]}"
 
 
+def numerics_platform() -> str:
+    """What besides the code decides a trial's last bits, as one line: the machine and the
+    CPU that LLVM (numba) compiles for, the numpy, scipy and numba versions, and each BLAS
+    loaded (its library, version and kernel architecture), e.g. ``'x86_64 znver2; numpy
+    2.4.6; scipy 1.17.1; numba 0.68.1; libscipy_openblas 0.3.30 Haswell; libscipy_openblas
+    0.3.31.188.0 Haswell'`` (scipy's and numpy's).  Two records of one
+    configuration and code are equal bit for bit when their platforms are equal."""
+    import llvmlite.binding as llvm
+    import numba
+    import numpy as np
+    import scipy
+
+    parts = [f"{platform.machine()} {llvm.get_host_cpu_name()}", f"numpy {np.__version__}",
+             f"scipy {scipy.__version__}", f"numba {numba.__version__}"]
+    blas = {f"{i.get('prefix', i.get('internal_api'))} {i.get('version')} {i.get('architecture', '')}".strip()
+            for i in threadpool_info() if i.get("user_api") == "blas"}
+    return "; ".join(parts + sorted(blas))
+
+
 def run_trial(cfg: TrialConfig) -> dict:
     """Run one trial; returns its record (JSON-serialisable).
 
@@ -101,4 +126,4 @@ def run_trial(cfg: TrialConfig) -> dict:
             sess.step(trainer)
     return {"key": cfg.key, "config": asdict(cfg), "finished": sess.finished, "episode_ends": sess.episode_ends,
             "restarts": sess.restarts, "wall_s": time.perf_counter() - t0, "counts": sess.preset.counts,
-            "version": __version__}
+            "version": __version__, "platform": numerics_platform()}

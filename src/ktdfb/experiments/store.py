@@ -29,7 +29,8 @@ CREATE TABLE IF NOT EXISTS trials (
     domain TEXT NOT NULL, agent TEXT NOT NULL, rho_tp REAL NOT NULL, rho_tn REAL NOT NULL,
     seed INTEGER NOT NULL, steps INTEGER NOT NULL,
     finished INTEGER NOT NULL, episode_ends TEXT NOT NULL, wall_s REAL NOT NULL,
-    counts TEXT NOT NULL, version TEXT NOT NULL, restarts TEXT NOT NULL DEFAULT '[]'
+    counts TEXT NOT NULL, version TEXT NOT NULL, restarts TEXT NOT NULL DEFAULT '[]',
+    platform TEXT NOT NULL DEFAULT ''
 )
 """
 _SESSION_SCHEMA = (
@@ -41,12 +42,14 @@ _SESSION_SCHEMA = (
         label INTEGER NOT NULL, label_wall REAL NOT NULL, closed_wall REAL,
         PRIMARY KEY (session, step))""",
 )
-# explicit column order (a store migrated by ALTER TABLE has restarts last as well)
+# explicit column order (a store migrated by ALTER TABLE has restarts and platform last as well)
 _SELECT = ("key, domain, agent, rho_tp, rho_tn, seed, steps, finished, episode_ends, wall_s, counts, version, "
-           "restarts")
+           "restarts, platform")
 _COLUMNS = ("domain", "agent", "rho_tp", "rho_tn", "seed", "steps", "finished", "wall_s", "counts", "version")
 # an export holds every field of a record, so read_csv_export gives back what the store held
-_EXPORT_COLUMNS = _COLUMNS + ("episode_ends", "restarts", "key")
+_EXPORT_COLUMNS = _COLUMNS + ("episode_ends", "restarts", "key", "platform")
+# absent from the exports of sessions 6-7 (written before records said their platform): read as ''
+_OPTIONAL_COLUMNS = ("platform",)
 
 
 class StoreError(ValueError):
@@ -80,6 +83,8 @@ class Store:
             cols = {row[1] for row in self.conn.execute("PRAGMA table_info(trials)")}
             if "restarts" not in cols:   # a store written before forced restarts were recorded
                 self.conn.execute("ALTER TABLE trials ADD COLUMN restarts TEXT NOT NULL DEFAULT '[]'")
+            if "platform" not in cols:   # a store written before records said their platform
+                self.conn.execute("ALTER TABLE trials ADD COLUMN platform TEXT NOT NULL DEFAULT ''")
             for stmt in _SESSION_SCHEMA:
                 self.conn.execute(stmt)
             self.conn.commit()
@@ -103,10 +108,10 @@ class Store:
         c = record["config"]
         with self.conn:
             self.conn.execute(
-                "INSERT OR REPLACE INTO trials VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                f"INSERT OR REPLACE INTO trials ({_SELECT}) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
                 (record["key"], c["domain"], c["agent"], c["rho_tp"], c["rho_tn"], c["seed"], c["steps"],
                  record["finished"], json.dumps(record["episode_ends"]), record["wall_s"], record["counts"],
-                 record["version"], json.dumps(record.get("restarts", []))))
+                 record["version"], json.dumps(record.get("restarts", [])), record.get("platform", "")))
 
     def get(self, key: str) -> dict | None:
         row = self.conn.execute(f"SELECT {_SELECT} FROM trials WHERE key = ?", (key,)).fetchone()
@@ -117,10 +122,11 @@ class Store:
 
     @staticmethod
     def _record(row) -> dict:
-        key, domain, agent, rho_tp, rho_tn, seed, steps, finished, ends, wall_s, counts, version, restarts = row
+        key, domain, agent, rho_tp, rho_tn, seed, steps, finished, ends, wall_s, counts, version, restarts, plat = row
         config = {"domain": domain, "agent": agent, "rho_tp": rho_tp, "rho_tn": rho_tn, "seed": seed, "steps": steps}
         return {"key": key, "config": config, "finished": finished, "episode_ends": json.loads(ends),
-                "restarts": json.loads(restarts), "wall_s": wall_s, "counts": counts, "version": version}
+                "restarts": json.loads(restarts), "wall_s": wall_s, "counts": counts, "version": version,
+                "platform": plat}
 
     # ------------------------------------------------------------ sessions
     def put_session(self, session_id: str, config: dict, version: str) -> None:
@@ -175,7 +181,7 @@ class Store:
 
     def export_csv(self, path) -> int:
         """One row per trial, every field of it (episode ends and forced restarts as JSON
-        lists, the key last), so that :func:`read_csv_export` gives the records back
+        lists, then the key and the platform), so that :func:`read_csv_export` gives the records back
         exactly; returns the row count.  A few kilobytes per hundred trials: small enough
         to keep beside the results, where a store might be lost."""
         rows = self.records()
@@ -186,7 +192,8 @@ class Store:
                 c = r["config"]
                 w.writerow([c["domain"], c["agent"], repr(c["rho_tp"]), repr(c["rho_tn"]), c["seed"], c["steps"],
                             r["finished"], repr(r["wall_s"]), r["counts"], r["version"],
-                            json.dumps(r["episode_ends"]), json.dumps(r.get("restarts", [])), r["key"]])
+                            json.dumps(r["episode_ends"]), json.dumps(r.get("restarts", [])), r["key"],
+                            r.get("platform", "")])
         return len(rows)
 
     def export_parquet(self, path) -> int:
@@ -201,6 +208,7 @@ class Store:
         cols["episode_ends"] = [r["episode_ends"] for r in rows]
         cols["restarts"] = [r.get("restarts", []) for r in rows]
         cols["key"] = [r["key"] for r in rows]
+        cols["platform"] = [r.get("platform", "") for r in rows]
         pq.write_table(pa.table(cols), path)
         return len(rows)
 
@@ -210,7 +218,8 @@ def read_csv_export(path) -> list[dict]:
     :meth:`Store.records` gave them (floats round-trip exactly: they are written with
     ``repr``).  Raises StoreError naming the file for a missing file, a missing column or
     a row that does not parse; an export from before restarts and keys were written is
-    refused (its trials cannot be told apart from another code's)."""
+    refused (its trials cannot be told apart from another code's).  An export from before
+    the platform was written (0.4.0, sessions 6-7) reads with platform ''."""
     path = pathlib.Path(path)
     try:
         f = open(path, newline="")
@@ -218,7 +227,7 @@ def read_csv_export(path) -> list[dict]:
         raise StoreError(f"export {path} cannot be read: {e.strerror}") from None
     with f:
         reader = csv.DictReader(f)
-        missing = [c for c in _EXPORT_COLUMNS if c not in (reader.fieldnames or [])]
+        missing = [c for c in _EXPORT_COLUMNS if c not in (reader.fieldnames or []) and c not in _OPTIONAL_COLUMNS]
         if missing:
             raise StoreError(f"{path} is not a trial export of this version (no column {', '.join(missing)})")
         out = []
@@ -228,7 +237,8 @@ def read_csv_export(path) -> list[dict]:
                           "rho_tn": float(row["rho_tn"]), "seed": int(row["seed"]), "steps": int(row["steps"])}
                 rec = {"key": row["key"], "config": config, "finished": int(row["finished"]),
                        "episode_ends": json.loads(row["episode_ends"]), "restarts": json.loads(row["restarts"]),
-                       "wall_s": float(row["wall_s"]), "counts": row["counts"], "version": row["version"]}
+                       "wall_s": float(row["wall_s"]), "counts": row["counts"], "version": row["version"],
+                       "platform": row.get("platform") or ""}
             except (TypeError, ValueError) as e:   # json.JSONDecodeError is a ValueError
                 raise StoreError(f"{path} line {line}: not a trial record ({e})") from None
             if rec["finished"] != len(rec["episode_ends"]):
