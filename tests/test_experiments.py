@@ -468,5 +468,5 @@ def test_export_parquet_holds_every_field_or_says_what_to_install(tmp_path, monk
     pq = pytest.importorskip("pyarrow.parquet")
     assert main(["export", "--store", str(store), "--out", str(out)]) == 0
     got = pq.read_table(out).to_pylist()
-    assert [(g["key"], g["seed"], g["episode_ends"], g["restarts"], g["wall_s"]) for g in got] == \
-        [(r["key"], r["config"]["seed"], r["episode_ends"], r["restarts"], r["wall_s"]) for r in want]
+    assert [(g["key"], g["seed"], g["episode_ends"], g["restarts"], g["wall_s"], g["platform"]) for g in got] == \
+        [(r["key"], r["config"]["seed"], r["episode_ends"], r["restarts"], r["wall_s"], r["platform"]) for r in want]
