@@ -92,18 +92,19 @@ def code_fingerprint() -> str:
 
 def numerics_platform() -> str:
     """What besides the code decides a trial's last bits, as one line: the machine and the
-    CPU that LLVM (numba) compiles for, the numpy, scipy and numba versions, and each BLAS
-    loaded (its library, version and kernel architecture), e.g. ``'x86_64 znver2; numpy
-    2.4.6; scipy 1.17.1; numba 0.68.1; libscipy_openblas 0.3.30 Haswell; libscipy_openblas
-    0.3.31.188.0 Haswell'`` (scipy's and numpy's).  Two records of one
-    configuration and code are equal bit for bit when their platforms are equal."""
+    CPU that LLVM (numba) compiles for, the C library (libm), the numpy, scipy and numba
+    versions, and each BLAS loaded (its library, version and kernel architecture), e.g.
+    ``'x86_64 znver2; glibc 2.36; numpy 2.4.6; scipy 1.17.1; numba 0.68.1; libscipy_openblas
+    0.3.30 Haswell; libscipy_openblas 0.3.31.188.0 Haswell'`` (scipy's and numpy's).  Two
+    runs of one configuration and code on one platform are expected to agree bit for bit
+    (and are checked to, where two such records meet: ``analysis.longest_trials``)."""
     import llvmlite.binding as llvm
     import numba
     import numpy as np
     import scipy
 
-    parts = [f"{platform.machine()} {llvm.get_host_cpu_name()}", f"numpy {np.__version__}",
-             f"scipy {scipy.__version__}", f"numba {numba.__version__}"]
+    parts = [f"{platform.machine()} {llvm.get_host_cpu_name()}", " ".join(platform.libc_ver()) or "libc ?",
+             f"numpy {np.__version__}", f"scipy {scipy.__version__}", f"numba {numba.__version__}"]
     blas = {f"{i.get('prefix', i.get('internal_api'))} {i.get('version')} {i.get('architecture', '')}".strip()
             for i in threadpool_info() if i.get("user_api") == "blas"}
     return "; ".join(parts + sorted(blas))
