@@ -170,7 +170,8 @@ def pooled_table(sessions=None) -> str:
         text += ("\nRuns of one seed by two sessions (so on two machines) that differ within the shorter run's "
                  "steps; the longer is kept (one code gives the same bits only on one platform, "
                  "`ktdfb.experiments.runner`; records from before the platform was recorded do not say theirs):\n\n"
-                 + "".join(f"* {d} {a}: seeds {seeds_text(ss)} ({len(ss)}): {s1}'s {n1}-step runs, {s2}'s {n2}-step\n"
+                 + "".join(f"* {d} {a}: seed{'s' * (len(ss) > 1)} {seeds_text(ss)} ({len(ss)}): {s1}'s {n1}-step "
+                           f"run{'s' * (len(ss) > 1)} against {s2}'s {n2}-step\n"
                            for (d, a, s1, n1, s2, n2), ss in sorted(runs.items())))
     return text
 
