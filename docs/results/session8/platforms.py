@@ -25,7 +25,7 @@ def same_code(a, b) -> bool:
 def main():
     mine = [r for r in records("session8") if r["config"]["domain"] == "acrobot"]
     earlier = {s: records(s) for s in ("session6", "session7")}
-    for agent in ("ktd-fb", "ktd-fb-unknown"):
+    for agent in ("ktd-fb", "ktd-fb-unknown", "bql-ps"):
         ours = {r["config"]["seed"]: r for r in mine if r["config"]["agent"] == agent}
         compared, parted, pairs = 0, [], []
         for session, recs in earlier.items():
