@@ -7,7 +7,7 @@ episode they part, and whether the two machines' trials agree as samples.
 
 import pathlib
 
-from ktdfb.experiments.analysis import finished_at, mean_se, welch
+from ktdfb.experiments.analysis import _key_but_steps, _truncation_mismatch, finished_at, mean_se, welch
 from ktdfb.experiments.store import read_csv_export
 
 RESULTS = pathlib.Path(__file__).resolve().parent.parent
@@ -15,11 +15,6 @@ RESULTS = pathlib.Path(__file__).resolve().parent.parent
 
 def records(session):
     return [r for p in sorted((RESULTS / session / "records").glob("*.csv")) for r in read_csv_export(p)]
-
-
-def same_code(a, b) -> bool:
-    strip = lambda r: r["key"].replace(f'"steps": {r["config"]["steps"]}', "")   # noqa: E731
-    return strip(a) == strip(b)
 
 
 def main():
@@ -32,13 +27,13 @@ def main():
             for q in recs:
                 r = ours.get(q["config"]["seed"])
                 if r is None or q["config"]["agent"] != agent or q["config"]["steps"] == r["config"]["steps"] \
-                        or not same_code(q, r):
+                        or _key_but_steps(q) != _key_but_steps(r):
                     continue
                 short, long = sorted((q, r), key=lambda x: x["config"]["steps"])
                 n = short["config"]["steps"]
-                cut = [e for e in long["episode_ends"] if e <= n]
                 compared += 1
-                if cut != short["episode_ends"]:
+                if _truncation_mismatch(short, long) is not None:   # the test longest_trials makes
+                    cut = [e for e in long["episode_ends"] if e <= n]
                     first = next((i for i, (x, y) in enumerate(zip(cut, short["episode_ends"])) if x != y),
                                  min(len(cut), len(short["episode_ends"])))
                     parted.append((q["config"]["seed"], session, first + 1))
