@@ -2,9 +2,10 @@
 (``sessionN/records/*.csv``) with session 5's cells, whose records were lost (their stores
 went with the machine; their table2.csv survives).  Pooling (mean, se, n) summaries of
 disjoint seed sets is exact (``ktdfb.experiments.analysis.pooled``), and so is Welch's test
-from them; a recorded seed inside an earlier cell's seeds is refused unless every seed of
-that cell was run again and gives its numbers.  A seed recorded by several sessions counts
-once (``analysis.longest_trials``), under the session whose record is kept.
+from them.  Each seed counts once: a seed recorded by several sessions under the session
+whose record is kept (``analysis.longest_trials``); records of an earlier cell's seeds
+replace that cell only when all of its seeds were run again (``combine``), and are left out
+of it (and listed) otherwise.
 
 Figure 2's curves (acrobot, 5000 steps) are pooled the same way with session 5's figure2.csv,
 at its steps, into ``sessionN/acrobot_figure2_pooled.csv|png`` for each session from 7 on.
@@ -57,33 +58,38 @@ def _same(x, y) -> bool:
     return abs(x - y) <= 1e-9 * max(1.0, abs(y))
 
 
-def combine(mine, seeds, before, what):
+def combine(mine, seeds, before):
     """The parts to pool for one cell: ``mine`` {seed: value} from the records, and the
-    earlier cell, ``before`` = (mean, se, n) of ``seeds``.  Returns (parts, reproduced):
-    if every earlier seed is among mine, the earlier cell must be what they give (then it
-    is a reproduction, not more trials); a partial overlap is refused."""
+    earlier cell, ``before`` = (mean, se, n) of ``seeds``; each seed counts once.  Returns
+    (parts, again, aside).  If every earlier seed is among mine, the records replace the
+    earlier cell (``again`` is "reproduced" when they give its numbers, else "replaced":
+    another machine's run of the same code, ``ktdfb.experiments.runner``).  A partial
+    overlap can't replace part of a summary: the earlier cell stands for its seeds and the
+    overlapping records are left out of this cell (``aside``, sorted)."""
     overlap = set(mine) & set(seeds)
-    parts = [(*mean_se(list(mine.values())), len(mine))] if mine else []
     if seeds and overlap == set(seeds):
         again = mean_se([mine[s] for s in seeds])
-        if not all(_same(x, y) for x, y in zip(again, before[:2])):
-            raise SystemExit(f"{what}: seeds {seeds_text(seeds)} give {again}, the earlier cell {before}")
-        return parts, True
-    if overlap:
-        raise SystemExit(f"{what}: seeds {seeds_text(overlap)} are in the earlier cell already")
-    return ([before] if seeds else []) + parts, False
+        same = all(_same(x, y) for x, y in zip(again, before[:2]))
+        return [(*mean_se(list(mine.values())), len(mine))], "reproduced" if same else "replaced", []
+    kept = [v for s, v in mine.items() if s not in overlap]
+    parts = [(*mean_se(kept), len(kept))] if kept else []
+    return ([before] if seeds else []) + parts, None, sorted(overlap)
 
 
-def origins_of(path, seeds, n_earlier, again, what, sessions, session_of_seed) -> list[str]:
+def origins_of(path, seeds, n_earlier, again, aside, what, sessions, session_of_seed) -> list[str]:
     """Where a pooled cell's (or curve's) trials come from: the earlier file's seeds and
-    count (unless all were run again), each session's seeds, and whether the earlier
-    ``what`` was reproduced."""
+    count (unless all were run again), each session's seeds, whether the earlier ``what``
+    was reproduced or replaced (``again``), and the records left out (``aside``)."""
     earlier = path.split("/")[0] if path else None
     frm = [f"{earlier} {seeds_text(seeds)}: {n_earlier}"] if seeds and not again else []
     frm += [f"{name} {seeds_text(ss)}: {len(ss)}" for name in sessions
-            if (ss := [s for s, n in session_of_seed.items() if n == name])]
-    if again:
+            if (ss := [s for s, n in session_of_seed.items() if n == name and s not in aside])]
+    if again == "reproduced":
         frm.append(f"{earlier}'s {what} reproduced exactly")
+    elif again == "replaced":
+        frm.append(f"{earlier}'s {what} replaced: its seeds run again differ")
+    frm += [f"{name} {seeds_text(ss)} left out (counted in {earlier}'s {what})" for name in sessions
+            if (ss := [s for s in aside if session_of_seed[s] == name])]
     return frm
 
 
@@ -143,8 +149,8 @@ def pooled_table(sessions=None) -> str:
                     if (dd, a) == (d, agent)}
             path, seeds = EARLIER.get((d, agent), (None, ()))
             before = earlier_cell(path, d, agent) if path else None
-            parts, again = combine(mine, seeds, before, f"{d} {agent}")
-            frm = origins_of(path, seeds, before and before[2], again, "cell", sessions,
+            parts, again, aside = combine(mine, seeds, before)
+            frm = origins_of(path, seeds, before and before[2], again, aside, "cell", sessions,
                              {s: session_of[id(longest[d, agent, s])] for s in mine})
             m, se, n = cells[d, agent] = pooled(parts)
             pm, pse = PAPER_TABLE2[d].get(agent, (math.nan, math.nan))
@@ -157,7 +163,8 @@ def pooled_table(sessions=None) -> str:
         tests.append(f"| {d} | " + " | ".join("too few trials" if math.isnan(p) else f"{p:.2g}" for p in ps) + " |")
     text = ("# Table 2, pooled over sessions\n\n`python docs/results/pool.py`: each cell pools the trials "
             f"recorded by {', '.join(sessions)} (sessionN/records/*.csv) with the earlier table2.csv cell named in "
-            "its row (their seeds disjoint; checked), exactly, and Welch's two-sided test is computed from the "
+            "its row (each seed once: a record of one of its seeds is left out, and listed, unless all were run "
+            "again), exactly, and Welch's two-sided test is computed from the "
             "pooled summaries. "
             "Finished episodes after 2000 steps (octopus 4000), perfect trainer.\n\n"
             + "\n".join(lines + tests) + "\n")
@@ -193,14 +200,17 @@ def pooled_figure2(domain, sessions=None):
                 and r["config"]["rho_tp"] == 1.0 == r["config"]["rho_tn"] and r["config"]["steps"] >= horizon}
         seeds = earlier_seeds.get(agent, ())
         steps = sorted(before.get(agent, {})) or list(range(100, horizon + 1, 100))
-        rows, again = [], False
+        rows, agains, aside = [], set(), []
         for t in steps:
-            parts, again = combine({s: finished_at(r, t) for s, r in mine.items()}, seeds,
-                                   before.get(agent, {}).get(t, (math.nan, math.nan, 0)), f"{domain} {agent} step {t}")
+            parts, again, aside = combine({s: finished_at(r, t) for s, r in mine.items()}, seeds,
+                                          before.get(agent, {}).get(t, (math.nan, math.nan, 0)))
             rows.append((t, *pooled(parts)))
+            agains.add(again)
+        # a curve run again is reproduced only if it is at every step
+        again = "replaced" if "replaced" in agains else again
         if rows[-1][3]:
             curves[agent] = rows
-            origins[agent] = "; ".join(origins_of(path, seeds, len(seeds), again, "curve", sessions,
+            origins[agent] = "; ".join(origins_of(path, seeds, len(seeds), again, aside, "curve", sessions,
                                                   {s: session_of[id(r)] for s, r in mine.items()}))
     return curves, origins
 
