@@ -295,7 +295,8 @@ def test_report_reads_several_stores_counting_each_trial_once(tmp_path):
     old = tmp_path / "old.sqlite"
     shutil.copy(b, old)
     with sqlite3.connect(old) as conn:
-        conn.execute("UPDATE trials SET key = key || 'old', version = '0.0.1', finished = 999 WHERE seed = 2")
+        conn.execute("""UPDATE trials SET key = replace(key, '"code": "', '"code": "old-'), version = '0.0.1',
+                        finished = 999 WHERE seed = 2""")
     assert main(["report", "--store", str(old), str(a), str(b), "--out", str(out)]) == 0
     assert f"| pendulum | ktd | {sum(counts) / 3:.2f} +- " in (out / "table2.md").read_text()
     # the same key with another record: not the same computation, so no table
@@ -335,6 +336,11 @@ def test_a_shorter_trial_must_be_the_longer_one_cut_at_its_length(tmp_path, caps
         differing = []
         assert longest_trials([there, long], differing) == [long] and differing == [(there, long)]
     assert longest_trials([short, long], differing := []) == [long] and differing == []
+    # the same key twice (two exports of one trial): must be one record on one platform
+    assert longest_trials([short, dict(short)]) == [short]
+    with pytest.raises(ValueError, match="its 300-step trial's episode_ends are not those of its 300-step"):
+        longest_trials([short, bad])
+    assert longest_trials([short, there], differing := []) == [short] and differing == [(there, short)]
     # another code's shorter trial (another fingerprint in its key) is not compared
     other = {**bad, "key": bad["key"].replace('"code": "', '"code": "old-')}
     assert longest_trials([other, long]) == [long]

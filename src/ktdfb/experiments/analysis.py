@@ -103,11 +103,11 @@ def _truncation_mismatch(short, long) -> str | None:
 def longest_trials(records, differing: list | None = None) -> list[dict]:
     """One trial per (domain, agent, rho, seed): the longest (a seed run for 2000 steps and
     again for 5000 is the same trial, truncated, and counts once); of equal length, the one
-    of the newest code.  Each shorter run of the same code is checked against the longest:
-    on the same platform (:func:`same_platform`) a mismatch is an error (ValueError); on
-    another platform, or where a record does not say, the runs may differ (the last bits
-    of BLAS and vectorised reductions, runner module), and each (shorter, longer) pair that
-    does is appended to ``differing`` if given."""
+    of the newest code.  Each other run of the same code (shorter, or as long: the same
+    key twice) is checked against the longest: on the same platform (:func:`same_platform`)
+    a mismatch is an error (ValueError); on another platform, or where a record does not
+    say, the runs may differ (the last bits of BLAS and vectorised reductions, runner
+    module), and each (other, longest) pair that does is appended to ``differing`` if given."""
     by_trial = defaultdict(list)
     for r in records:
         c = r["config"]
@@ -115,15 +115,14 @@ def longest_trials(records, differing: list | None = None) -> list[dict]:
     out = []
     for rs in by_trial.values():
         same_code = defaultdict(list)   # the runs of one configuration and code, any length
-        if len({r["config"]["steps"] for r in rs}) > 1:   # (one length: nothing to compare)
-            for r in rs:
-                if (k := _key_but_steps(r)) is not None:
-                    same_code[k].append(r)
+        for r in rs if len(rs) > 1 else ():
+            if (k := _key_but_steps(r)) is not None:
+                same_code[k].append(r)
         for runs in same_code.values():
             longest = max(runs, key=lambda r: r["config"]["steps"])
             for r in runs:
                 n = r["config"]["steps"]
-                if n >= longest["config"]["steps"] or (field := _truncation_mismatch(r, longest)) is None:
+                if r is longest or (field := _truncation_mismatch(r, longest)) is None:
                     continue
                 if same_platform(r, longest):
                     c = r["config"]
