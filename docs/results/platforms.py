@@ -1,0 +1,71 @@
+"""One session's runs against the committed records of the same seeds and code by other
+sessions (so other machines): how many differ within the shorter run's steps, in which
+episode they part, how many of the pairs say one platform (``runner.numerics_platform``),
+and whether the differing trials agree as samples.
+
+    python docs/results/platforms.py session8 session6 session7           # session 8's runs against 6-7's
+    python docs/results/platforms.py session9 session6 session7 session8
+"""
+
+import pathlib
+import sys
+
+from ktdfb.experiments.analysis import _key_but_steps, _truncation_mismatch, finished_at, mean_se, same_platform, welch
+from ktdfb.experiments.store import read_csv_export
+
+RESULTS = pathlib.Path(__file__).resolve().parent
+
+
+def records(session):
+    return [r for p in sorted((RESULTS / session / "records").glob("*.csv")) for r in read_csv_export(p)]
+
+
+def compare(mine, earlier, agent) -> tuple[int, int, list, list]:
+    """``mine``'s runs of ``agent`` against each earlier session's run of the same seed and
+    code: (compared, of them on one platform, [(seed, session, first differing episode)],
+    [(mine's, theirs) finished episodes at the shorter length, for those that differ])."""
+    ours = {}
+    for r in mine:
+        if r["config"]["agent"] == agent:
+            ours.setdefault(r["config"]["seed"], []).append(r)
+    compared, same, parted, pairs = 0, 0, [], []
+    for session, recs in earlier.items():
+        for q in recs:
+            if q["config"]["agent"] != agent:
+                continue
+            for r in ours.get(q["config"]["seed"], ()):
+                if _key_but_steps(q) != _key_but_steps(r):
+                    continue
+                short, long = sorted((q, r), key=lambda x: x["config"]["steps"])
+                n = short["config"]["steps"]
+                compared += 1
+                same += same_platform(q, r)
+                if _truncation_mismatch(short, long) is not None:   # the test longest_trials makes
+                    cut = [e for e in long["episode_ends"] if e <= n]
+                    first = next((i for i, (x, y) in enumerate(zip(cut, short["episode_ends"])) if x != y),
+                                 min(len(cut), len(short["episode_ends"])))
+                    parted.append((q["config"]["seed"], session, first + 1))
+                    pairs.append((finished_at(r, n), finished_at(q, n)))
+    return compared, same, parted, pairs
+
+
+def main(argv):
+    if len(argv) < 2:
+        raise SystemExit("usage: python docs/results/platforms.py SESSION EARLIER_SESSION...")
+    session, *others = argv
+    mine = [r for r in records(session) if r["config"]["domain"] == "acrobot"]
+    earlier = {s: records(s) for s in others}
+    for agent in ("ktd-fb", "ktd-fb-unknown", "bql-ps"):
+        compared, same, parted, pairs = compare(mine, earlier, agent)
+        if not compared:
+            continue
+        print(f"acrobot {agent}: {compared} runs here of seeds an earlier session ran ({same} on the same platform); "
+              f"{len(parted)} differ (seed, session, first differing episode): {sorted(parted)}")
+        if len(pairs) > 1:
+            (mh, sh), (mt, st) = (mean_se(x) for x in zip(*pairs))
+            print(f"  those seeds' finished episodes at the shorter run's length: here {mh:.2f} +- {sh:.2f}, "
+                  f"there {mt:.2f} +- {st:.2f} (Welch p = {welch(*zip(*pairs)):.2g})")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
