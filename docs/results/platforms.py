@@ -1,7 +1,7 @@
-"""One session's runs against the committed records of the same seeds and code by other
-sessions (so other machines): how many differ within the shorter run's steps, in which
-episode they part (for each other session), how many of the pairs say one platform (``runner.numerics_platform``),
-and whether the differing trials agree as samples.
+"""One session's runs against the committed records of the same seeds and code by each
+other session (so other machines) and by all together: how many differ within the shorter
+run's steps, in which episode they part, how many of the pairs say one platform
+(``runner.numerics_platform``), and whether the differing trials agree as samples.
 
     python docs/results/platforms.py session8 session6 session7           # session 8's runs against 6-7's
     python docs/results/platforms.py session9 session6 session7 session8
@@ -56,9 +56,10 @@ def main(argv):
     mine = [r for r in records(session) if r["config"]["domain"] == "acrobot"]
     earlier = {s: records(s) for s in others}
     for agent in ("ktd-fb", "ktd-fb-unknown", "bql-ps"):
-        each = [(other, {other: recs}) for other, recs in earlier.items() if compare(mine, {other: recs}, agent)[0]]
-        for other, recs in each + ([(" + ".join(o for o, _ in each), earlier)] if len(each) > 1 else []):
-            compared, same, parted, pairs = compare(mine, recs, agent)
+        each = {other: got for other, recs in earlier.items() if (got := compare(mine, {other: recs}, agent))[0]}
+        if len(each) > 1:   # all together: the sums of each session's
+            each[" + ".join(each)] = [sum(x, start=type(x[0])()) for x in zip(*each.values())]
+        for other, (compared, same, parted, pairs) in each.items():
             print(f"acrobot {agent}, {session} against {other}: {compared} runs of one seed and code ({same} said "
                   f"one platform); {len(parted)} differ (seed, first differing episode): "
                   f"{sorted((s, e) for s, _, e in parted)}")
@@ -66,6 +67,7 @@ def main(argv):
                 (mh, sh), (mt, st) = (mean_se(x) for x in zip(*pairs))
                 print(f"  those seeds' finished episodes at the shorter run's length: {session} {mh:.2f} +- {sh:.2f}, "
                       f"{other} {mt:.2f} +- {st:.2f} (Welch p = {welch(*zip(*pairs)):.2g})")
+
 
 if __name__ == "__main__":
     main(sys.argv[1:])
