@@ -20,32 +20,31 @@ def records(session):
     return [r for p in sorted((RESULTS / session / "records").glob("*.csv")) for r in read_csv_export(p)]
 
 
-def compare(mine, earlier, agent) -> tuple[int, int, list, list]:
-    """``mine``'s runs of ``agent`` against each earlier session's run of the same seed and
-    code: (compared, of them on one platform, [(seed, session, first differing episode)],
+def compare(mine, theirs, agent) -> tuple[int, int, list, list]:
+    """``mine``'s runs of ``agent`` against another session's (``theirs``) runs of the same
+    seed and code: (compared, of them on one platform, [(seed, first differing episode)],
     [(mine's, theirs) finished episodes at the shorter length, for those that differ])."""
     ours = {}
     for r in mine:
         if r["config"]["agent"] == agent:
             ours.setdefault(r["config"]["seed"], []).append(r)
     compared, same, parted, pairs = 0, 0, [], []
-    for session, recs in earlier.items():
-        for q in recs:
-            if q["config"]["agent"] != agent:
+    for q in theirs:
+        if q["config"]["agent"] != agent:
+            continue
+        for r in ours.get(q["config"]["seed"], ()):
+            if _key_but_steps(q) != _key_but_steps(r):
                 continue
-            for r in ours.get(q["config"]["seed"], ()):
-                if _key_but_steps(q) != _key_but_steps(r):
-                    continue
-                short, long = sorted((q, r), key=lambda x: x["config"]["steps"])
-                n = short["config"]["steps"]
-                compared += 1
-                same += same_platform(q, r)
-                if _truncation_mismatch(short, long) is not None:   # the test longest_trials makes
-                    cut = [e for e in long["episode_ends"] if e <= n]
-                    first = next((i for i, (x, y) in enumerate(zip(cut, short["episode_ends"])) if x != y),
-                                 min(len(cut), len(short["episode_ends"])))
-                    parted.append((q["config"]["seed"], session, first + 1))
-                    pairs.append((finished_at(r, n), finished_at(q, n)))
+            short, long = sorted((q, r), key=lambda x: x["config"]["steps"])
+            n = short["config"]["steps"]
+            compared += 1
+            same += same_platform(q, r)
+            if _truncation_mismatch(short, long) is not None:   # the test longest_trials makes
+                cut = [e for e in long["episode_ends"] if e <= n]
+                first = next((i for i, (x, y) in enumerate(zip(cut, short["episode_ends"])) if x != y),
+                             min(len(cut), len(short["episode_ends"])))
+                parted.append((q["config"]["seed"], first + 1))
+                pairs.append((finished_at(r, n), finished_at(q, n)))
     return compared, same, parted, pairs
 
 
@@ -56,13 +55,13 @@ def main(argv):
     mine = [r for r in records(session) if r["config"]["domain"] == "acrobot"]
     earlier = {s: records(s) for s in others}
     for agent in ("ktd-fb", "ktd-fb-unknown", "bql-ps"):
-        each = {other: got for other, recs in earlier.items() if (got := compare(mine, {other: recs}, agent))[0]}
+        each = {other: got for other, recs in earlier.items() if (got := compare(mine, recs, agent))[0]}
         if len(each) > 1:   # all together: the sums of each session's
             each[" + ".join(each)] = [sum(x, start=type(x[0])()) for x in zip(*each.values())]
         for other, (compared, same, parted, pairs) in each.items():
             print(f"acrobot {agent}, {session} against {other}: {compared} runs of one seed and code ({same} said "
                   f"one platform); {len(parted)} differ (seed, first differing episode): "
-                  f"{sorted((s, e) for s, _, e in parted)}")
+                  f"{sorted(parted)}")
             if len(pairs) > 1:
                 (mh, sh), (mt, st) = (mean_se(x) for x in zip(*pairs))
                 print(f"  those seeds' finished episodes at the shorter run's length: {session} {mh:.2f} +- {sh:.2f}, "
