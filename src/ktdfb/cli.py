@@ -4,18 +4,23 @@
               [--jobs J] [--store PATH] [--address tcp://HOST:PORT] [--json]
     ktdfb reproduce {table2,figure2,figure3,all} --out DIR [--domains ...] [--trials N]
               [--quick] [--jobs J] [--store PATH] [--address A]
-    ktdfb live DOMAIN [--agent A] [--port P] [--store PATH] [--steps-per-second N] [--window W]
+    ktdfb live DOMAIN [--agent A] [--host H [--allow-remote]] [--port P] [--store PATH]
+              [--steps-per-second N] [--window W]
     ktdfb replay SESSION --store PATH
     ktdfb report --store PATH... --out DIR [--domains ...]
     ktdfb export --store PATH --out FILE.csv|FILE.parquet
 
-Bad arguments give a one-line error and exit status 2 before any store is opened.
+Bad arguments give a one-line error and exit status 2 before any store is opened; a run
+that fails (a store that refuses a trial, a cluster that does not answer, a port in use)
+gives a one-line error and exit status 1; an interrupted sweep exits 130 and resumes from
+its store.  What survives which fault: docs/faults.md.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import errno
 import json
 import math
 import os
@@ -23,12 +28,23 @@ import pathlib
 import sys
 import time
 
+from .session import SEED_MAX
+
 __all__ = ["main"]
 
 AGENT_NAMES = ("ktd", "ktd-fb", "ktd-fb-unknown", "bql-ps")
 DOMAIN_NAMES = ("pendulum", "mountain-car", "acrobot", "octopus")
 CLASSIC_DOMAINS = ("pendulum", "mountain-car", "acrobot")   # reproduce's default (octopus: hours)
 FIG3_RHOS = tuple(round(0.1 * i, 1) for i in range(11))
+
+
+def _bad_argument(message: str) -> SystemExit:
+    """A one-line error about an argument: printed, exit status 2 (a run that failed for
+    another reason exits 1 with its message)."""
+    print(f"ktdfb: error: {message}", file=sys.stderr, flush=True)
+    e = SystemExit(f"ktdfb: error: {message}")
+    e.code = 2
+    return e
 
 
 class _Parser(argparse.ArgumentParser):
@@ -43,6 +59,8 @@ def _bounded(cast, lo, hi, what):
             v = cast(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}") from None
+        if cast is float and not math.isfinite(v):   # NaN passes every comparison below
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
         if (lo is not None and v < lo) or (hi is not None and v > hi):
             rng = (f"in [{lo}, {hi}]" if hi is not None else f"> {lo - 1}" if cast is int and lo > 0
                    else f">= {lo}")
@@ -54,6 +72,7 @@ def _bounded(cast, lo, hi, what):
 _rho = _bounded(float, 0.0, 1.0, "a number in [0, 1]")
 _positive = _bounded(int, 1, None, "a positive integer")
 _nonneg = _bounded(int, 0, None, "a non-negative integer")
+_seed = _bounded(int, 0, SEED_MAX, "a non-negative integer")
 _port = _bounded(int, 1, 65535, "an integer port")
 _sps = _bounded(float, 0.2, 60.0, "a number of steps per second")
 
@@ -64,7 +83,8 @@ def _parser():
     common = _Parser(add_help=False)
     common.add_argument("--jobs", type=_positive, default=None, help="local worker processes (default: all cores)")
     common.add_argument("--store", type=pathlib.Path, default=None, help="SQLite store of finished trials (resumable)")
-    common.add_argument("--address", default=None, help="Dask scheduler tcp://HOST:PORT (needs ktdfb[cluster])")
+    common.add_argument("--address", type=_address, default=None,
+                        help="Dask scheduler tcp://HOST:PORT (needs ktdfb[cluster])")
     common.add_argument("--quiet", action="store_true", help="no progress line")
     r = sub.add_parser("run", parents=[common], help="run trials of one agent on one domain")
     r.add_argument("domain", choices=DOMAIN_NAMES)
@@ -73,7 +93,7 @@ def _parser():
     r.add_argument("--trials", type=_positive, default=100, help="trials (seeds seed..seed+trials-1)")
     r.add_argument("--rho-tp", type=_rho, default=1.0, help="trainer true-positive rate (default 1)")
     r.add_argument("--rho-tn", type=_rho, default=1.0, help="trainer true-negative rate (default 1)")
-    r.add_argument("--seed", type=_nonneg, default=0, help="first trial seed")
+    r.add_argument("--seed", type=_seed, default=0, help="first trial seed")
     r.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     q = sub.add_parser("reproduce", parents=[common], help="Table 2, Figure 2, Figure 3 with the paper's beside")
     q.add_argument("what", choices=("table2", "figure2", "figure3", "all"))
@@ -87,13 +107,15 @@ def _parser():
     lv.add_argument("domain", choices=DOMAIN_NAMES)
     lv.add_argument("--agent", choices=AGENT_NAMES, default="ktd-fb-unknown")
     lv.add_argument("--host", default="127.0.0.1", help="bind address (default loopback only)")
+    lv.add_argument("--allow-remote", action="store_true",
+                    help="allow a --host that other machines reach (the page is unencrypted HTTP)")
     lv.add_argument("--port", type=_port, default=8000)
     lv.add_argument("--store", type=pathlib.Path, default=pathlib.Path("ktdfb-live.sqlite"),
                     help="SQLite store for the session log (default ktdfb-live.sqlite)")
     lv.add_argument("--steps-per-second", type=_sps, default=5.0, help="initial speed (default 5)")
     lv.add_argument("--window", type=_nonneg, default=10,
                     help="steps a label may come late and still reach its step's update (default 10)")
-    lv.add_argument("--seed", type=_nonneg, default=0)
+    lv.add_argument("--seed", type=_seed, default=0)
     lv.add_argument("--rho-tp", type=_rho, default=1.0, help="accuracy the known-rho agent assumes")
     lv.add_argument("--rho-tn", type=_rho, default=1.0)
     lv.add_argument("--max-steps", type=_positive, default=None, help="end the session after N steps")
@@ -115,23 +137,23 @@ def _parser():
     return p
 
 
-def _open_store(path):
+def _open_store(path, *, readonly=False):
     from .experiments.store import Store, StoreError
 
     if path is None:
         return None
     try:
-        return Store(path)
+        return Store(path, readonly=readonly)
     except StoreError as e:
         raise SystemExit(f"ktdfb: error: {e}") from None
 
 
 def _check_writable_dir(path: pathlib.Path):
     if path.exists() and not path.is_dir():
-        raise SystemExit(f"ktdfb: error: --out {path} exists and is not a directory")
+        raise _bad_argument(f"--out {path} exists and is not a directory")
     parent = path if path.exists() else path.parent
     if not os.access(parent if str(parent) else ".", os.W_OK):
-        raise SystemExit(f"ktdfb: error: --out {path} is not writable")
+        raise _bad_argument(f"--out {path} is not writable")
 
 
 def _check_store_path(path):
@@ -143,24 +165,85 @@ def _check_store_path(path):
     try:
         check_store_path(path)
     except StoreError as e:
-        raise SystemExit(f"ktdfb: error: {e}") from None
+        raise _bad_argument(f"{e}") from None
+
+
+def _address(text: str) -> str:
+    """An argparse type: a Dask scheduler address, [tcp|tls|ws|wss]://HOST:PORT or HOST:PORT."""
+    import urllib.parse
+
+    url = urllib.parse.urlsplit(text if "://" in text else "tcp://" + text)
+    try:
+        port = url.port
+    except ValueError:
+        port = None
+    if url.scheme not in _DASK_SCHEMES or not url.hostname or port is None or url.path not in ("", "/"):
+        raise argparse.ArgumentTypeError(f"must be a scheduler address such as tcp://HOST:8786, got {text!r}")
+    return text
+
+
+_DASK_SCHEMES = ("tcp", "tls", "ws", "wss")
+
+
+def _connect(address: str):
+    """A Dask client of the scheduler at ``address``, or a one-line error (exit 1) quickly
+    when nothing answers there."""
+    import socket
+    import urllib.parse
+
+    try:
+        from dask.distributed import Client
+    except ImportError:
+        raise SystemExit("ktdfb: error: --address needs the cluster extra: pip install 'ktdfb[cluster]'") from None
+    url = urllib.parse.urlsplit(address if "://" in address else "tcp://" + address)
+    try:
+        socket.create_connection((url.hostname, url.port), timeout=10).close()
+    except OSError as e:
+        raise SystemExit(f"ktdfb: error: --address {address}: no scheduler answers there "
+                         f"({e.strerror or type(e).__name__})") from None
+    try:
+        return Client(address, timeout="20s")
+    except (OSError, TimeoutError) as e:
+        raise SystemExit(f"ktdfb: error: --address {address}: not a Dask scheduler, or it did not answer ({e})") \
+            from None
 
 
 def _sweep(cfgs, args) -> dict:
-    """Run the configs (skipping stored ones) with the store opened and closed around it."""
+    """Run the configs (skipping stored ones): the configs checked and the cluster reached
+    before the store is opened (a bad argument creates no file), the store closed after.
+    An interrupt (Ctrl-C, SIGTERM) stops the workers and says what is kept; trials the
+    store refused are reported with the file that holds them (exit 1)."""
     from .experiments.backends import run_sweep
+    from .experiments.store import StoreError
 
+    try:
+        cfgs = [c.validate() for c in cfgs]
+    except ValueError as e:
+        raise _bad_argument(f"{e}") from None
+    client = _connect(args.address) if args.address else None
     store = _open_store(args.store)
     try:
-        return run_sweep(cfgs, store=store, jobs=args.jobs, address=args.address, quiet=args.quiet)
+        return run_sweep(cfgs, store=store, jobs=args.jobs, address=client, quiet=args.quiet)
+    except StoreError as e:   # UnsavedTrials too: the trials it names are in its side file
+        raise SystemExit(f"ktdfb: error: {e}") from None
+    except KeyboardInterrupt:
+        kept = (f"the finished trials are in {args.store}: run the same command again to resume"
+                if store is not None else "no --store was given, so nothing is kept")
+        print(f"\nktdfb: interrupted; {kept}", file=sys.stderr, flush=True)
+        raise SystemExit(130) from None
     finally:
         if store is not None:
             store.close()
+        if client is not None:
+            client.close()
 
 
 def cmd_run(args) -> int:
     from .experiments.runner import TrialConfig
 
+    if args.seed + args.trials - 1 > SEED_MAX:
+        raise _bad_argument(f"--seed {args.seed} with --trials {args.trials}: the last seed would "
+                         f"pass 2**63 - 1")
     _check_store_path(args.store)
     cfgs = [TrialConfig(args.domain, args.agent, args.rho_tp, args.rho_tn, args.seed + i, args.steps)
             for i in range(args.trials)]
@@ -224,10 +307,10 @@ def cmd_reproduce(args) -> int:
     want_t2 = args.what in ("table2", "all")
     want_f2 = args.what in ("figure2", "all")
     want_f3 = args.what in ("figure3", "all")
-    args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     records = list(_sweep(cfgs, args).values())
     wall = time.time() - t0
+    args.out.mkdir(parents=True, exist_ok=True)
     written = []
     if want_t2:
         md, rows = table2_markdown(records, args.domains, {d: hz[d]["table2"] for d in args.domains})
@@ -264,22 +347,43 @@ def cmd_reproduce(args) -> int:
 
 def cmd_live(args) -> int:
     try:
-        from .live.server import LiveRunner, latency_summary, serve
+        import uvicorn  # noqa: F401  (checked before anything is bound or written)
+
+        from .live.server import LiveRunner, bind, is_loopback, latency_summary, serve
     except ImportError as e:
-        raise SystemExit(f"ktdfb: error: {e}") from None
+        raise SystemExit(f"ktdfb: error: the live trainer needs the 'live' extra: pip install 'ktdfb[live]' "
+                         f"({e})") from None
     from .session import SessionConfig
 
     _check_store_path(args.store)
+    try:
+        loopback = is_loopback(args.host)
+    except OSError as e:
+        raise _bad_argument(str(e)) from None
+    if not loopback:
+        if not args.allow_remote:
+            raise _bad_argument(f"--host {args.host} is reachable from other machines: the page is "
+                             "plain HTTP and its session token travels in the URL; pass --allow-remote to serve "
+                             "there anyway")
+        print(f"ktdfb live: warning: serving on {args.host}, reachable from other machines: the page is not "
+              "encrypted, and anyone who sees its URL (which holds the session token) can label",
+              file=sys.stderr, flush=True)
+    try:   # bound before the session exists: a port in use leaves no session in the store
+        sock = bind(args.host, args.port)
+    except OSError as e:   # not an address of this machine: a bad argument; in use, refused: a failed run
+        if e.errno in (None, errno.EADDRNOTAVAIL):
+            raise _bad_argument(e.strerror or str(e)) from None
+        raise SystemExit(f"ktdfb: error: {e.strerror}") from None
     store = _open_store(args.store)
     try:
         cfg = SessionConfig(args.domain, args.agent, args.rho_tp, args.rho_tn, args.seed, args.window)
         runner = LiveRunner(cfg, steps_per_second=args.steps_per_second, store=store, max_steps=args.max_steps)
         try:
-            serve(runner, args.host, args.port)
-        except ImportError as e:
-            raise SystemExit(f"ktdfb: error: {e}") from None
+            serve(runner, sock=sock)
         except KeyboardInterrupt:
             runner.finish()
+        finally:
+            sock.close()
         print(f"session {runner.session_id}: {runner.session.t} steps, {runner.session.finished} finished "
               f"episodes, {len(runner.latencies)} labels, latency {latency_summary(runner)}; "
               f"replay with: ktdfb replay {runner.session_id} --store {args.store}")
@@ -304,7 +408,7 @@ def _records_of(paths, differing: list) -> list[dict]:
         if path.suffix.lower() == ".csv":
             stored = read_csv_export(path)
         else:
-            with Store(path) as store:
+            with Store(path, readonly=True) as store:
                 stored = store.records()
         for r in stored:
             if r["key"] in seen:
@@ -335,7 +439,7 @@ def cmd_report(args) -> int:
 
     for path in args.store:
         if not path.is_file():
-            raise SystemExit(f"ktdfb: error: --store {path}: no such file")
+            raise _bad_argument(f"--store {path}: no such file")
     _check_writable_dir(args.out)
     try:
         differing = []
@@ -401,16 +505,18 @@ def cmd_export(args) -> int:
     from .experiments.store import StoreError
 
     if not args.store.is_file():
-        raise SystemExit(f"ktdfb: error: --store {args.store}: no such file")
+        raise _bad_argument(f"--store {args.store}: no such file")
     suffix = args.out.suffix.lower()
     if suffix not in (".csv", ".parquet"):
-        raise SystemExit(f"ktdfb: error: --out {args.out}: must end in .csv or .parquet")
+        raise _bad_argument(f"--out {args.out}: must end in .csv or .parquet")
     if args.out.exists() and not args.out.is_file():
-        raise SystemExit(f"ktdfb: error: --out {args.out} exists and is not a file")
+        raise _bad_argument(f"--out {args.out} exists and is not a file")
     parent = args.out.parent if str(args.out.parent) else pathlib.Path(".")
     if not parent.is_dir() or not os.access(parent, os.W_OK):
-        raise SystemExit(f"ktdfb: error: --out {args.out} is not writable (no directory {parent} to write in)")
-    store = _open_store(args.store)
+        raise _bad_argument(f"--out {args.out} is not writable (no directory {parent} to write in)")
+    if args.out.resolve() == args.store.resolve() or (args.out.exists() and os.path.samefile(args.out, args.store)):
+        raise _bad_argument(f"--out {args.out} is the store itself: the export would replace it")
+    store = _open_store(args.store, readonly=True)
     # written beside and renamed into place: an export that fails leaves no half file
     tmp = args.out.with_name(args.out.name + ".part")
     try:
@@ -434,8 +540,8 @@ def cmd_replay(args) -> int:
     from .session import replay_session
 
     if not args.store.is_file():
-        raise SystemExit(f"ktdfb: error: no store at {args.store}")
-    store = _open_store(args.store)
+        raise _bad_argument(f"no store at {args.store}")
+    store = _open_store(args.store, readonly=True)
     try:
         try:
             rec = store.session(args.session)
@@ -454,8 +560,31 @@ def cmd_replay(args) -> int:
     return 0 if same else 1
 
 
+def _sigterm_as_interrupt():
+    """SIGTERM unwinds like Ctrl-C (the workers stopped, the store closed), where this is
+    the main thread of the process; returns what puts the previous handler back."""
+    import signal
+    import threading
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+    before = signal.signal(signal.SIGTERM, handler)
+    return lambda: signal.signal(signal.SIGTERM, before)
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
+    restore = _sigterm_as_interrupt()
+    try:
+        return _dispatch(args)
+    finally:
+        restore()
+
+
+def _dispatch(args) -> int:
     if args.cmd == "run":
         return cmd_run(args)
     if args.cmd == "live":

@@ -52,7 +52,8 @@ def difference_matrix(n_actions: int, action: int) -> np.ndarray:
 
 def check_rho(rho_tp, rho_tn):
     for name, v in (("rho_tp", rho_tp), ("rho_tn", rho_tn)):
-        if not (isinstance(v, (int, float, np.floating)) and 0.0 <= v <= 1.0):
+        if isinstance(v, (bool, np.bool_)) or not (isinstance(v, (int, float, np.integer, np.floating))
+                                                   and 0.0 <= v <= 1.0):
             raise ValueError(f"{name} must be a number in [0, 1], got {v!r}")
     return float(rho_tp), float(rho_tn)
 
@@ -364,7 +365,7 @@ def feedback_update(mu, Sigma, Phi_s, action, good, rho_tp, rho_tn, *, rng=None)
     With w_in = w_out (e.g. rho_tp = rho_tn = 0.5) the label carries no information
     and (mu, Sigma) are returned unchanged (copies), log Z = log w_out.
     """
-    mu, Sigma = _check_moments(mu, Sigma)
+    mu, Sigma = _check_moments(mu, Sigma, definite=True)
     Phi_s = np.asarray(Phi_s, dtype=float)
     if Phi_s.ndim != 2 or Phi_s.shape[1] != mu.size or Phi_s.shape[0] < 2:
         raise ValueError(f"Phi_s must have shape (M, {mu.size}) with M >= 2, got {Phi_s.shape}")
@@ -390,8 +391,11 @@ def feedback_update(mu, Sigma, Phi_s, action, good, rho_tp, rho_tn, *, rng=None)
     try:
         cS = scipy.linalg.cho_factor(S, lower=True, check_finite=False)
     except np.linalg.LinAlgError:
-        raise ValueError("D_a Phi_s Sigma Phi_s' D_a' is singular: the features of the actions "
-                         "must be linearly independent (Phi_s of full row rank)") from None
+        if np.linalg.matrix_rank(A) < A.shape[0]:
+            raise ValueError("D_a Phi_s Sigma Phi_s' D_a' is singular: the features of the actions "
+                             "must be linearly independent (Phi_s of full row rank)") from None
+        raise ValueError("Sigma must be positive definite: D_a Phi_s Sigma Phi_s' D_a' is not (Sigma is "
+                         "indefinite or singular along the action differences)") from None
     Ey, Cy, logZ = feedback_y_posterior(m, S, bool(good), rho_tp, rho_tn, rng=rng)
     # G = P S^-1;  mu <- mu + G (E[y] - m);  Sigma <- Sigma + G (Cov[y] - S) G'
     G = scipy.linalg.cho_solve(cS, P.T, check_finite=False).T

@@ -55,7 +55,9 @@ class ProcessNoise:
             return cls()
         if isinstance(Sigma_w, ProcessNoise):
             return Sigma_w
-        if isinstance(Sigma_w, (int, float, np.floating)) and not isinstance(Sigma_w, bool):
+        if isinstance(Sigma_w, (int, float, np.integer, np.floating)) and not isinstance(Sigma_w, (bool, np.bool_)):
+            if not (math.isfinite(Sigma_w) and Sigma_w >= 0):
+                raise ValueError(f"Sigma_w must be finite and >= 0 (q of q * I), got {Sigma_w!r}")
             return cls("isotropic", float(Sigma_w)) if Sigma_w > 0 else cls()
         raise ValueError(f"Sigma_w must be None, a float q (q * I) or a ProcessNoise, got {type(Sigma_w).__name__}")
 
@@ -77,7 +79,12 @@ def td_vector(phi_sa: np.ndarray, phi_next: np.ndarray | None, gamma: float, ter
     return np.asarray(phi_sa, float) - gamma * np.asarray(phi_next, float)
 
 
-def _check_moments(mu, Sigma):
+def _check_moments(mu, Sigma, *, definite=False):
+    """mu, Sigma as float arrays, checked in O(d^2) (no factorisation): shapes, finite,
+    Sigma symmetric with a diagonal >= 0 (> 0 if ``definite``) and every 2 x 2 principal
+    minor >= 0 (|Sigma_ij| <= sqrt(Sigma_ii Sigma_jj)).  These catch a negated, NaN or
+    corrupted covariance; an indefinite Sigma that passes them all is possible (it needs
+    a 3 x 3 or larger minor), and is not looked for: that takes a Cholesky, O(d^3)."""
     mu = np.asarray(mu, dtype=float)
     Sigma = np.asarray(Sigma, dtype=float)
     if mu.ndim != 1 or mu.size == 0:
@@ -89,6 +96,19 @@ def _check_moments(mu, Sigma):
         raise ValueError("mu must be finite")
     if not np.isfinite(Sigma).all():
         raise ValueError("Sigma must be finite")
+    diag = np.diag(Sigma)
+    if (diag <= 0).any() if definite else (diag < 0).any():
+        i = int(np.argmin(diag))
+        raise ValueError(f"Sigma must be positive {'definite' if definite else 'semi-definite'}: "
+                         f"Sigma[{i}, {i}] = {diag[i]!r}")
+    scale = float(diag.max())
+    if np.abs(Sigma - Sigma.T).max() > 1e-9 * scale:
+        raise ValueError("Sigma must be symmetric")
+    root = np.sqrt(diag)
+    if (np.abs(Sigma) > np.outer(root, root) * (1 + 1e-9) + 1e-12 * scale).any():
+        i, j = np.unravel_index(np.argmax(np.abs(Sigma) - np.outer(root, root)), Sigma.shape)
+        raise ValueError(f"Sigma must be positive semi-definite: |Sigma[{i}, {j}]| > "
+                         f"sqrt(Sigma[{i}, {i}] Sigma[{j}, {j}])")
     return mu, Sigma
 
 
@@ -103,9 +123,10 @@ def ktd_update(mu, Sigma, h, r, sigma_r, Sigma_w=None):
 
     Parameters
     ----------
-    mu : (d,);  Sigma : (d, d) symmetric PSD;  h : (d,) (see :func:`td_vector`)
+    mu : (d,);  Sigma : (d, d) symmetric PSD (checked cheaply: ``_check_moments``);
+    h : (d,) (see :func:`td_vector`)
     r : float reward;  sigma_r : float > 0 reward noise standard deviation
-    Sigma_w : None, float q (q * I) or :class:`ProcessNoise`
+    Sigma_w : None, float q >= 0 (q * I) or :class:`ProcessNoise`
 
     Returns
     -------

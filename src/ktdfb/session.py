@@ -33,7 +33,10 @@ from .agents import AGENTS, make_agent
 from .feedback import check_rho
 from .presets import PRESETS
 
-__all__ = ["SessionConfig", "Session", "StepRecord", "LabelRefused", "replay_session"]
+__all__ = ["SessionConfig", "Session", "StepRecord", "LabelRefused", "replay_session", "SEED_MAX"]
+
+SEED_MAX = 2**63 - 1
+"""the largest seed: a store holds seeds as signed 64-bit integers"""
 
 
 class LabelRefused(ValueError):
@@ -61,8 +64,9 @@ class SessionConfig:
         if self.agent not in AGENTS:
             raise ValueError(f"agent must be one of {', '.join(sorted(AGENTS))}, got {self.agent!r}")
         check_rho(self.rho_tp, self.rho_tn)
-        if not (isinstance(self.seed, int) and not isinstance(self.seed, bool) and self.seed >= 0):
-            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+        if not (isinstance(self.seed, int) and not isinstance(self.seed, bool) and 0 <= self.seed <= SEED_MAX):
+            raise ValueError(f"seed must be an integer in [0, 2**63 - 1] (a store holds it as a signed "
+                             f"64-bit integer), got {self.seed!r}")
         if not (isinstance(self.window, int) and not isinstance(self.window, bool) and self.window >= 0):
             raise ValueError(f"window must be a non-negative integer, got {self.window!r}")
         return self

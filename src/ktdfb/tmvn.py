@@ -506,9 +506,14 @@ def complement_moments(mean, cov, lower, *, rng=None, qmc_rtol=DEFAULT_QMC_RTOL,
     Computed as the disjoint union of the M - 1 orthant pieces
     {y_1 >= l_1, ..., y_(j-1) >= l_(j-1), y_j < l_j} (``algorithms.md`` Sec. 4), every
     term positive, so it stays accurate and PSD when 1 - prob is tiny (never by
-    subtracting from the untruncated moments).  If every coordinate is free the
-    region is empty: prob is 0 and mean / cov are NaN.
+    subtracting from the untruncated moments).  If every lower bound of an item is -inf
+    its region is empty and has no moments: ValueError.
     """
+    free = np.all(np.isneginf(np.asarray(lower, dtype=np.float64)), axis=-1)
+    if np.any(free):
+        where = "" if np.ndim(free) == 0 else f" (item {int(np.flatnonzero(free)[0])})"
+        raise ValueError(f"lower: every bound is -inf{where}, so the complement {{not all y >= lower}} is "
+                         "empty and has no moments")
     return _pack(*_run(_batch_complement, mean, cov, lower, rng, qmc_rtol, qmc_max_points))
 
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import os
 import pathlib
 import sqlite3
@@ -21,7 +22,7 @@ import time
 
 import numpy as np
 
-__all__ = ["Store", "StoreError", "check_store_path", "read_csv_export"]
+__all__ = ["Store", "StoreError", "check_store_path", "read_csv_export", "append_csv_export"]
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS trials (
@@ -69,15 +70,38 @@ def check_store_path(path) -> pathlib.Path:
     return path
 
 
-class Store:
-    """Trials on disk at ``path`` (created if absent)."""
+def _file_state(path: pathlib.Path):
+    """What changes when a writer touches a store: the main file's size and mtime, and
+    whether a write-ahead log exists beside it (it does while any writer has it open)."""
+    st = path.stat()
+    return st.st_size, st.st_mtime_ns, path.with_name(path.name + "-wal").exists()
 
-    def __init__(self, path):
+
+class Store:
+    """Trials on disk at ``path`` (created if absent).
+
+    ``readonly=True`` opens an existing store for reading only, as ``report``, ``export``
+    and ``replay`` do: nothing on disk is created or changed (a read-only file system
+    works), and a file that is not a store is refused without being touched.  A store that
+    a writer has open (its ``-wal`` log exists) is read through SQLite's shared read-only
+    mode; one that nobody has open is read as immutable (SQLite would otherwise leave a
+    ``-wal`` and ``-shm`` beside it), and read again the shared way should a writer open
+    it meanwhile.  ``timeout``: seconds a write waits for another writer's lock.
+    """
+
+    def __init__(self, path, *, readonly: bool = False, timeout: float = 30.0):
+        self.readonly = readonly
+        self._immutable = False
+        self._timeout = timeout
+        if readonly:
+            self.path = pathlib.Path(path)
+            self._open_readonly(timeout)
+            return
         self.path = check_store_path(path)
         try:
             # one writer at a time, but not always on the creating thread (the live
             # server writes from its event loop's thread)
-            self.conn = sqlite3.connect(self.path, timeout=30.0, check_same_thread=False)
+            self.conn = sqlite3.connect(self.path, timeout=timeout, check_same_thread=False)
             self.conn.execute("PRAGMA journal_mode=WAL")
             self.conn.execute(_SCHEMA)
             cols = {row[1] for row in self.conn.execute("PRAGMA table_info(trials)")}
@@ -90,6 +114,41 @@ class Store:
             self.conn.commit()
         except sqlite3.DatabaseError as e:
             raise StoreError(f"store {self.path} cannot be used: {e}") from None
+        self._select = _SELECT
+
+    def _open_readonly(self, timeout: float, *, shared: bool | None = None) -> None:
+        path = self.path
+        if not path.is_file():
+            raise StoreError(f"store {path}: no such file")
+        try:
+            self._state = _file_state(path)
+            self._immutable = not self._state[2] if shared is None else not shared
+            uri = path.resolve().as_uri() + ("?mode=ro&immutable=1" if self._immutable else "?mode=ro")
+            self.conn = sqlite3.connect(uri, uri=True, timeout=timeout, check_same_thread=False)
+            tables = {t for (t,) in self.conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+            if "trials" not in tables:
+                self.conn.close()
+                raise StoreError(f"{path} is not a ktdfb store (it has no trials table)")
+            cols = {row[1] for row in self.conn.execute("PRAGMA table_info(trials)")}
+        except (sqlite3.DatabaseError, OSError) as e:
+            raise StoreError(f"store {path} cannot be read: {e}") from None
+        self._has_sessions = "sessions" in tables
+        # a store written before forced restarts / platforms were recorded: their defaults
+        self._select = (_SELECT.replace("restarts", "restarts" if "restarts" in cols else "'[]'")
+                        .replace("platform", "platform" if "platform" in cols else "''"))
+
+    def _query(self, sql: str, params=()) -> list:
+        """Rows of a read; a read-only store read as immutable is read again through the
+        shared mode if a writer touched it meanwhile (its snapshot may be stale)."""
+        try:
+            rows = self.conn.execute(sql, params).fetchall()
+            if self._immutable and _file_state(self.path) != self._state:
+                self.conn.close()
+                self._open_readonly(self._timeout, shared=True)
+                rows = self.conn.execute(sql, params).fetchall()
+        except sqlite3.DatabaseError as e:
+            raise StoreError(f"store {self.path} cannot be read: {e}") from None
+        return rows
 
     def close(self) -> None:
         self.conn.close()
@@ -101,7 +160,7 @@ class Store:
         self.close()
 
     def keys(self) -> set[str]:
-        return {k for (k,) in self.conn.execute("SELECT key FROM trials")}
+        return {k for (k,) in self._query("SELECT key FROM trials")}
 
     def put(self, record: dict) -> None:
         """Write one finished trial atomically (one transaction)."""
@@ -114,11 +173,11 @@ class Store:
                  record["version"], json.dumps(record.get("restarts", [])), record.get("platform", "")))
 
     def get(self, key: str) -> dict | None:
-        row = self.conn.execute(f"SELECT {_SELECT} FROM trials WHERE key = ?", (key,)).fetchone()
-        return None if row is None else self._record(row)
+        rows = self._query(f"SELECT {self._select} FROM trials WHERE key = ?", (key,))
+        return self._record(rows[0]) if rows else None
 
     def records(self) -> list[dict]:
-        return [self._record(r) for r in self.conn.execute(f"SELECT {_SELECT} FROM trials ORDER BY key")]
+        return [self._record(r) for r in self._query(f"SELECT {self._select} FROM trials ORDER BY key")]
 
     @staticmethod
     def _record(row) -> dict:
@@ -158,7 +217,10 @@ class Store:
     def session(self, session_id: str) -> dict:
         """{'id', 'config', 'created', 'steps', 'finished', 'final' (arrays or None), 'labels'
         ({step: bool}), 'label_rows' (dicts)}; StoreError if absent."""
-        row = self.conn.execute("SELECT * FROM sessions WHERE id = ?", (session_id,)).fetchone()
+        if self.readonly and not self._has_sessions:
+            raise StoreError(f"no session {session_id!r} in {self.path} (it holds no live sessions)")
+        rows = self._query("SELECT * FROM sessions WHERE id = ?", (session_id,))
+        row = rows[0] if rows else None
         if row is None:
             known = ", ".join(self.session_ids()) or "none"
             raise StoreError(f"no session {session_id!r} in {self.path} (sessions: {known})")
@@ -169,7 +231,7 @@ class Store:
                 arrays = {k: f[k] for k in f.files}
         rows = [{"step": s, "state": json.loads(st), "action": a, "label": bool(lab), "label_wall": lw,
                  "closed_wall": cw}
-                for s, st, a, lab, lw, cw in self.conn.execute(
+                for s, st, a, lab, lw, cw in self._query(
                     "SELECT step, state, action, label, label_wall, closed_wall FROM session_labels "
                     "WHERE session = ? ORDER BY step", (sid,))]
         return {"id": sid, "config": json.loads(config), "created": created, "steps": steps, "finished": finished,
@@ -177,7 +239,9 @@ class Store:
                 "version": version}
 
     def session_ids(self) -> list[str]:
-        return [s for (s,) in self.conn.execute("SELECT id FROM sessions ORDER BY created")]
+        if self.readonly and not self._has_sessions:
+            return []
+        return [s for (s,) in self._query("SELECT id FROM sessions ORDER BY created")]
 
     def export_csv(self, path) -> int:
         """One row per trial, every field of it (episode ends and forced restarts as JSON
@@ -185,15 +249,10 @@ class Store:
         exactly; returns the row count.  A few kilobytes per hundred trials: small enough
         to keep beside the results, where a store might be lost."""
         rows = self.records()
-        with open(path, "w", newline="") as f:
+        with open(path, "w", newline="", encoding="utf-8") as f:
             w = csv.writer(f)
             w.writerow(_EXPORT_COLUMNS)
-            for r in rows:
-                c = r["config"]
-                w.writerow([c["domain"], c["agent"], repr(c["rho_tp"]), repr(c["rho_tn"]), c["seed"], c["steps"],
-                            r["finished"], repr(r["wall_s"]), r["counts"], r["version"],
-                            json.dumps(r["episode_ends"]), json.dumps(r.get("restarts", [])), r["key"],
-                            r.get("platform", "")])
+            w.writerows(_csv_row(r) for r in rows)
         return len(rows)
 
     def export_parquet(self, path) -> int:
@@ -213,36 +272,120 @@ class Store:
         return len(rows)
 
 
+def _csv_row(r: dict) -> list:
+    c = r["config"]
+    return [c["domain"], c["agent"], repr(c["rho_tp"]), repr(c["rho_tn"]), c["seed"], c["steps"], r["finished"],
+            repr(r["wall_s"]), r["counts"], r["version"], json.dumps(r["episode_ends"]),
+            json.dumps(r.get("restarts", [])), r["key"], r.get("platform", "")]
+
+
+def append_csv_export(path, records) -> None:
+    """Append records to a CSV export (written with its header if new or empty), each
+    row flushed to disk before returning: the side file of trials a store refused."""
+    path = pathlib.Path(path)
+    new = not path.exists() or path.stat().st_size == 0
+    with open(path, "a", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        if new:
+            w.writerow(_EXPORT_COLUMNS)
+        w.writerows(_csv_row(r) for r in records)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+_MAX_FIELD = 64 * 1024 * 1024   # an episode_ends list of a very long trial fits easily
+
+
+def _int_list(text: str, what: str) -> list[int]:
+    v = json.loads(text)
+    if not (isinstance(v, list) and all(isinstance(x, int) and not isinstance(x, bool) for x in v)):
+        raise ValueError(f"{what} must be a JSON list of integers")
+    return v
+
+
+def _check_record(rec: dict) -> None:
+    """A row of an export is a record this code could have written (ValueError if not)."""
+    from ..session import SEED_MAX
+    from .runner import DOMAINS
+
+    c = rec["config"]
+    agents = ("ktd", "ktd-fb", "ktd-fb-unknown", "bql-ps")
+    if c["domain"] not in DOMAINS:
+        raise ValueError(f"domain must be one of {', '.join(DOMAINS)}, got {c['domain']!r}")
+    if c["agent"] not in agents:
+        raise ValueError(f"agent must be one of {', '.join(agents)}, got {c['agent']!r}")
+    for name in ("rho_tp", "rho_tn"):
+        if not 0.0 <= c[name] <= 1.0:       # NaN fails too
+            raise ValueError(f"{name} must be in [0, 1], got {c[name]!r}")
+    if not 0 <= c["seed"] <= SEED_MAX:
+        raise ValueError(f"seed must be in [0, 2**63 - 1], got {c['seed']}")
+    if c["steps"] < 1:
+        raise ValueError(f"steps must be positive, got {c['steps']}")
+    for name in ("episode_ends", "restarts"):
+        v = rec[name]
+        if any(not 1 <= x <= c["steps"] for x in v) or any(a >= b for a, b in zip(v, v[1:])):
+            raise ValueError(f"{name} must be increasing steps in [1, {c['steps']}]")
+    if rec["finished"] != len(rec["episode_ends"]):
+        raise ValueError(f"finished = {rec['finished']} but {len(rec['episode_ends'])} episode ends")
+    if not (math.isfinite(rec["wall_s"]) and rec["wall_s"] >= 0):
+        raise ValueError(f"wall_s must be a finite number >= 0, got {rec['wall_s']!r}")
+    try:
+        key = json.loads(rec["key"])
+    except ValueError:
+        raise ValueError("key is not the JSON of a trial configuration") from None
+    if not isinstance(key, dict) or any(key.get(k) != v for k, v in c.items()):
+        raise ValueError("key does not name this row's configuration")
+
+
 def read_csv_export(path) -> list[dict]:
     """The trial records of a CSV written by :meth:`Store.export_csv`, as
     :meth:`Store.records` gave them (floats round-trip exactly: they are written with
-    ``repr``).  Raises StoreError naming the file for a missing file, a missing column or
-    a row that does not parse; an export from before restarts and keys were written is
-    refused (its trials cannot be told apart from another code's).  An export from before
-    the platform was written (0.4.0, sessions 6-7) reads with platform ''."""
+    ``repr``).  Raises StoreError naming the file (and line) for a missing file, a file
+    that is not UTF-8 text, a missing column, or a row that is not a record this code
+    could have written (unknown domain or agent, rho outside [0, 1] or NaN, a seed or
+    steps out of range, episode ends that are not increasing steps of the trial, a key
+    that names another configuration, a NUL byte); an export from before restarts and
+    keys were written is refused (its trials cannot be told apart from another code's).
+    An export from before the platform was written (0.4.0) reads with platform ''."""
     path = pathlib.Path(path)
     try:
-        f = open(path, newline="")
+        f = open(path, newline="", encoding="utf-8")
     except OSError as e:
         raise StoreError(f"export {path} cannot be read: {e.strerror}") from None
-    with f:
-        reader = csv.DictReader(f)
-        missing = [c for c in _EXPORT_COLUMNS if c not in (reader.fieldnames or []) and c not in _OPTIONAL_COLUMNS]
-        if missing:
-            raise StoreError(f"{path} is not a trial export of this version (no column {', '.join(missing)})")
-        out = []
-        for line, row in enumerate(reader, start=2):
-            try:
-                config = {"domain": row["domain"], "agent": row["agent"], "rho_tp": float(row["rho_tp"]),
-                          "rho_tn": float(row["rho_tn"]), "seed": int(row["seed"]), "steps": int(row["steps"])}
-                rec = {"key": row["key"], "config": config, "finished": int(row["finished"]),
-                       "episode_ends": json.loads(row["episode_ends"]), "restarts": json.loads(row["restarts"]),
-                       "wall_s": float(row["wall_s"]), "counts": row["counts"], "version": row["version"],
-                       "platform": row.get("platform") or ""}
-            except (TypeError, ValueError) as e:   # json.JSONDecodeError is a ValueError
-                raise StoreError(f"{path} line {line}: not a trial record ({e})") from None
-            if rec["finished"] != len(rec["episode_ends"]):
-                raise StoreError(f"{path} line {line}: finished = {rec['finished']} but "
-                                 f"{len(rec['episode_ends'])} episode ends")
-            out.append(rec)
+    limit = csv.field_size_limit()
+    csv.field_size_limit(_MAX_FIELD)
+    line = 1
+    try:
+        with f:
+            reader = csv.DictReader(f)
+            missing = [c for c in _EXPORT_COLUMNS if c not in (reader.fieldnames or []) and c not in _OPTIONAL_COLUMNS]
+            if missing:
+                raise StoreError(f"{path} is not a trial export of this version (no column {', '.join(missing)})")
+            out = []
+            for line, row in enumerate(reader, start=2):
+                try:
+                    if None in row or any(v is None for v in row.values()):
+                        raise ValueError(f"{len(reader.fieldnames)} fields expected")
+                    if any("\x00" in v for v in row.values()):
+                        raise ValueError("a field holds a NUL byte")
+                    config = {"domain": row["domain"], "agent": row["agent"], "rho_tp": float(row["rho_tp"]),
+                              "rho_tn": float(row["rho_tn"]), "seed": int(row["seed"]), "steps": int(row["steps"])}
+                    rec = {"key": row["key"], "config": config, "finished": int(row["finished"]),
+                           "episode_ends": _int_list(row["episode_ends"], "episode_ends"),
+                           "restarts": _int_list(row["restarts"], "restarts"),
+                           "wall_s": float(row["wall_s"]), "counts": row["counts"], "version": row["version"],
+                           "platform": row.get("platform") or ""}
+                except (TypeError, ValueError, RecursionError) as e:   # json.JSONDecodeError is a ValueError
+                    raise StoreError(f"{path} line {line}: not a trial record ({e})") from None
+                try:
+                    _check_record(rec)
+                except ValueError as e:
+                    raise StoreError(f"{path} line {line}: {e}") from None
+                out.append(rec)
+    except UnicodeDecodeError as e:
+        raise StoreError(f"{path} is not UTF-8 text (byte {e.start} of a line after line {line})") from None
+    except csv.Error as e:
+        raise StoreError(f"{path} line {line + 1}: not CSV ({e})") from None
+    finally:
+        csv.field_size_limit(limit)
     return out

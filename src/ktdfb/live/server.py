@@ -35,7 +35,7 @@ import numpy as np
 from .. import __version__
 from ..session import LabelRefused, Session, SessionConfig
 
-__all__ = ["LiveRunner", "make_app", "serve", "png_bytes"]
+__all__ = ["LiveRunner", "make_app", "serve", "bind", "is_loopback", "png_bytes", "token_matches"]
 
 MAX_MESSAGE = 512          # bytes: every valid message is far smaller
 MIN_SPS, MAX_SPS = 0.2, 60.0
@@ -68,6 +68,12 @@ class MessageError(ValueError):
     """A message the server refuses."""
 
 
+def token_matches(given, token: str) -> bool:
+    """``given`` is the session token (constant time; any string, non-ASCII included)."""
+    return isinstance(given, str) and secrets.compare_digest(given.encode("utf-8", "surrogatepass"),
+                                                            token.encode("utf-8"))
+
+
 def parse_message(text: str, token: str) -> dict:
     """Validate one page message; returns it or raises :class:`MessageError`."""
     if len(text) > MAX_MESSAGE:
@@ -78,7 +84,7 @@ def parse_message(text: str, token: str) -> dict:
         raise MessageError("message is not JSON") from None
     if not isinstance(msg, dict):
         raise MessageError("message must be a JSON object")
-    if not isinstance(msg.get("token"), str) or not secrets.compare_digest(msg["token"], token):
+    if not token_matches(msg.get("token"), token):
         raise MessageError("missing or wrong session token")
     kind = msg.get("type")
     fields = {"label": {"step", "good"}, "pause": set(), "resume": set(), "speed": {"sps"}}
@@ -267,6 +273,14 @@ class LiveRunner:
                 self.clients.discard(ws)
 
 
+SECURITY_HEADERS = {
+    "Cache-Control": "no-store", "X-Frame-Options": "DENY", "X-Content-Type-Options": "nosniff",
+    "Referrer-Policy": "no-referrer",
+    # 'self' covers the page's own ws:// origin (CSP 3); no other host may be reached
+    "Content-Security-Policy": "default-src 'self' 'unsafe-inline' data:; connect-src 'self'; img-src data:",
+}
+
+
 def _page() -> str:
     return (importlib.resources.files("ktdfb") / "live" / "page.html").read_text(encoding="utf-8")
 
@@ -282,17 +296,17 @@ def make_app(runner: LiveRunner):
         raise _install_hint(e) from None
 
     async def page(request):
-        return HTMLResponse(_page(), headers={"Cache-Control": "no-store", "X-Frame-Options": "DENY",
-                                              "Content-Security-Policy": "default-src 'self' 'unsafe-inline' data:; "
-                                                                         "connect-src 'self' ws: ; img-src data:"})
+        return HTMLResponse(_page(), headers=SECURITY_HEADERS)
 
     async def health(request):
-        return PlainTextResponse("ok")
+        return PlainTextResponse("ok", headers=SECURITY_HEADERS)
 
     async def ws_endpoint(websocket):
-        token = websocket.query_params.get("token", "")
-        if not secrets.compare_digest(token, runner.token):
-            await websocket.close(code=4401)
+        if not token_matches(websocket.query_params.get("token", ""), runner.token):
+            # accepted and closed with 4401, so the page can say why (a refused handshake
+            # reaches a page as a bare failure)
+            await websocket.accept()
+            await websocket.close(code=4401, reason="wrong or missing session token")
             return
         await websocket.accept()
         runner.clients.add(websocket)
@@ -300,8 +314,14 @@ def make_app(runner: LiveRunner):
             if runner.session.current is not None:
                 await websocket.send_text(json.dumps(runner.frame(runner.session.current)))
             while True:
-                text = await websocket.receive_text()
-                reply = runner.handle(text)
+                message = await websocket.receive()
+                if message["type"] == "websocket.disconnect":
+                    break
+                if message.get("text") is not None:
+                    reply = runner.handle(message["text"])
+                else:   # a binary frame: refused like any other bad message
+                    runner.refused += 1
+                    reply = {"type": "error", "message": "binary messages are not accepted (send JSON text)"}
                 await websocket.send_text(json.dumps(reply))
         except WebSocketDisconnect:
             pass
@@ -321,26 +341,71 @@ def make_app(runner: LiveRunner):
                      lifespan=lifespan)
 
 
-def serve(runner: LiveRunner, host: str = "127.0.0.1", port: int = 8000, *, quiet: bool = False):
-    """Run the server until interrupted (or ``max_steps``); prints the page's address."""
+def is_loopback(host: str) -> bool:
+    """Every address ``host`` names is a loopback address (127.0.0.0/8, ::1); OSError if
+    ``host`` names no address."""
+    import ipaddress
+    import socket
+
+    try:
+        infos = socket.getaddrinfo(host, None, type=socket.SOCK_STREAM)
+    except (socket.gaierror, UnicodeError) as e:
+        raise OSError(f"--host {host!r} is not an address ({e})") from None
+    return bool(infos) and all(ipaddress.ip_address(i[4][0].split("%")[0]).is_loopback for i in infos)
+
+
+def bind(host: str = "127.0.0.1", port: int = 8000):
+    """A listening socket on (host, port); OSError (with a one-line message) if that
+    address cannot be bound (in use, not this machine's, not an address)."""
+    import socket
+
+    try:
+        family, kind, proto, _, addr = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM,
+                                                          flags=socket.AI_PASSIVE)[0]
+    except (socket.gaierror, UnicodeError) as e:
+        raise OSError(f"--host {host!r} is not an address of this machine ({e})") from None
+    sock = socket.socket(family, kind, proto)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind(addr)
+        sock.listen(128)
+    except OSError as e:
+        sock.close()
+        raise OSError(e.errno, f"cannot listen on {host} port {port}: {e.strerror}") from None
+    sock.set_inheritable(True)
+    return sock
+
+
+def page_url(runner: LiveRunner, sock) -> str:
+    host, port = sock.getsockname()[:2]
+    return f"http://{f'[{host}]' if ':' in host else host}:{port}/?token={runner.token}"
+
+
+def serve(runner: LiveRunner, host: str = "127.0.0.1", port: int = 8000, *, sock=None, quiet: bool = False):
+    """Run the server until interrupted (or ``max_steps``); prints the page's address once
+    the socket listens (``sock``: one from :func:`bind`, else bound here)."""
     try:
         import uvicorn
     except ImportError as e:
         raise _install_hint(e) from None
+    sock = sock if sock is not None else bind(host, port)
     if not quiet:
         print(f"ktdfb live: session {runner.session_id} ({runner.session.config.domain}, "
-              f"{runner.session.config.agent}); open http://{host}:{port}/?token={runner.token}", flush=True)
-    config = uvicorn.Config(make_app(runner), host=host, port=port, log_level="warning", lifespan="on")
+              f"{runner.session.config.agent}); open {page_url(runner, sock)}", flush=True)
+    config = uvicorn.Config(make_app(runner), log_level="warning", lifespan="on")
     server = uvicorn.Server(config)
 
     async def main():
-        serve_task = asyncio.create_task(server.serve())
+        serve_task = asyncio.create_task(server.serve(sockets=[sock]))
         while not runner.ended and not serve_task.done():
             await asyncio.sleep(0.1)
         server.should_exit = True
         await serve_task
 
-    asyncio.run(main())
+    try:
+        asyncio.run(main())
+    finally:
+        sock.close()
     runner.finish()
     return runner
 
