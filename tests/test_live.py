@@ -21,7 +21,7 @@ from ktdfb.session import LabelRefused, Session, SessionConfig, replay_session
 from ktdfb.trainers import SimulatedTrainer
 
 pytest.importorskip("starlette", reason="the live trainer needs the 'live' extra: pip install 'ktdfb[live]'")
-from ktdfb.live.server import LiveRunner, make_app, parse_message, png_bytes  # noqa: E402
+from ktdfb.live.server import LiveRunner, make_app, parse_message  # noqa: E402
 
 
 def _pure_replay(cfg: SessionConfig, history):
@@ -84,7 +84,7 @@ def test_a_trial_is_a_session_with_the_simulated_trainer():
 
 def _runner(**kw):
     cfg = SessionConfig("pendulum", kw.pop("agent", "ktd-fb-unknown"), seed=0, window=kw.pop("window", 4))
-    return LiveRunner(cfg, token="secret-token", render=kw.pop("render", False), **kw)
+    return LiveRunner(cfg, token="secret-token", **kw)
 
 
 @pytest.mark.parametrize("text,match", [
@@ -116,9 +116,12 @@ def test_malformed_or_out_of_order_messages_are_refused_and_change_nothing(text,
 
 
 def test_valid_messages_and_the_frame():
-    runner = _runner(render=True)
+    runner = _runner()
     frame = runner.advance()
-    assert frame["step"] == 1 and frame["image"].startswith("data:image/png;base64,")
+    # a few numbers for the page to draw, no picture
+    assert frame["step"] == 1 and "image" not in frame and frame["scene"] is None and len(frame["state"]) == 2
+    assert frame["domain"] == "pendulum" and "fewer failures are better" in frame["better"]
+    assert len(json.dumps(frame)) < 2000
     assert np.array(frame["rho"]).shape == (6, 6) and frame["action_name"] in ("push left", "no push", "push right")
     assert runner.handle(json.dumps({"type": "label", "step": 1, "good": False, "token": "secret-token"})) == \
         {"type": "ack", "step": 1, "label": False}
@@ -127,15 +130,12 @@ def test_valid_messages_and_the_frame():
     assert parse_message(json.dumps({"type": "resume", "token": "t", "sent": 1.0}), "t")["type"] == "resume"
 
 
-def test_png_encoder_roundtrip():
-    zlib = pytest.importorskip("zlib")
-    img = (np.arange(4 * 5 * 3) % 256).astype(np.uint8).reshape(4, 5, 3)
-    data = png_bytes(img)
-    assert data[:8] == b"\x89PNG\r\n\x1a\n"
-    idat = data[data.index(b"IDAT") + 4:data.index(b"IEND") - 8]
-    raw = zlib.decompress(idat)
-    rows = [raw[i * 16 + 1:(i + 1) * 16] for i in range(4)]
-    assert b"".join(rows) == img.tobytes()
+def test_the_octopus_frame_carries_its_arm_for_the_page_to_draw():
+    cfg = SessionConfig("octopus", "ktd", seed=0)
+    runner = LiveRunner(cfg, token="t")
+    frame = runner.advance()
+    nodes = np.array(frame["scene"]["nodes"])
+    assert nodes.shape == (2 * frame["scene"]["pairs"], 2) and np.isfinite(nodes).all()
 
 
 # ------------------------------------------------------------ store and replay
@@ -293,7 +293,7 @@ def test_scripted_person_through_the_page_learns_like_the_simulated_trainer(tmp_
     pw, exe = _chromium()
     n = 1000
     runner = LiveRunner(SessionConfig("pendulum", "ktd-fb", 1.0, 1.0, seed=5, window=10),
-                        steps_per_second=40.0, max_steps=n, render=False)
+                        steps_per_second=40.0, max_steps=n)
     with _server(runner) as (url, _), pw.sync_playwright() as p:
         browser = p.chromium.launch(executable_path=exe, headless=True, args=["--no-sandbox"])
         page = browser.new_context(bypass_csp=True).new_page()
@@ -309,3 +309,69 @@ def test_scripted_person_through_the_page_learns_like_the_simulated_trainer(tmp_
     live_failures, sim_failures = runner.session.finished, sim.finished
     print(f"failures in {n} steps: through the page {live_failures}, simulated trainer {sim_failures}")
     assert abs(live_failures - sim_failures) <= max(2, 0.3 * sim_failures), (live_failures, sim_failures)
+
+
+def _wait(pred, timeout=15.0, what="condition"):
+    t0 = time.time()
+    while not pred():
+        if time.time() - t0 > timeout:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.02)
+
+
+def _until(page, expr, timeout=15.0):
+    """Poll a page expression from here (the page's CSP forbids the eval that
+    wait_for_function uses)."""
+    _wait(lambda: page.evaluate(expr), timeout, expr)
+
+
+def test_browser_pause_resume_labels_speed_and_drawing(tmp_path):
+    pw, exe = _chromium()
+    runner = LiveRunner(SessionConfig("pendulum", "ktd-fb-unknown", seed=3, window=10),
+                        steps_per_second=5.0, token="tok")
+    with _server(runner) as (url, _), pw.sync_playwright() as p:
+        time.sleep(0.5)
+        assert runner.session.t == 0                       # nobody watching yet: no step taken
+        browser = p.chromium.launch(executable_path=exe, headless=True, args=["--no-sandbox"])
+        page = browser.new_page(viewport={"width": 1100, "height": 760})   # the page's own CSP applies
+        page.goto(url)
+        _until(page, "window.ktdfb.frame !== null && window.ktdfb.frame.step >= 2", 20)
+        # pause (space) shows its state, stops the clock; resume (the button) starts it again
+        page.keyboard.press(" ")
+        _until(page, "document.getElementById('pauseLabel').textContent === 'resume'")
+        _wait(lambda: runner.paused, what="the server pausing")
+        _until(page, "document.getElementById('status').textContent.includes('paused')")
+        t_paused = runner.session.t
+        time.sleep(0.6)
+        assert runner.session.t == t_paused
+        # labels while paused: the shown step is open; a second label on it is refused, saying why
+        page.keyboard.press("g")
+        _until(page, "window.ktdfb.counts.accepted === 1")
+        assert "accepted" in page.inner_text("#flash") and page.inner_text("#given") == "1"
+        page.keyboard.press("b")
+        _until(page, "window.ktdfb.counts.refused === 1")
+        assert "already labelled" in page.inner_text("#flash") and page.inner_text("#refused") == "1"
+        page.click("#pause")
+        _until(page, "document.getElementById('pauseLabel').textContent === 'pause'")
+        _wait(lambda: not runner.paused and runner.session.t > t_paused + 1, what="the session resuming")
+        # three quick ] presses compound on the last requested speed: 5 * 1.5^3
+        for _ in range(3):
+            page.keyboard.press("]")
+        _until(page, "window.ktdfb.ui.sps === 16.88")
+        _wait(lambda: runner.sps == 16.88, what="the server's speed")
+        # the page draws the pendulum on its canvas, the learning curve and the posterior's legend
+        _until(page, "window.ktdfb.curve.length >= 3")
+        inked = page.evaluate("""(() => { const c = document.getElementById('view');
+            const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+            let n = 0; for (let i = 3; i < d.length; i += 4) if (d[i] > 0) n++; return n; })()""")
+        assert inked > 500
+        assert "fewer failures are better" in page.inner_text("#better")
+        assert "probability" in page.inner_text("#legend")
+        page.screenshot(path=str(tmp_path / "page.png"), full_page=True)
+        # the page closes: the clock holds again
+        page.close()
+        time.sleep(0.5)
+        t_closed = runner.session.t
+        time.sleep(0.8)
+        assert runner.session.t == t_closed
+        browser.close()

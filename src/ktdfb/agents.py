@@ -564,15 +564,22 @@ class KTDAgent:
     def _set_arrays(self, arrays) -> None:
         self.post = _Posterior(arrays["mu"], arrays["Sigma"])
 
-    def save(self, path) -> None:
-        """Write the posterior and settings to a numpy ``.npz`` file."""
+    def save(self, path, *, domain: str | None = None) -> None:
+        """Write the posterior and settings to a numpy ``.npz`` file (a path or a binary
+        file); ``domain``: the preset it learned on, recorded for
+        :func:`ktdfb.evaluation.load_trained`."""
         meta = {"agent": self.name, "config": asdict(self.config), "n_actions": self.n_actions,
                 "dim": self.dim, "t": self.t}
+        if domain is not None:
+            meta["domain"] = domain
         np.savez(path, meta=np.array(json.dumps(meta)), **self._arrays())
 
     @classmethod
     def load(cls, path, features, *, seed=None):
-        """An agent of this class restored from :meth:`save` (features supplied again)."""
+        """An agent of this class restored from :meth:`save` (features supplied again;
+        ``path`` a path or a binary file)."""
+        if hasattr(path, "seek"):
+            path.seek(0)
         with np.load(path, allow_pickle=False) as f:
             meta = json.loads(str(f["meta"]))
             arrays = {k: f[k] for k in f.files if k != "meta"}
@@ -951,7 +958,9 @@ def make_agent(name: str, features, **kwargs):
 
 
 def load_agent(path, features, *, seed=None):
-    """Restore any agent saved with ``agent.save(path)``."""
+    """Restore any agent saved with ``agent.save(path)`` (a path or a binary file)."""
+    if hasattr(path, "seek"):
+        path.seek(0)
     with np.load(path, allow_pickle=False) as f:
         name = json.loads(str(f["meta"]))["agent"]
     if name not in AGENTS:

@@ -77,63 +77,141 @@ _port = _bounded(int, 1, 65535, "an integer port")
 _sps = _bounded(float, 0.2, 60.0, "a number of steps per second")
 
 
+def _domain(text: str) -> str:
+    """An argparse type: a built-in domain, or ``package.module:name`` of a user's DomainPreset."""
+    if text in DOMAIN_NAMES:
+        return text
+    if ":" not in text:
+        raise argparse.ArgumentTypeError(f"invalid choice: {text!r} (choose from {', '.join(DOMAIN_NAMES)}, "
+                                         "or package.module:name of a DomainPreset: docs/custom_domains.md)")
+    from .presets import resolve_preset
+
+    try:
+        resolve_preset(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
+
+
+_EXAMPLES = {
+    "run": """examples:
+  ktdfb run pendulum ktd-fb --trials 10 --steps 2000 --json
+  ktdfb run acrobot ktd-fb-unknown --rho-tp 0.8 --rho-tn 0.7 --store runs.sqlite
+  ktdfb run ktdfb.examples.cartpole:preset ktd-fb --trials 4 --save-agents agents/""",
+    "reproduce": """examples:
+  ktdfb reproduce all --quick --out results/quick
+  ktdfb reproduce all --out results/full --store results/full/store.sqlite
+  ktdfb reproduce table2 --domains octopus --trials 5 --out results/octopus --address tcp://scheduler:8786""",
+    "live": """examples:
+  ktdfb live pendulum
+  ktdfb live acrobot --agent ktd-fb --rho-tp 0.9 --rho-tn 0.9 --steps-per-second 10
+  ktdfb live ktdfb.examples.cartpole:preset --max-steps 2000""",
+    "report": """examples:
+  ktdfb report --store results/full/store.sqlite --out results/partial
+  ktdfb report --store machine1.sqlite machine2.sqlite trials.csv --out results/merged""",
+    "export": """examples:
+  ktdfb export --store runs.sqlite --out trials.csv
+  ktdfb export --store runs.sqlite --out trials.parquet""",
+    "replay": """examples:
+  ktdfb replay 20261217-101500-a1b2c3 --store ktdfb-live.sqlite""",
+    "watch": """examples:
+  ktdfb watch 20261217-101500-a1b2c3 --store ktdfb-live.sqlite --gif session.gif
+  ktdfb watch agents/pendulum_ktd-fb_rho1.0-1.0_seed0_2000.npz --gif pendulum.gif --steps 500""",
+    "evaluate": """examples:
+  ktdfb evaluate 20261217-101500-a1b2c3 --store ktdfb-live.sqlite --episodes 20
+  ktdfb evaluate agents/pendulum_ktd-fb_rho1.0-1.0_seed0_2000.npz --episodes 50 --json""",
+}
+
+
 def _parser():
-    p = _Parser(prog="ktdfb", description="Bayesian RL from rewards and a trainer's feedback (KTD+FB).")
-    sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
+    from . import __version__
+
+    p = _Parser(prog="ktdfb", description="Bayesian RL from rewards and a trainer's feedback (KTD+FB).",
+                epilog="Run 'ktdfb COMMAND --help' for a command's options and examples.")
+    p.add_argument("--version", action="version", version=f"ktdfb {__version__}")
+    sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser, metavar="COMMAND")
+
+    def command(name, help, parents=()):
+        return sub.add_parser(name, parents=list(parents), help=help, description=help, epilog=_EXAMPLES[name],
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+
     common = _Parser(add_help=False)
     common.add_argument("--jobs", type=_positive, default=None, help="local worker processes (default: all cores)")
     common.add_argument("--store", type=pathlib.Path, default=None, help="SQLite store of finished trials (resumable)")
     common.add_argument("--address", type=_address, default=None,
                         help="Dask scheduler tcp://HOST:PORT (needs ktdfb[cluster])")
-    common.add_argument("--quiet", action="store_true", help="no progress line")
-    r = sub.add_parser("run", parents=[common], help="run trials of one agent on one domain")
-    r.add_argument("domain", choices=DOMAIN_NAMES)
-    r.add_argument("agent", choices=AGENT_NAMES)
+    common.add_argument("--quiet", action="store_true", help="no progress bar or progress lines")
+    common.add_argument("--save-agents", type=pathlib.Path, default=None, metavar="DIR",
+                        help="write each trial's final agent to DIR (for ktdfb watch / evaluate)")
+    r = command("run", "run trials of one agent on one domain", [common])
+    r.add_argument("domain", type=_domain, metavar="DOMAIN",
+                   help=f"{', '.join(DOMAIN_NAMES)}, or package.module:name of a DomainPreset")
+    r.add_argument("agent", choices=AGENT_NAMES, metavar="AGENT", help=", ".join(AGENT_NAMES))
     r.add_argument("--steps", type=_positive, default=2000, help="steps per trial (default 2000)")
-    r.add_argument("--trials", type=_positive, default=100, help="trials (seeds seed..seed+trials-1)")
-    r.add_argument("--rho-tp", type=_rho, default=1.0, help="trainer true-positive rate (default 1)")
-    r.add_argument("--rho-tn", type=_rho, default=1.0, help="trainer true-negative rate (default 1)")
-    r.add_argument("--seed", type=_seed, default=0, help="first trial seed")
+    r.add_argument("--trials", type=_positive, default=100, help="trials (seeds seed..seed+trials-1; default 100)")
+    r.add_argument("--rho-tp", type=_rho, default=1.0, help="trainer true-positive rate in [0, 1] (default 1)")
+    r.add_argument("--rho-tn", type=_rho, default=1.0, help="trainer true-negative rate in [0, 1] (default 1)")
+    r.add_argument("--seed", type=_seed, default=0, help="first trial seed (default 0)")
     r.add_argument("--json", action="store_true", help="print one JSON object as the last line")
-    q = sub.add_parser("reproduce", parents=[common], help="Table 2, Figure 2, Figure 3 with the paper's beside")
-    q.add_argument("what", choices=("table2", "figure2", "figure3", "all"))
+    q = command("reproduce", "Table 2, Figure 2, Figure 3 with the paper's beside", [common])
+    q.add_argument("what", choices=("table2", "figure2", "figure3", "all"), metavar="WHAT",
+                   help="table2, figure2, figure3 or all")
     q.add_argument("--out", type=pathlib.Path, required=True, help="directory for table2.md, PNGs and CSVs")
     q.add_argument("--domains", nargs="+", choices=DOMAIN_NAMES, default=list(CLASSIC_DOMAINS),
                    help="default: the three classic domains; add octopus for the fourth row (hours per trial set)")
     q.add_argument("--trials", type=_positive, default=None,
                    help="trials per setting (default: the paper's 100, octopus 40; --quick: 4)")
     q.add_argument("--quick", action="store_true", help="few trials and rhos: minutes, not hours")
-    lv = sub.add_parser("live", help="a person gives the feedback in the browser (needs ktdfb[live])")
-    lv.add_argument("domain", choices=DOMAIN_NAMES)
-    lv.add_argument("--agent", choices=AGENT_NAMES, default="ktd-fb-unknown")
-    lv.add_argument("--host", default="127.0.0.1", help="bind address (default loopback only)")
+    lv = command("live", "a person gives the feedback in the browser (needs ktdfb[live])")
+    lv.add_argument("domain", type=_domain, metavar="DOMAIN",
+                    help=f"{', '.join(DOMAIN_NAMES)}, or package.module:name of a DomainPreset")
+    lv.add_argument("--agent", choices=AGENT_NAMES, default="ktd-fb-unknown",
+                    help="the learner (default ktd-fb-unknown: it infers how reliable you are)")
+    lv.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1, this machine only)")
     lv.add_argument("--allow-remote", action="store_true",
                     help="allow a --host that other machines reach (the page is unencrypted HTTP)")
-    lv.add_argument("--port", type=_port, default=8000)
+    lv.add_argument("--port", type=_port, default=8000, help="TCP port of the page (default 8000)")
     lv.add_argument("--store", type=pathlib.Path, default=pathlib.Path("ktdfb-live.sqlite"),
-                    help="SQLite store for the session log (default ktdfb-live.sqlite)")
-    lv.add_argument("--steps-per-second", type=_sps, default=5.0, help="initial speed (default 5)")
+                    help="SQLite store for the session log and the trained agent (default ktdfb-live.sqlite)")
+    lv.add_argument("--steps-per-second", type=_sps, default=5.0, help="initial speed in [0.2, 60] (default 5)")
     lv.add_argument("--window", type=_nonneg, default=10,
                     help="steps a label may come late and still reach its step's update (default 10)")
-    lv.add_argument("--seed", type=_seed, default=0)
-    lv.add_argument("--rho-tp", type=_rho, default=1.0, help="accuracy the known-rho agent assumes")
-    lv.add_argument("--rho-tn", type=_rho, default=1.0)
+    lv.add_argument("--seed", type=_seed, default=0, help="session seed: environment, agent (default 0)")
+    lv.add_argument("--rho-tp", type=_rho, default=1.0,
+                    help="true-positive rate the known-accuracy agent (--agent ktd-fb) assumes (default 1)")
+    lv.add_argument("--rho-tn", type=_rho, default=1.0,
+                    help="true-negative rate the known-accuracy agent assumes (default 1)")
     lv.add_argument("--max-steps", type=_positive, default=None, help="end the session after N steps")
-    rs = sub.add_parser("report", help="Table 2 and Figures 2-3 from whatever trials a store holds "
-                                       "(a sweep still running, or one stopped part-way)")
+    rs = command("report", "Table 2 and Figures 2-3 from whatever trials a store holds "
+                           "(a sweep still running, or one stopped part-way)")
     rs.add_argument("--store", type=pathlib.Path, nargs="+", required=True,
                     help="SQLite store(s) of finished trials, or their CSV exports (several: e.g. one "
                          "per machine; a trial stored in two counts once)")
     rs.add_argument("--out", type=pathlib.Path, required=True, help="directory for table2.md, PNGs and CSVs")
     rs.add_argument("--domains", nargs="+", choices=DOMAIN_NAMES, default=None,
                     help="default: every domain with trials in the store")
-    ex = sub.add_parser("export", help="every trial of a store, every field, as CSV (or Parquet)")
+    ex = command("export", "every trial of a store, every field, as CSV (or Parquet)")
     ex.add_argument("--store", type=pathlib.Path, required=True, help="SQLite store of finished trials")
     ex.add_argument("--out", type=pathlib.Path, required=True,
                     help="FILE.csv (readable again by ktdfb report --store) or FILE.parquet (needs pyarrow)")
-    rp = sub.add_parser("replay", help="re-run a logged live session and compare its final posterior")
-    rp.add_argument("session")
-    rp.add_argument("--store", type=pathlib.Path, required=True)
+    rp = command("replay", "re-run a logged live session and compare its final posterior")
+    rp.add_argument("session", help="the session id (ktdfb live prints it)")
+    rp.add_argument("--store", type=pathlib.Path, required=True, help="the live store that logged it")
+    for name, what in (("watch", "write a GIF of a trained agent acting greedily (needs Pillow)"),
+                       ("evaluate", "a trained agent's greedy performance over seeded episodes")):
+        w = command(name, what)
+        w.add_argument("source", metavar="AGENT",
+                       help="a live session id (with --store) or an .npz written by --save-agents")
+        w.add_argument("--store", type=pathlib.Path, default=None, help="the live store holding the session")
+        w.add_argument("--seed", type=_seed, default=0, help="seed of the episodes' start states (default 0)")
+        if name == "watch":
+            w.add_argument("--gif", type=pathlib.Path, required=True, help="the GIF file to write")
+            w.add_argument("--steps", type=_positive, default=300, help="frames: greedy steps (default 300)")
+        else:
+            w.add_argument("--episodes", type=_positive, default=20, help="greedy episodes (default 20)")
+            w.add_argument("--max-steps", type=_positive, default=1000,
+                           help="an episode's cut-off in steps (default 1000)")
+            w.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     return p
 
 
@@ -220,10 +298,14 @@ def _sweep(cfgs, args) -> dict:
         cfgs = [c.validate() for c in cfgs]
     except ValueError as e:
         raise _bad_argument(f"{e}") from None
+    if args.save_agents is not None and args.save_agents.exists() and not args.save_agents.is_dir():
+        raise _bad_argument(f"--save-agents {args.save_agents} exists and is not a directory")
     client = _connect(args.address) if args.address else None
+    _say_if_compiling(args.quiet)
     store = _open_store(args.store)
     try:
-        return run_sweep(cfgs, store=store, jobs=args.jobs, address=client, quiet=args.quiet)
+        return run_sweep(cfgs, store=store, jobs=args.jobs, address=client, quiet=args.quiet,
+                         save_agents=args.save_agents)
     except StoreError as e:   # UnsavedTrials too: the trials it names are in its side file
         raise SystemExit(f"ktdfb: error: {e}") from None
     except KeyboardInterrupt:
@@ -374,6 +456,7 @@ def cmd_live(args) -> int:
         if e.errno in (None, errno.EADDRNOTAVAIL):
             raise _bad_argument(e.strerror or str(e)) from None
         raise SystemExit(f"ktdfb: error: {e.strerror}") from None
+    _say_if_compiling()
     store = _open_store(args.store)
     try:
         cfg = SessionConfig(args.domain, args.agent, args.rho_tp, args.rho_tn, args.seed, args.window)
@@ -560,6 +643,67 @@ def cmd_replay(args) -> int:
     return 0 if same else 1
 
 
+def _say_if_compiling(quiet=False):
+    """Say so before numba compiles the kernels (minutes, once; then they load from its cache)."""
+    from ._compile import kernels_cached
+
+    if not quiet and not kernels_cached():
+        print("ktdfb: compiling kernels (first run only; a few minutes, then cached)", file=sys.stderr, flush=True)
+
+
+def _trained(args):
+    """(agent, domain) of watch / evaluate's AGENT argument."""
+    from .evaluation import load_trained
+    from .experiments.store import StoreError
+
+    if args.store is not None and not args.store.is_file():
+        raise _bad_argument(f"--store {args.store}: no such file")
+    store = _open_store(args.store, readonly=True) if args.store is not None else None
+    try:
+        return load_trained(args.source, store=store, seed=args.seed)
+    except (ValueError, StoreError) as e:
+        raise _bad_argument(str(e)) from None
+    finally:
+        if store is not None:
+            store.close()
+
+
+def cmd_watch(args) -> int:
+    from .evaluation import watch
+
+    if args.gif.suffix.lower() != ".gif":
+        raise _bad_argument(f"--gif {args.gif}: must end in .gif")
+    parent = args.gif.parent if str(args.gif.parent) else pathlib.Path(".")
+    if not parent.is_dir():
+        raise _bad_argument(f"--gif {args.gif}: no directory {parent} to write in")
+    agent, domain = _trained(args)
+    tmp = args.gif.with_name(args.gif.name + ".part")
+    try:
+        n = watch(agent, domain, tmp, steps=args.steps, seed=args.seed)
+        os.replace(tmp, args.gif)
+    except ImportError as e:
+        raise SystemExit(f"ktdfb: error: {e}") from None
+    finally:
+        tmp.unlink(missing_ok=True)
+    print(f"wrote {n} frames of {domain} ({agent.name}, greedy) to {args.gif}")
+    return 0
+
+
+def cmd_evaluate(args) -> int:
+    from .evaluation import evaluate
+
+    agent, domain = _trained(args)
+    ev = evaluate(agent, domain, episodes=args.episodes, seed=args.seed, max_steps=args.max_steps)
+    print(ev.summary())
+    if args.json:
+        se = ev.se_length
+        print(json.dumps({"domain": domain, "agent": agent.name, "episodes": ev.episodes, "seed": args.seed,
+                          "max_steps": args.max_steps, "lengths": list(ev.lengths), "finished": list(ev.finished),
+                          "mean_length": ev.mean_length, "se_length": None if math.isnan(se) else se},
+                         allow_nan=False))
+    return 0
+
+
 def _sigterm_as_interrupt():
     """SIGTERM unwinds like Ctrl-C (the workers stopped, the store closed), where this is
     the main thread of the process; returns what puts the previous handler back."""
@@ -595,6 +739,10 @@ def _dispatch(args) -> int:
         return cmd_report(args)
     if args.cmd == "export":
         return cmd_export(args)
+    if args.cmd == "watch":
+        return cmd_watch(args)
+    if args.cmd == "evaluate":
+        return cmd_evaluate(args)
     return cmd_reproduce(args)
 
 

@@ -6,6 +6,7 @@ domain uses the same preset (nothing is tuned per agent).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -13,7 +14,7 @@ from dataclasses import dataclass
 from .envs.octopus import OCTOPUS_INPUT_HIGH, OCTOPUS_INPUT_LOW, octopus_inputs
 from .features import ActionBlockedAdditiveRBF, ActionBlockedRBF
 
-__all__ = ["DomainPreset", "PRESETS"]
+__all__ = ["DomainPreset", "PRESETS", "resolve_preset", "is_domain"]
 
 
 @dataclass(frozen=True)
@@ -53,6 +54,16 @@ class DomainPreset:
     """forced restart (a failure) after this many steps without finishing (octopus: 1500)"""
     rbf_width: float = 1.0
     """RBF width in units of the centre spacing: not given by the paper; 1 everywhere"""
+    trainer_policy: Callable | None = None
+    """the policy whose verdicts a simulated trainer gives, ``state -> action`` (a label
+    says whether the agent's action is this policy's); None for the built-in domains,
+    whose reference policies live in :mod:`ktdfb.references`"""
+
+    @property
+    def better(self) -> str:
+        """What counts as better in this domain, in words (for people watching)."""
+        return ("fewer failures are better (each is a fall and a restart)" if self.counts == "failures"
+                else "more successes are better (each is the goal reached)")
 
     def features(self) -> ActionBlockedRBF | ActionBlockedAdditiveRBF:
         """The Table 1 features: Gaussian RBFs per action, width = rbf_width x centre spacing."""
@@ -89,3 +100,49 @@ PRESETS = {
         periodic=(True,) + (False,) * 82, prior_var=1.0, prior_mean=-20.0, sigma_r=math.sqrt(10.0),
         rbf_inputs=octopus_inputs, episode_limit=1500),
 }
+
+
+def resolve_preset(domain: str) -> DomainPreset:
+    """The preset of ``domain``: a key of :data:`PRESETS`, or ``"package.module:name"``
+    naming a :class:`DomainPreset` or a function of no arguments returning one (a user's
+    Gymnasium task: ``docs/custom_domains.md``).  ValueError, naming the domain, if it is
+    neither."""
+    if not isinstance(domain, str):
+        raise ValueError(f"domain must be a string, got {domain!r}")
+    if domain in PRESETS:
+        return PRESETS[domain]
+    return _import_preset(domain)
+
+
+def is_domain(domain) -> bool:
+    """``domain`` names a preset (built in, or importable as module:name)."""
+    try:
+        resolve_preset(domain)
+    except ValueError:
+        return False
+    return True
+
+
+@functools.lru_cache(maxsize=32)
+def _import_preset(domain: str) -> DomainPreset:
+    import importlib
+
+    module_name, sep, attr = domain.partition(":")
+    if not sep or not module_name or not attr:
+        raise ValueError(f"domain must be one of {', '.join(PRESETS)} or 'package.module:name' naming a "
+                         f"DomainPreset, got {domain!r}")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as e:
+        raise ValueError(f"domain {domain!r}: cannot import {module_name} ({e})") from None
+    try:
+        obj = functools.reduce(getattr, attr.split("."), module)
+    except AttributeError:
+        raise ValueError(f"domain {domain!r}: {module_name} has no {attr}") from None
+    preset = obj() if callable(obj) and not isinstance(obj, DomainPreset) else obj
+    if not isinstance(preset, DomainPreset):
+        raise ValueError(f"domain {domain!r} gives a {type(preset).__name__}, not a DomainPreset")
+    if len(preset.rbf_low) != len(preset.rbf_high) or preset.n_actions < 2:
+        raise ValueError(f"domain {domain!r}: rbf_low and rbf_high must have one bound per state variable "
+                         "and n_actions must be >= 2")
+    return preset

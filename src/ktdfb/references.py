@@ -203,7 +203,16 @@ def load_reference(domain: str) -> LinearGreedyPolicy:
 
 
 def reference_policy(domain: str):
-    """The trainer's policy of a domain: the pendulum or octopus heuristic, or a shipped KTD policy."""
+    """The trainer's policy of a domain: the pendulum or octopus heuristic, a shipped KTD
+    policy, or a user's domain's ``trainer_policy`` (ValueError where it has none)."""
+    if domain not in PRESETS:
+        from .presets import resolve_preset
+
+        policy = resolve_preset(domain).trainer_policy
+        if policy is None:
+            raise ValueError(f"domain {domain!r} has no trainer_policy: a simulated trainer needs one "
+                             "(DomainPreset.trainer_policy)")
+        return policy
     if domain == "pendulum":
         return pendulum_heuristic
     if domain == "octopus":

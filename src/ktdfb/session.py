@@ -31,7 +31,7 @@ import numpy as np
 
 from .agents import AGENTS, make_agent
 from .feedback import check_rho
-from .presets import PRESETS
+from .presets import resolve_preset
 
 __all__ = ["SessionConfig", "Session", "StepRecord", "LabelRefused", "replay_session", "SEED_MAX"]
 
@@ -48,7 +48,8 @@ class SessionConfig:
     """What defines a session (a trial is a session with a simulated trainer)."""
 
     domain: str
-    """a key of :data:`ktdfb.presets.PRESETS`"""
+    """a key of :data:`ktdfb.presets.PRESETS`, or ``"package.module:name"`` of a user's
+    :class:`ktdfb.presets.DomainPreset` (:func:`ktdfb.presets.resolve_preset`)"""
     agent: str
     """'ktd', 'ktd-fb', 'ktd-fb-unknown' or 'bql-ps'"""
     rho_tp: float = 1.0
@@ -59,8 +60,7 @@ class SessionConfig:
     """steps a label may come late (see the module docstring)"""
 
     def validate(self) -> "SessionConfig":
-        if self.domain not in PRESETS:
-            raise ValueError(f"domain must be one of {', '.join(PRESETS)}, got {self.domain!r}")
+        resolve_preset(self.domain)    # ValueError naming it: neither built in nor importable
         if self.agent not in AGENTS:
             raise ValueError(f"agent must be one of {', '.join(sorted(AGENTS))}, got {self.agent!r}")
         check_rho(self.rho_tp, self.rho_tn)
@@ -83,7 +83,8 @@ class StepRecord:
     next_state: np.ndarray
     terminal: bool
     restart: bool
-    """forced restart after the preset's episode limit (not terminal for the agent)"""
+    """forced restart after the preset's episode limit or the environment's time limit
+    (truncation: not terminal for the agent)"""
     next_action: int | None = None
     label: bool | None = None
     label_wall: float | None = None
@@ -107,7 +108,7 @@ class Session:
         """``preset`` / ``agent_overrides``: a variant of the domain's preset and agent
         settings (studies of the paper's unstated settings); default: the preset as is."""
         self.config = config.validate()
-        self.preset = PRESETS[config.domain] if preset is None else preset
+        self.preset = resolve_preset(config.domain) if preset is None else preset
         env_seed, agent_seed, self.trainer_seed = (
             int(x) for x in np.random.SeedSequence(config.seed).generate_state(3))
         self.env = gym.make(self.preset.env_id, render_mode=render_mode, **self.preset.env_kwargs)
@@ -141,11 +142,13 @@ class Session:
         once about this step (the simulated trainer); a person uses :meth:`label`.
         """
         s, a = self._state, self._action
-        s2, r, term, _, _ = self.env.step(a)
+        s2, r, term, truncated, _ = self.env.step(a)
         self.t += 1
         self._episode_len += 1
         limit = self.preset.episode_limit
-        restart = (not term) and limit is not None and self._episode_len >= limit
+        # the preset's episode limit, or the environment's own time limit (a Gymnasium
+        # task's TimeLimit; the built-in domains have none within their runs)
+        restart = (not term) and (bool(truncated) or (limit is not None and self._episode_len >= limit))
         rec = StepRecord(self.t, np.asarray(s, float).copy(), int(a), float(r), np.asarray(s2, float).copy(),
                          bool(term), bool(restart))
         if trainer is not None:

@@ -16,7 +16,7 @@ import numpy as np
 from gymnasium import spaces
 
 from . import _octopus_model as model
-from ._canvas import Canvas
+from ._draw import Canvas
 
 __all__ = ["OctopusArmEnv", "DISCRETE_ACTIONS", "octopus_heuristic", "octopus_inputs",
            "OCTOPUS_INPUT_LOW", "OCTOPUS_INPUT_HIGH"]
@@ -167,7 +167,7 @@ class OctopusArmEnv(gym.Env):
         pos, _ = model.nodes_from_state(s)
         c = Canvas(480, 360, (-8.0, 12.0), (-8.0, 7.0), background=(235, 245, 255))
         water_top = model.SURFACE
-        c.img[:int(round(c._px(0.0, water_top)[1])), :] = (250, 250, 250)   # air above the surface
+        c.fill_above(water_top, (250, 250, 250))   # air above the surface
         c.line(-8.0, water_top, 12.0, water_top, (30, 90, 200), 2)
         for corners in model.COMP_CORNERS:
             xs = list(pos[corners, 0]) + [pos[corners[0], 0]]

@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ._canvas import Canvas
+from ._draw import Canvas
 
 __all__ = ["InvertedPendulumEnv", "pendulum_derivative", "pendulum_heuristic"]
 

@@ -73,14 +73,89 @@ def _terminate_workers(ex: cf.ProcessPoolExecutor) -> None:
             p.join(1.0)
 
 
-def _progress(done, total, t0, quiet):
-    if quiet:
-        return
-    el = time.time() - t0
-    eta = el / done * (total - done) if done else float("nan")
-    print(f"\r  trials {done}/{total}  elapsed {el:6.0f}s  eta {eta:6.0f}s", end="", file=sys.stderr, flush=True)
-    if done == total:
-        print(file=sys.stderr)
+class Progress:
+    """A sweep's progress in steps (trials report about every 1% of their steps): a tqdm
+    bar where ``file`` is a terminal, else a plain line per finished trial and at most
+    one a minute in between (logs get no carriage returns)."""
+
+    PLAIN_EVERY_S = 60.0
+
+    def __init__(self, todo, *, quiet=False, file=None):
+        self.file = sys.stderr if file is None else file
+        self.n_trials, self.total = len(todo), sum(c.steps for c in todo)
+        self.trials_done, self.steps, self.t0 = 0, {}, time.time()
+        self.bar = None
+        self.quiet = quiet or not todo
+        self._last_line = self.t0
+        if not self.quiet and self.file.isatty():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=self.total, unit="step", unit_scale=True, file=self.file, dynamic_ncols=True,
+                            desc=self._desc(), smoothing=0.1)
+
+    def _desc(self):
+        return f"trials {self.trials_done}/{self.n_trials}"
+
+    def advance(self, key, steps_done):
+        """Trial ``key`` has taken ``steps_done`` steps."""
+        delta = steps_done - self.steps.get(key, 0)
+        if self.quiet or delta <= 0:
+            return
+        self.steps[key] = steps_done
+        if self.bar is not None:
+            self.bar.update(delta)
+        elif time.time() - self._last_line >= self.PLAIN_EVERY_S:
+            self._line()
+
+    def trial_done(self, cfg):
+        self.advance(cfg.key, cfg.steps)
+        self.trials_done += 1
+        if self.quiet:
+            return
+        if self.bar is not None:
+            self.bar.set_description(self._desc())
+        else:
+            self._line()
+
+    def _line(self):
+        self._last_line = now = time.time()
+        done = sum(self.steps.values())
+        el = now - self.t0
+        eta = f"{el / done * (self.total - done):.0f} s" if done else "?"
+        print(f"ktdfb: trials {self.trials_done}/{self.n_trials} finished, steps {done}/{self.total} "
+              f"({100 * done / self.total:.0f}%), elapsed {el:.0f} s, eta {eta}", file=self.file, flush=True)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+
+_QUEUE = None   # a worker's progress queue (set by _init_worker)
+
+
+def _init_worker(parent_pid, queue):
+    global _QUEUE
+    _QUEUE = queue
+    _watch_parent(parent_pid)
+
+
+def _pool_trial(cfg, save_dir):
+    """A trial in a worker process, its progress sent back to the driver."""
+    return run_trial(cfg, progress=lambda n: _QUEUE.put((cfg.key, n)), save_agent=_agent_path(save_dir, cfg))
+
+
+def _cluster_trial(cfg, save_dir):
+    """A trial on a Dask worker (its agent saved on the worker's file system)."""
+    return run_trial(cfg, save_agent=_agent_path(save_dir, cfg))
+
+
+def _agent_path(save_dir, cfg):
+    if save_dir is None:
+        return None
+    from ..evaluation import agent_file_name
+
+    return pathlib.Path(save_dir) / agent_file_name(cfg.domain, cfg.agent, cfg.rho_tp, cfg.rho_tn, cfg.seed,
+                                                    cfg.steps)
 
 
 _AGENT_COST = {"ktd": 1.0, "ktd-fb": 3.0, "bql-ps": 10.0, "ktd-fb-unknown": 40.0}
@@ -88,14 +163,18 @@ _AGENT_COST = {"ktd": 1.0, "ktd-fb": 3.0, "bql-ps": 10.0, "ktd-fb-unknown": 40.0
 
 def _cost(cfg: TrialConfig) -> float:
     """Relative run time of a trial: steps x agent factor x feature dimension."""
-    from ..presets import PRESETS
+    from ..presets import resolve_preset
 
-    dim = PRESETS[cfg.domain].features().dim
+    dim = resolve_preset(cfg.domain).features().dim
     return cfg.steps * _AGENT_COST.get(cfg.agent, 1.0) * (dim / 75.0) ** 0.7
 
 
-def run_sweep(configs, *, store=None, jobs=None, address=None, quiet=False) -> dict:
+def run_sweep(configs, *, store=None, jobs=None, address=None, quiet=False, save_agents=None) -> dict:
     """Run every config not already in ``store``; returns {key: record} for all configs.
+
+    ``save_agents``: a folder where each trial that runs writes its final agent
+    (:func:`ktdfb.evaluation.agent_file_name`; a trial found in the store runs no more,
+    so it writes none).  ``quiet``: no progress (else a bar, or plain lines off a terminal).
 
     Raises :class:`UnsavedTrials` (after running everything) where the store refused some
     finished trials; they are then in :func:`unsaved_path` of the store.
@@ -109,9 +188,6 @@ def run_sweep(configs, *, store=None, jobs=None, address=None, quiet=False) -> d
                 results[c.key] = store.get(c.key)
     # longest first (a rough per-step cost model), so the last trial to start is a short one
     todo = sorted((c for c in configs if c.key not in results), key=_cost, reverse=True)
-    total = len(todo)
-    t0 = time.time()
-
     unsaved = {"count": 0, "in_side": 0, "error": None}
     side = unsaved_path(store.path) if store is not None else None
 
@@ -134,9 +210,15 @@ def run_sweep(configs, *, store=None, jobs=None, address=None, quiet=False) -> d
         print(f"\nktdfb: warning: store {store.path} refused a finished trial ({unsaved['error']}); {where}",
               file=sys.stderr, flush=True)
 
-    if total == 0:
+    if not todo:
         return results
-    _dispatch(todo, absorb, total, t0, jobs=jobs, address=address, quiet=quiet)
+    if save_agents is not None:
+        pathlib.Path(save_agents).mkdir(parents=True, exist_ok=True)
+    progress = Progress(todo, quiet=quiet)
+    try:
+        _dispatch(todo, absorb, progress, jobs=jobs, address=address, save_dir=save_agents)
+    finally:
+        progress.close()
     if unsaved["count"]:
         lost = unsaved["count"] - unsaved["in_side"]
         raise UnsavedTrials(
@@ -148,7 +230,7 @@ def run_sweep(configs, *, store=None, jobs=None, address=None, quiet=False) -> d
     return results
 
 
-def _dispatch(todo, absorb, total, t0, *, jobs, address, quiet):
+def _dispatch(todo, absorb, progress, *, jobs, address, save_dir):
     """Run ``todo`` on the chosen backend, passing each record to ``absorb`` as it finishes."""
     if address is not None:
         try:
@@ -156,38 +238,61 @@ def _dispatch(todo, absorb, total, t0, *, jobs, address, quiet):
         except ImportError:
             raise ImportError("--address needs the cluster extra: pip install 'ktdfb[cluster]'") from None
         client = address if hasattr(address, "submit") else Client(address)
-        futs = client.map(run_trial, todo, pure=False)
+        # in-trial progress does not cross the cluster: the count moves as trials finish
+        futs = client.map(_cluster_trial, todo, [save_dir] * len(todo), pure=False)
+        by_key = {c.key: c for c in todo}
         try:
-            for i, fut in enumerate(as_completed(futs), 1):
-                absorb(fut.result())
-                _progress(i, total, t0, quiet)
+            for fut in as_completed(futs):
+                rec = fut.result()
+                absorb(rec)
+                progress.trial_done(by_key[rec["key"]])
         except BaseException:
             client.cancel(futs)   # the cluster's workers finish nothing more for this sweep
             raise
         return
     jobs = jobs or os.cpu_count() or 1
-    if jobs == 1 or total == 1:
-        for i, c in enumerate(todo, 1):
-            absorb(run_trial(c))
-            _progress(i, total, t0, quiet)
+    if jobs == 1 or len(todo) == 1:
+        for c in todo:
+            absorb(run_trial(c, progress=lambda n, key=c.key: progress.advance(key, n),
+                             save_agent=_agent_path(save_dir, c)))
+            progress.trial_done(c)
         return
     # one BLAS thread per worker process (the processes already use every core)
     saved = {k: os.environ.get(k) for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")}
     os.environ.update({k: "1" for k in saved})
-    ex = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"),
-                                initializer=_watch_parent, initargs=(os.getpid(),))
+    ctx = mp.get_context("spawn")
+    queue = ctx.Queue()
+    ex = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_worker,
+                                initargs=(os.getpid(), queue))
     try:
-        futs = [ex.submit(run_trial, c) for c in todo]
-        for i, fut in enumerate(cf.as_completed(futs), 1):
-            absorb(fut.result())
-            _progress(i, total, t0, quiet)
+        futs = {ex.submit(_pool_trial, c, save_dir): c for c in todo}
+        pending = set(futs)
+        while pending:
+            done, pending = cf.wait(pending, timeout=0.5, return_when=cf.FIRST_COMPLETED)
+            _drain(queue, progress)
+            for fut in done:
+                absorb(fut.result())
+                progress.trial_done(futs[fut])
         ex.shutdown(wait=True)
     except BaseException:   # an interrupt, or a failed trial: stop every worker before returning
         _terminate_workers(ex)
         raise
     finally:
+        queue.close()
+        queue.cancel_join_thread()
         for k, v in saved.items():
             if v is None:
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+
+
+def _drain(queue, progress):
+    import queue as queue_mod
+
+    while True:
+        try:
+            key, n = queue.get_nowait()
+        except (queue_mod.Empty, OSError, EOFError):
+            return
+        progress.advance(key, n)

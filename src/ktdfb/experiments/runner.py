@@ -111,21 +111,29 @@ def numerics_platform() -> str:
     return "; ".join(parts + sorted(blas))
 
 
-def run_trial(cfg: TrialConfig) -> dict:
+def run_trial(cfg: TrialConfig, *, progress=None, save_agent=None) -> dict:
     """Run one trial; returns its record (JSON-serialisable).
 
     A trial is a :class:`ktdfb.session.Session` (window 0) whose labels come from the
-    simulated trainer: the same code as a person's live session.
+    simulated trainer: the same code as a person's live session.  ``progress``: called
+    with the number of steps taken, about every 1% of the trial (it only reads; the record
+    is the same with or without it).  ``save_agent``: a path where the final agent is
+    written (:func:`ktdfb.evaluation.save_trained`).
     """
     sess = Session(cfg.validate().session_config())
     trainer = (SimulatedTrainer(reference_policy(cfg.domain), cfg.rho_tp, cfg.rho_tn, seed=sess.trainer_seed)
                if sess.agent.uses_feedback else None)
+    every = max(1, cfg.steps // 100)
     t0 = time.perf_counter()
     # one BLAS thread whatever the backend: the same rounding (so the same record) in a
     # local pool, in-process or on a Dask worker; small BLAS calls gain nothing from threads
     with threadpool_limits(limits=1, user_api="blas"):
-        for _ in range(cfg.steps):
+        for i in range(1, cfg.steps + 1):
             sess.step(trainer)
+            if progress is not None and (i % every == 0 or i == cfg.steps):
+                progress(i)
+    if save_agent is not None:
+        sess.agent.save(save_agent, domain=cfg.domain)
     return {"key": cfg.key, "config": asdict(cfg), "finished": sess.finished, "episode_ends": sess.episode_ends,
             "restarts": sess.restarts, "wall_s": time.perf_counter() - t0, "counts": sess.preset.counts,
             "version": __version__, "platform": numerics_platform()}

@@ -37,7 +37,7 @@ CREATE TABLE IF NOT EXISTS trials (
 _SESSION_SCHEMA = (
     """CREATE TABLE IF NOT EXISTS sessions (
         id TEXT PRIMARY KEY, config TEXT NOT NULL, created REAL NOT NULL,
-        steps INTEGER, finished INTEGER, final BLOB, version TEXT NOT NULL)""",
+        steps INTEGER, finished INTEGER, final BLOB, version TEXT NOT NULL, agent BLOB)""",
     """CREATE TABLE IF NOT EXISTS session_labels (
         session TEXT NOT NULL, step INTEGER NOT NULL, state TEXT NOT NULL, action INTEGER NOT NULL,
         label INTEGER NOT NULL, label_wall REAL NOT NULL, closed_wall REAL,
@@ -111,6 +111,8 @@ class Store:
                 self.conn.execute("ALTER TABLE trials ADD COLUMN platform TEXT NOT NULL DEFAULT ''")
             for stmt in _SESSION_SCHEMA:
                 self.conn.execute(stmt)
+            if "agent" not in {row[1] for row in self.conn.execute("PRAGMA table_info(sessions)")}:
+                self.conn.execute("ALTER TABLE sessions ADD COLUMN agent BLOB")   # a store from before
             self.conn.commit()
         except sqlite3.DatabaseError as e:
             raise StoreError(f"store {self.path} cannot be used: {e}") from None
@@ -133,6 +135,8 @@ class Store:
         except (sqlite3.DatabaseError, OSError) as e:
             raise StoreError(f"store {path} cannot be read: {e}") from None
         self._has_sessions = "sessions" in tables
+        self._session_agent = self._has_sessions and "agent" in {
+            row[1] for row in self.conn.execute("PRAGMA table_info(sessions)")}
         # a store written before forced restarts / platforms were recorded: their defaults
         self._select = (_SELECT.replace("restarts", "restarts" if "restarts" in cols else "'[]'")
                         .replace("platform", "platform" if "platform" in cols else "''"))
@@ -192,7 +196,8 @@ class Store:
         """Register a new live session (its id must be new)."""
         with self.conn:
             try:
-                self.conn.execute("INSERT INTO sessions VALUES (?,?,?,?,?,?,?)",
+                self.conn.execute("INSERT INTO sessions (id, config, created, steps, finished, final, version) "
+                                  "VALUES (?,?,?,?,?,?,?)",
                                   (session_id, json.dumps(config, sort_keys=True), time.time(), None, None, None,
                                    version))
             except sqlite3.IntegrityError:
@@ -206,25 +211,30 @@ class Store:
             with self.conn:
                 self.conn.executemany("INSERT INTO session_labels VALUES (?,?,?,?,?,?,?)", rows)
 
-    def finish_session(self, session_id: str, steps: int, finished: int, final: dict) -> None:
-        """Record the session's length and final posterior (arrays, stored as .npz bytes)."""
+    def finish_session(self, session_id: str, steps: int, finished: int, final: dict,
+                       agent: bytes | None = None) -> None:
+        """Record the session's length and final posterior (arrays, stored as .npz bytes),
+        and the trained agent (``agent.save`` bytes, for ``ktdfb watch`` / ``evaluate``)."""
         buf = io.BytesIO()
         np.savez(buf, **final)
         with self.conn:
-            self.conn.execute("UPDATE sessions SET steps = ?, finished = ?, final = ? WHERE id = ?",
-                              (steps, finished, buf.getvalue(), session_id))
+            self.conn.execute("UPDATE sessions SET steps = ?, finished = ?, final = ?, agent = ? WHERE id = ?",
+                              (steps, finished, buf.getvalue(), agent, session_id))
 
     def session(self, session_id: str) -> dict:
         """{'id', 'config', 'created', 'steps', 'finished', 'final' (arrays or None), 'labels'
-        ({step: bool}), 'label_rows' (dicts)}; StoreError if absent."""
+        ({step: bool}), 'label_rows' (dicts), 'agent' (``agent.save`` bytes or None)};
+        StoreError if absent."""
         if self.readonly and not self._has_sessions:
             raise StoreError(f"no session {session_id!r} in {self.path} (it holds no live sessions)")
-        rows = self._query("SELECT * FROM sessions WHERE id = ?", (session_id,))
+        agent_col = "agent" if not self.readonly or self._session_agent else "NULL"
+        rows = self._query("SELECT id, config, created, steps, finished, final, version, "
+                           f"{agent_col} FROM sessions WHERE id = ?", (session_id,))
         row = rows[0] if rows else None
         if row is None:
             known = ", ".join(self.session_ids()) or "none"
             raise StoreError(f"no session {session_id!r} in {self.path} (sessions: {known})")
-        sid, config, created, steps, finished, final, version = row
+        sid, config, created, steps, finished, final, version, agent = row
         arrays = None
         if final is not None:
             with np.load(io.BytesIO(final), allow_pickle=False) as f:
@@ -236,7 +246,7 @@ class Store:
                     "WHERE session = ? ORDER BY step", (sid,))]
         return {"id": sid, "config": json.loads(config), "created": created, "steps": steps, "finished": finished,
                 "final": arrays, "labels": {r["step"]: r["label"] for r in rows}, "label_rows": rows,
-                "version": version}
+                "version": version, "agent": agent}
 
     def session_ids(self) -> list[str]:
         if self.readonly and not self._has_sessions:

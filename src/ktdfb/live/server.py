@@ -2,11 +2,16 @@
 
 Protocol (JSON over ``/ws?token=T``; every message from the page carries ``token``):
 
-* server -> page: ``{"type": "frame", "step", "state", "action", "action_name",
-  "reward", "finished", "t", "open": [first, last], "paused", "sps", "image"
-  (PNG data URL), "rho" (N x N posterior or null), "rho_grid"}`` after every step;
-  ``{"type": "ack", "step", "label"}`` for an accepted label; ``{"type": "error",
-  "message"}`` for a refused message (which changes nothing); ``{"type": "ended"}``.
+* server -> page: ``{"type": "frame", "domain", "step", "state", "action",
+  "action_name", "reward", "finished", "t", "open": [first, last], "paused", "sps",
+  "window", "counts", "better", "scene" (what the page draws besides the state: the
+  octopus arm's node positions, else null), "rho" (N x N posterior or null),
+  "rho_grid"}`` after every step (the page draws the domain itself, interpolating
+  between frames); ``{"type": "ack", "step", "label"}`` for an accepted label and
+  ``{"type": "ack", "state": {"paused", "sps"}}`` for pause / resume / speed;
+  ``{"type": "error", "message"}`` for a refused message (which changes nothing);
+  ``{"type": "ended"}`` at the end, ``{"type": "stopped", "message"}`` if an error
+  stopped the session.  The session steps only while a page is connected.
 * page -> server: ``{"type": "label", "step": int, "good": bool, "token"}``,
   ``{"type": "pause" | "resume", "token"}``, ``{"type": "speed", "sps": number, "token"}``.
   Nothing else is accepted: no paths, no code, no unknown fields.
@@ -18,24 +23,22 @@ showed (``step``) and is accepted while that step is open (``window`` steps).
 from __future__ import annotations
 
 import asyncio
-import base64
 import dataclasses
 import contextlib
 import importlib.resources
+import io
 import json
 import math
 import secrets
-import struct
 import sys
 import time
-import zlib
 
 import numpy as np
 
 from .. import __version__
 from ..session import LabelRefused, Session, SessionConfig
 
-__all__ = ["LiveRunner", "make_app", "serve", "bind", "is_loopback", "png_bytes", "token_matches"]
+__all__ = ["LiveRunner", "make_app", "serve", "bind", "is_loopback", "token_matches"]
 
 MAX_MESSAGE = 512          # bytes: every valid message is far smaller
 MIN_SPS, MAX_SPS = 0.2, 60.0
@@ -50,18 +53,6 @@ ACTION_NAMES = {
 
 def _install_hint(e):
     return ImportError(f"the live trainer needs the 'live' extra: pip install 'ktdfb[live]' ({e})")
-
-
-def png_bytes(img: np.ndarray) -> bytes:
-    """A PNG of an H x W x 3 uint8 image (no imaging library needed)."""
-    h, w, _ = img.shape
-    raw = b"".join(b"\x00" + img[i].tobytes() for i in range(h))
-
-    def chunk(kind, data):
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
-
-    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
-            + chunk(b"IDAT", zlib.compress(raw, 3)) + chunk(b"IEND", b""))
 
 
 class MessageError(ValueError):
@@ -122,6 +113,18 @@ def _warm_up(config: SessionConfig, steps: int = 3) -> None:
     w.env.close()
 
 
+def _scene(domain: str, state) -> dict | None:
+    """What the page needs to draw a state besides the state itself: for the octopus, the
+    arm's node positions (its state holds them only implicitly) and the fixed scene."""
+    if domain != "octopus":
+        return None
+    from ..envs import _octopus_model as model
+
+    pos, _ = model.nodes_from_state(np.asarray(state, float))
+    return {"nodes": np.round(pos, 4).tolist(), "pairs": model.N_PAIRS, "target": list(model.TARGET),
+            "centre": [float(c) for c in model.CENTRE], "surface": model.SURFACE}
+
+
 class LiveRunner:
     """A session stepped in real time, with labels from the page and a log in the store.
 
@@ -130,8 +133,7 @@ class LiveRunner:
     """
 
     def __init__(self, config: SessionConfig, *, steps_per_second: float = 5.0, store=None, session_id=None,
-                 token: str | None = None, max_steps: int | None = None, render: bool = True,
-                 keep_history: bool = False):
+                 token: str | None = None, max_steps: int | None = None, keep_history: bool = False):
         if not (isinstance(steps_per_second, (int, float)) and MIN_SPS <= steps_per_second <= MAX_SPS):
             raise ValueError(f"steps_per_second must be in [{MIN_SPS}, {MAX_SPS}], got {steps_per_second!r}")
         if max_steps is not None and not (isinstance(max_steps, int) and max_steps > 0):
@@ -139,7 +141,7 @@ class LiveRunner:
         self._closed: list = []
         self.history = [] if keep_history else None
         _warm_up(config)
-        self.session = Session(config, render_mode="rgb_array" if render else None, on_close=self._closed.append)
+        self.session = Session(config, on_close=self._closed.append)
         self.sps = float(steps_per_second)
         self.store = store
         self.token = token or secrets.token_urlsafe(16)
@@ -158,19 +160,18 @@ class LiveRunner:
     # ------------------------------------------------------------------ state
     def frame(self, rec) -> dict:
         s = self.session
-        img = s.env.render() if s.env.render_mode == "rgb_array" else None
         rho = None
         if hasattr(s.agent, "rho_posterior"):
             rho = s.agent.rho_posterior().round(6).tolist()
         names = ACTION_NAMES.get(s.config.domain, ())
         opened = s.open_steps
-        return {"type": "frame", "step": rec.step, "state": [float(x) for x in rec.state], "action": rec.action,
+        return {"type": "frame", "domain": s.config.domain, "step": rec.step,
+                "state": [float(x) for x in rec.state], "action": rec.action,
                 "action_name": names[rec.action] if rec.action < len(names) else str(rec.action),
                 "reward": rec.reward, "finished": s.finished, "t": s.t,
                 "open": [opened[0], opened[-1]] if opened else [rec.step, rec.step],
                 "paused": self.paused, "sps": self.sps, "window": s.config.window,
-                "counts": s.preset.counts,
-                "image": None if img is None else "data:image/png;base64," + base64.b64encode(png_bytes(img)).decode(),
+                "counts": s.preset.counts, "better": s.preset.better, "scene": _scene(s.config.domain, rec.state),
                 "rho": rho, "rho_grid": list(s.agent.config.rho_grid) if rho is not None else None}
 
     def advance(self) -> dict:
@@ -201,8 +202,10 @@ class LiveRunner:
         self._log_closed()
         self.ended = True
         if self.store is not None:
+            buf = io.BytesIO()
+            self.session.agent.save(buf, domain=self.session.config.domain)
             self.store.finish_session(self.session_id, self.session.t, self.session.finished,
-                                      self.session.posterior_arrays())
+                                      self.session.posterior_arrays(), agent=buf.getvalue())
 
     def handle(self, text: str) -> dict | None:
         """Apply one page message; returns the reply (ack or error)."""
@@ -229,8 +232,8 @@ class LiveRunner:
 
     # ------------------------------------------------------------------ loop
     async def run(self):
-        """Step at ``sps`` from the moment a page connects until ended (pauses hold the
-        clock); an error ends the session."""
+        """Step at ``sps`` while a page is connected and not paused, until ended; an error
+        ends the session."""
         try:
             await self._run()
         except asyncio.CancelledError:
@@ -239,11 +242,9 @@ class LiveRunner:
             self.error = f"{type(e).__name__}: {e}"
             print(f"ktdfb live: the session stopped: {self.error}", file=sys.stderr, flush=True)
             self.ended = True
-            await self.broadcast({"type": "error", "message": f"the session stopped: {self.error}"})
+            await self.broadcast({"type": "stopped", "message": f"the session stopped: {self.error}"})
 
     async def _run(self):
-        while not self.clients and not self.ended:    # the first step waits for the page
-            await asyncio.sleep(0.02)
         next_t = time.perf_counter()
         while not self.ended:
             if self.done_stepping:
@@ -251,8 +252,8 @@ class LiveRunner:
                 await asyncio.sleep((self.session.config.window + 1) / self.sps)
                 self.finish()
                 break
-            if self.paused:
-                await asyncio.sleep(0.05)
+            if self.paused or not self.clients:   # nobody watching: the clock holds
+                await asyncio.sleep(0.02)
                 next_t = time.perf_counter()
                 continue
             frame = self.advance()

@@ -1,4 +1,5 @@
-"""A tiny numpy raster canvas for ``render_mode="rgb_array"`` (no display, no extra deps)."""
+"""The numpy disc-stamping raster canvas the environments drew with before Pillow: kept
+only so that benchmarks/render.py can time it beside the Pillow canvas (same interface)."""
 
 from __future__ import annotations
 
@@ -44,6 +45,9 @@ class Canvas:
     def polyline(self, xs, ys, color, width_px=2.0):
         for i in range(len(xs) - 1):
             self.line(xs[i], ys[i], xs[i + 1], ys[i + 1], color, width_px)
+
+    def fill_above(self, y, color):
+        self.img[:int(round(self._px(0.0, y)[1])), :] = color
 
     def _world(self, p):
         x = self.xlim[0] + p[0] / (self.w - 1) * (self.xlim[1] - self.xlim[0])

@@ -1,0 +1,27 @@
+"""Whether numba's cache already holds the compiled kernels (so a first run can say that
+it is compiling, which takes minutes once and is then loaded from the cache)."""
+
+from __future__ import annotations
+
+import os
+import pathlib
+
+__all__: list[str] = []
+
+# the modules that define cached kernels (numba writes MODULE.FUNCTION-LINE.pyXY.nbi
+# beside them, in __pycache__)
+_KERNEL_MODULES = ("_special", "_orthant", "_linalg", "tmvn", "feedback", "envs/_octopus_model")
+
+
+def kernels_cached() -> bool:
+    """True when every kernel module has cached kernels (or numba caches elsewhere:
+    NUMBA_CACHE_DIR, where this check does not look)."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return True
+    root = pathlib.Path(__file__).resolve().parent
+    for mod in _KERNEL_MODULES:
+        folder, _, name = ("/" + mod).rpartition("/")
+        cache = root / folder.lstrip("/") / "__pycache__"
+        if not any(cache.glob(f"{name}.*.nbi")):
+            return False
+    return True
