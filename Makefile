@@ -3,7 +3,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv install test test-slow demo bench clean clean-cache
+.PHONY: venv install test test-slow demo bench api-docs clean clean-cache
 
 venv: $(BIN)/python
 
@@ -29,6 +29,10 @@ demo: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/tmvn.py
+
+# the API reference from the docstrings (pdoc), in build/api/
+api-docs: $(STAMP)
+	$(BIN)/python docs/build_api.py build/api
 
 clean:
 	rm -rf $(VENV) build *.egg-info src/*.egg-info

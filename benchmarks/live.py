@@ -44,7 +44,7 @@ def main():
                             steps_per_second=args.sps, store=store, session_id="bench", max_steps=args.steps)
         with _server(runner) as (url, _), sync_playwright() as p:
             browser = p.chromium.launch(executable_path=exe, headless=True, args=["--no-sandbox"])
-            page = browser.new_context(bypass_csp=True, viewport={"width": 900, "height": 560}).new_page()
+            page = browser.new_context(bypass_csp=True, viewport={"width": 1100, "height": 760}).new_page()
             page.goto(url)
             page.wait_for_function("window.ktdfb.frame !== null", timeout=15000)
             t0 = time.time()
@@ -52,7 +52,7 @@ def main():
             page.wait_for_function("window.ktdfb.ended !== undefined", timeout=30000)
             wall = time.time() - t0
             if args.screenshot:
-                page.screenshot(path=str(args.screenshot))
+                page.screenshot(path=str(args.screenshot), full_page=True)
             sent = page.evaluate("window.ktdfb.labels.length")
             replies = page.evaluate("window.ktdfb.replies")
             browser.close()

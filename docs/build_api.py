@@ -11,6 +11,7 @@ import warnings
 
 MODULES = ["ktdfb", "ktdfb.tmvn", "ktdfb.ktd", "ktdfb.feedback", "ktdfb.agents", "ktdfb.exploration",
            "ktdfb.features", "ktdfb.presets", "ktdfb.trainers", "ktdfb.references", "ktdfb.session",
+           "ktdfb.evaluation",
            "ktdfb.envs", "ktdfb.experiments", "ktdfb.experiments.runner",
            "ktdfb.experiments.store", "ktdfb.experiments.backends", "ktdfb.experiments.analysis",
            "ktdfb.live", "ktdfb.live.server", "ktdfb.examples.cartpole", "ktdfb.cli"]

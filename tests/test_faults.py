@@ -437,7 +437,7 @@ def test_live_server_answers_hostile_clients_without_tracebacks(capfd):
             ws.send(json.dumps({"type": "pause", "token": runner.token}))   # the connection still works
             while (r := json.loads(ws.recv(timeout=10)))["type"] == "frame":
                 pass
-            assert r == {"type": "ack", "state": {"paused": True, "sps": 5.0}}
+            assert r == {"type": "ack", "state": {"paused": True, "sps": 5.0, "control": 1}}
         with urllib.request.urlopen(url) as resp:
             h = resp.headers
         csp = h["Content-Security-Policy"]

@@ -140,5 +140,6 @@ def watch(agent, domain: str, path, *, steps: int = 300, seed: int = 0, fps: int
     finally:
         env.close()
     images = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]
-    images[0].save(path, save_all=True, append_images=images[1:], duration=int(round(1000 / fps)), loop=0)
+    images[0].save(path, format="GIF", save_all=True, append_images=images[1:], duration=int(round(1000 / fps)),
+                   loop=0)
     return len(images)

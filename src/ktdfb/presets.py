@@ -139,7 +139,13 @@ def _import_preset(domain: str) -> DomainPreset:
         obj = functools.reduce(getattr, attr.split("."), module)
     except AttributeError:
         raise ValueError(f"domain {domain!r}: {module_name} has no {attr}") from None
-    preset = obj() if callable(obj) and not isinstance(obj, DomainPreset) else obj
+    preset = obj
+    if callable(obj) and not isinstance(obj, DomainPreset):
+        try:
+            preset = obj()
+        except TypeError as e:   # a function that needs arguments: not a preset factory
+            raise ValueError(f"domain {domain!r} is not a DomainPreset nor a function of no arguments "
+                             f"returning one ({e})") from None
     if not isinstance(preset, DomainPreset):
         raise ValueError(f"domain {domain!r} gives a {type(preset).__name__}, not a DomainPreset")
     if len(preset.rbf_low) != len(preset.rbf_high) or preset.n_actions < 2:

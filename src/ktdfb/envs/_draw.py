@@ -6,6 +6,8 @@ frame is first drawn.  A frame costs about a millisecond (``benchmarks/render.py
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 __all__: list[str] = []
@@ -58,3 +60,61 @@ class Canvas:
     def img(self) -> np.ndarray:
         """The frame, H x W x 3 uint8."""
         return np.asarray(self.image, dtype=np.uint8)
+
+
+RENDER_MODES = (None, "rgb_array", "human")
+
+
+def check_render_mode(render_mode) -> None:
+    if render_mode not in RENDER_MODES:
+        raise ValueError(f"render_mode must be None, 'rgb_array' or 'human', got {render_mode!r}")
+
+
+class RenderMixin:
+    """Gymnasium's render modes over an environment's ``_frame()`` (an H x W x 3 image):
+    ``"rgb_array"`` returns the frame; ``"human"`` shows it in a pygame window (``pip
+    install 'ktdfb[human]'``), refreshed by every ``reset`` and ``step`` at ``render_fps``."""
+
+    _window = None
+    _clock = None
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        frame = self._frame()
+        if self.render_mode == "rgb_array":
+            return frame
+        self._show(frame)
+        return None
+
+    def _shown(self, result):
+        """``result`` of reset / step, after drawing it in human mode."""
+        if self.render_mode == "human":
+            self.render()
+        return result
+
+    def _show(self, frame):
+        os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+        try:
+            import pygame
+        except ImportError:
+            raise ImportError("render_mode='human' needs a window library: pip install 'ktdfb[human]' "
+                              "(pygame)") from None
+        h, w, _ = frame.shape
+        if self._window is None:
+            pygame.display.init()
+            pygame.display.set_caption(type(self).__name__)
+            self._window = pygame.display.set_mode((w, h))
+            self._clock = pygame.time.Clock()
+        pygame.event.pump()
+        self._window.blit(pygame.surfarray.make_surface(frame.swapaxes(0, 1)), (0, 0))
+        pygame.display.flip()
+        self._clock.tick(self.metadata.get("render_fps", 30))
+
+    def close(self):
+        if self._window is not None:
+            import pygame
+
+            pygame.display.quit()
+            self._window = None
+        super().close()

@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ._draw import Canvas
+from ._draw import Canvas, RenderMixin, check_render_mode
 
 __all__ = ["AcrobotEnv"]
 
@@ -44,7 +44,7 @@ def _wrap(x, lo, hi):
     return x
 
 
-class AcrobotEnv(gym.Env):
+class AcrobotEnv(RenderMixin, gym.Env):
     """Swing the tip of a two-link underactuated arm above a line.
 
     Observation
@@ -69,15 +69,14 @@ class AcrobotEnv(gym.Env):
         Sutton & Barto (1998), Sec. 11.3; Gymnasium 1.x ``AcrobotEnv``.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 15}
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 15}
 
     def __init__(self, integrator: str = "rk4", start: str = "gymnasium", render_mode: str | None = None):
         if integrator not in ("rk4", "euler"):
             raise ValueError(f"integrator must be 'rk4' or 'euler', got {integrator!r}")
         if start not in ("gymnasium", "rest"):
             raise ValueError(f"start must be 'gymnasium' or 'rest', got {start!r}")
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        check_render_mode(render_mode)
         self.integrator, self.start, self.render_mode = integrator, start, render_mode
         self.action_space = spaces.Discrete(3)
         high = np.array([math.pi, math.pi, MAX_V1, MAX_V2])
@@ -90,7 +89,7 @@ class AcrobotEnv(gym.Env):
             self.state = self.np_random.uniform(-0.1, 0.1, size=4)
         else:
             self.state = np.zeros(4)
-        return self.state.copy(), {}
+        return self._shown((self.state.copy(), {}))
 
     def step(self, action):
         if not self.action_space.contains(action):
@@ -114,11 +113,9 @@ class AcrobotEnv(gym.Env):
         ns[3] = min(max(ns[3], -MAX_V2), MAX_V2)
         self.state = ns
         terminated = bool(-math.cos(ns[0]) - math.cos(ns[1] + ns[0]) > 1.0)
-        return ns.copy(), (0.0 if terminated else -1.0), terminated, False, {}
+        return self._shown((ns.copy(), (0.0 if terminated else -1.0), terminated, False, {}))
 
-    def render(self):
-        if self.render_mode != "rgb_array":
-            return None
+    def _frame(self):
         c = Canvas(260, 260, (-2.2, 2.2), (-2.2, 2.2))
         c.line(-2.2, 1.0, 2.2, 1.0, (200, 200, 200), 2)
         th1, th2 = (0.0, 0.0) if self.state is None else (float(self.state[0]), float(self.state[1]))

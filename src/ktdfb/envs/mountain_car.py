@@ -8,12 +8,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ._draw import Canvas
+from ._draw import Canvas, RenderMixin, check_render_mode
 
 __all__ = ["MountainCarEnv"]
 
 
-class MountainCarEnv(gym.Env):
+class MountainCarEnv(RenderMixin, gym.Env):
     """Drive an under-powered car up a hill.
 
     Observation
@@ -36,15 +36,14 @@ class MountainCarEnv(gym.Env):
         Sutton & Barto (1998), Example 8.2; Hong et al. (2016), Sec. 5.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 30}
     MIN_X, MAX_X, MAX_V, GOAL_X = -1.2, 0.6, 0.07, 0.5
     FORCE, GRAVITY = 0.001, 0.0025
 
     def __init__(self, start: str = "1998", render_mode: str | None = None):
         if start not in ("1998", "gymnasium"):
             raise ValueError(f"start must be '1998' or 'gymnasium', got {start!r}")
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        check_render_mode(render_mode)
         self.start = start
         self.render_mode = render_mode
         self.action_space = spaces.Discrete(3)
@@ -59,7 +58,7 @@ class MountainCarEnv(gym.Env):
                                    self.np_random.uniform(-self.MAX_V, self.MAX_V)])
         else:
             self.state = np.array([self.np_random.uniform(-0.6, -0.4), 0.0])
-        return self.state.copy(), {}
+        return self._shown((self.state.copy(), {}))
 
     def step(self, action):
         if not self.action_space.contains(action):
@@ -73,11 +72,9 @@ class MountainCarEnv(gym.Env):
             v = 0.0
         self.state = np.array([x, v])
         terminated = bool(x >= self.GOAL_X and v >= 0.0)  # Gymnasium's test, goal_velocity = 0
-        return self.state.copy(), -1.0, terminated, False, {}
+        return self._shown((self.state.copy(), -1.0, terminated, False, {}))
 
-    def render(self):
-        if self.render_mode != "rgb_array":
-            return None
+    def _frame(self):
         c = Canvas(360, 240, (self.MIN_X, self.MAX_X), (-1.1, 1.1))
         xs = np.linspace(self.MIN_X, self.MAX_X, 120)
         c.polyline(xs, np.sin(3 * xs), (90, 90, 90), 2)

@@ -16,7 +16,7 @@ import numpy as np
 from gymnasium import spaces
 
 from . import _octopus_model as model
-from ._draw import Canvas
+from ._draw import Canvas, RenderMixin, check_render_mode
 
 __all__ = ["OctopusArmEnv", "DISCRETE_ACTIONS", "octopus_heuristic", "octopus_inputs",
            "OCTOPUS_INPUT_LOW", "OCTOPUS_INPUT_HIGH"]
@@ -64,7 +64,7 @@ def _wrap_angle(x: float) -> float:
     return x
 
 
-class OctopusArmEnv(gym.Env):
+class OctopusArmEnv(RenderMixin, gym.Env):
     """Touch a target with a simulated octopus arm.
 
     Observation
@@ -99,7 +99,7 @@ class OctopusArmEnv(gym.Env):
         as specified in ``specs/octopus.md``.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
 
     def __init__(self, continuous: bool = False, max_steps: int = TIME_LIMIT, render_mode: str | None = None,
                  substeps: int = model.N_SUBSTEPS):
@@ -107,8 +107,7 @@ class OctopusArmEnv(gym.Env):
             raise ValueError(f"continuous must be a bool, got {continuous!r}")
         if not (isinstance(max_steps, (int, np.integer)) and max_steps >= 1):
             raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        check_render_mode(render_mode)
         if not (isinstance(substeps, (int, np.integer)) and not isinstance(substeps, bool) and substeps >= 1):
             raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
         self.continuous, self.max_steps, self.render_mode = bool(continuous), int(max_steps), render_mode
@@ -125,7 +124,7 @@ class OctopusArmEnv(gym.Env):
         self.state = model.initial_state()
         self._steps_left = self.max_steps
         self._ended = False
-        return self.state.copy(), {"touched": False}
+        return self._shown((self.state.copy(), {"touched": False}))
 
     def _action_vector(self, action) -> np.ndarray:
         if self.continuous:
@@ -153,16 +152,14 @@ class OctopusArmEnv(gym.Env):
         self._steps_left -= 1
         truncated = self._steps_left <= 0 and not touched
         self._ended = touched or truncated
-        return s.copy(), reward, touched, truncated, {"touched": touched}
+        return self._shown((s.copy(), reward, touched, truncated, {"touched": touched}))
 
     def compartment_areas(self) -> np.ndarray:
         """Signed areas (10,) of the compartments in the current state (rest: all +1)."""
         pos, _ = model.nodes_from_state(self.state)
         return np.array([model._signed_area(pos[c, 0], pos[c, 1]) for c in model.COMP_CORNERS])
 
-    def render(self):
-        if self.render_mode != "rgb_array":
-            return None
+    def _frame(self):
         s = model.initial_state() if self.state is None else self.state
         pos, _ = model.nodes_from_state(s)
         c = Canvas(480, 360, (-8.0, 12.0), (-8.0, 7.0), background=(235, 245, 255))

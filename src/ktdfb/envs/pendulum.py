@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ._draw import Canvas
+from ._draw import Canvas, RenderMixin, check_render_mode
 
 __all__ = ["InvertedPendulumEnv", "pendulum_derivative", "pendulum_heuristic"]
 
@@ -36,7 +36,7 @@ def pendulum_heuristic(state) -> int:
     return 2 if theta > 0 else 0
 
 
-class InvertedPendulumEnv(gym.Env):
+class InvertedPendulumEnv(RenderMixin, gym.Env):
     """Balance a pendulum hinged on a cart by pushing the cart.
 
     Observation
@@ -58,13 +58,12 @@ class InvertedPendulumEnv(gym.Env):
         Lagoudakis & Parr (2003), JMLR 4; Hong et al. (2016), Sec. 5.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
 
     def __init__(self, noise: float = 10.0, render_mode: str | None = None, substeps: int = 10):
         if not (math.isfinite(noise) and noise >= 0):
             raise ValueError(f"noise must be finite and >= 0, got {noise}")
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        check_render_mode(render_mode)
         self.noise = float(noise)
         self.dt = 0.1
         self.substeps = int(substeps)
@@ -77,7 +76,7 @@ class InvertedPendulumEnv(gym.Env):
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
         self.state = self.np_random.uniform(-0.2, 0.2, size=2)
-        return self.state.copy(), {}
+        return self._shown((self.state.copy(), {}))
 
     def step(self, action):
         if not self.action_space.contains(action):
@@ -97,11 +96,9 @@ class InvertedPendulumEnv(gym.Env):
             thd += h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
         self.state = np.array([th, thd])
         terminated = abs(th) > math.pi / 2
-        return self.state.copy(), (-1.0 if terminated else 0.0), terminated, False, {}
+        return self._shown((self.state.copy(), (-1.0 if terminated else 0.0), terminated, False, {}))
 
-    def render(self):
-        if self.render_mode != "rgb_array":
-            return None
+    def _frame(self):
         c = Canvas(300, 240, (-1.2, 1.2), (-0.5, 1.4))
         c.line(-1.2, 0.0, 1.2, 0.0, (120, 120, 120), 2)
         c.line(-0.3, 0.0, 0.3, 0.0, (60, 60, 160), 14)

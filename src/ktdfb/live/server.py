@@ -4,11 +4,11 @@ Protocol (JSON over ``/ws?token=T``; every message from the page carries ``token
 
 * server -> page: ``{"type": "frame", "domain", "step", "state", "action",
   "action_name", "reward", "finished", "t", "open": [first, last], "paused", "sps",
-  "window", "counts", "better", "scene" (what the page draws besides the state: the
+  "control" (the number of pause / resume / speed changes so far), "window", "counts", "better", "scene" (what the page draws besides the state: the
   octopus arm's node positions, else null), "rho" (N x N posterior or null),
   "rho_grid"}`` after every step (the page draws the domain itself, interpolating
   between frames); ``{"type": "ack", "step", "label"}`` for an accepted label and
-  ``{"type": "ack", "state": {"paused", "sps"}}`` for pause / resume / speed;
+  ``{"type": "ack", "state": {"paused", "sps", "control"}}`` for pause / resume / speed;
   ``{"type": "error", "message"}`` for a refused message (which changes nothing);
   ``{"type": "ended"}`` at the end, ``{"type": "stopped", "message"}`` if an error
   stopped the session.  The session steps only while a page is connected.
@@ -148,6 +148,7 @@ class LiveRunner:
         self.session_id = session_id or time.strftime("%Y%m%d-%H%M%S-") + secrets.token_hex(3)
         self.max_steps = max_steps
         self.paused = False
+        self.control = 0   # counts pause / resume / speed changes: a page ignores older frames' settings
         self.ended = False
         self.clients: set = set()
         self.latencies: list[tuple[int, float, float]] = []   # (step, label received, update applied)
@@ -170,7 +171,7 @@ class LiveRunner:
                 "action_name": names[rec.action] if rec.action < len(names) else str(rec.action),
                 "reward": rec.reward, "finished": s.finished, "t": s.t,
                 "open": [opened[0], opened[-1]] if opened else [rec.step, rec.step],
-                "paused": self.paused, "sps": self.sps, "window": s.config.window,
+                "paused": self.paused, "sps": self.sps, "control": self.control, "window": s.config.window,
                 "counts": s.preset.counts, "better": s.preset.better, "scene": _scene(s.config.domain, rec.state),
                 "rho": rho, "rho_grid": list(s.agent.config.rho_grid) if rho is not None else None}
 
@@ -225,7 +226,8 @@ class LiveRunner:
                 self.paused = False
             elif kind == "speed":
                 self.sps = float(msg["sps"])
-            return {"type": "ack", "state": {"paused": self.paused, "sps": self.sps}}
+            self.control += 1
+            return {"type": "ack", "state": {"paused": self.paused, "sps": self.sps, "control": self.control}}
         except (MessageError, LabelRefused) as e:
             self.refused += 1
             return {"type": "error", "message": str(e)}
