@@ -158,7 +158,7 @@ def test_mountain_car_start_distributions():
     (InvertedPendulumEnv, dict(noise=-1.0), "noise"),
     (MountainCarEnv, dict(start="2018"), "start"),
     (AcrobotEnv, dict(integrator="rk45"), "integrator"),
-    (AcrobotEnv, dict(render_mode="human"), "render_mode"),
+    (AcrobotEnv, dict(render_mode="window"), "render_mode"),
 ])
 def test_env_arguments_are_checked(cls, kw, match):
     with pytest.raises(ValueError, match=match):
