@@ -98,6 +98,11 @@ class Store:
             self._open_readonly(timeout)
             return
         self.path = check_store_path(path)
+        if self.path.exists() and self.path.stat().st_size > 0:
+            # checked read-only first: a damaged file is refused before SQLite opens it for
+            # writing (which would leave a -wal and -shm beside it)
+            with Store(self.path, readonly=True, timeout=timeout) as existing:
+                existing.check_integrity()
         try:
             # one writer at a time, but not always on the creating thread (the live
             # server writes from its event loop's thread)
@@ -115,6 +120,8 @@ class Store:
                 self.conn.execute("ALTER TABLE sessions ADD COLUMN agent BLOB")   # a store from before
             self.conn.commit()
         except sqlite3.DatabaseError as e:
+            if getattr(self, "conn", None) is not None:
+                self.conn.close()
             raise StoreError(f"store {self.path} cannot be used: {e}") from None
         self._select = _SELECT
 
@@ -153,6 +160,13 @@ class Store:
         except sqlite3.DatabaseError as e:
             raise StoreError(f"store {self.path} cannot be read: {e}") from None
         return rows
+
+    def check_integrity(self) -> None:
+        """StoreError unless SQLite's quick check finds every page of the store sound
+        (it reads them all: milliseconds for a store of thousands of trials)."""
+        rows = self._query("PRAGMA quick_check")
+        if rows != [("ok",)]:
+            raise StoreError(f"store {self.path} is damaged: {'; '.join(str(r[0]) for r in rows[:3])}")
 
     def close(self) -> None:
         self.conn.close()
