@@ -487,3 +487,49 @@ def test_act_on_an_overflowed_posterior_raises_a_clear_error():
         agent.post.mu[:] = np.nan
         with pytest.raises(FloatingPointError, match="forgetting with noise_value=0.01"):
             agent.act(np.array([0.1, 0.2]))
+
+
+@pytest.mark.parametrize("domain", ["pendulum", "acrobot"])   # the stacked path (d = 75) and the grid path (768)
+def test_grid_pruning_drops_light_points_and_leaves_the_survivors_exact(domain):
+    from ktdfb.agents import make_agent
+    from ktdfb.references import reference_policy
+    from ktdfb.session import Session, SessionConfig
+    from ktdfb.trainers import SimulatedTrainer
+
+    history = []
+    sess = Session(SessionConfig(domain, "ktd-fb-unknown", 1.0, 1.0, seed=2), on_close=history.append)
+    trainer = SimulatedTrainer(reference_policy(domain), 1.0, 1.0, seed=sess.trainer_seed)
+    for _ in range(80):
+        sess.step(trainer)
+    p = sess.preset
+    agents = [make_agent("ktd-fb-unknown", p.features(), gamma=p.gamma, sigma_r=p.sigma_r, prior_mean=p.prior_mean,
+                         prior_var=p.prior_var, seed=0, grid_prune=eps) for eps in (0.0, 1e-3)]
+    for agent in agents:   # the same transitions and labels into both, in the SARSA order
+        agent.act(history[0].state)
+        for r in history:
+            if r.next_action is not None:
+                agent.act(r.next_state)
+            agent.observe(r.state, r.action, r.reward, r.next_state, r.next_action, r.terminal, r.label)
+    a, b = agents
+    assert b.alive.size < a.alive.size == 36
+    # every survivor's posterior is the exact filter's to rounding (the batched products over
+    # the grid round in their last bits by batch size: measured <= 1e-14); the weights renormalise
+    for j, i in enumerate(b.alive):
+        assert np.abs(b.posts[j].mu - a.posts[i].mu).max() < 1e-12
+        assert np.abs(b.posts[j].full() - a.posts[i].full()).max() < 1e-12
+    w = a.weights[b.alive]
+    assert np.allclose(b.weights, w / w.sum(), rtol=1e-9)
+    dropped = np.setdiff1d(np.arange(36), b.alive)
+    assert a.weights[dropped].max() < 1e-3 * a.weights.max()
+    assert b.rho_posterior().shape == (6, 6) and abs(b.rho_posterior().sum() - 1) < 1e-12
+    assert (b.rho_posterior().ravel()[dropped] == 0).all()
+    # the exact filter (grid_prune = 0) is today's agent: no point dropped, nothing new saved
+    assert "alive" not in a._arrays() and "alive" in b._arrays()
+
+
+def test_grid_prune_is_checked():
+    from ktdfb.agents import AgentConfig
+
+    for bad in (-0.1, 1.0, float("nan"), True):
+        with pytest.raises(ValueError, match="grid_prune"):
+            AgentConfig(grid_prune=bad).validate()

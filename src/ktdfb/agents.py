@@ -81,6 +81,10 @@ class AgentConfig:
     """trainer true-negative rate (known-rho agents)"""
     rho_grid: tuple = (0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
     """grid of each of rho_tp, rho_tn for the unknown-accuracy agent (Sec. 4)"""
+    grid_prune: float = 0.0
+    """unknown-accuracy agent: a grid point whose weight falls below grid_prune times the
+    largest weight is dropped for good (no more moments, no more passes over its Sigma);
+    0 is the paper's exact filter (docs/agents.md: what pruning can change)"""
     bqlps_lambda: float = 1e-3
     """L2 penalty lambda ||v||^2 of the BQL+PS feedback policy"""
     bqlps_maxiter: int = 20
@@ -104,6 +108,9 @@ class AgentConfig:
         check_rho(self.rho_tp, self.rho_tn)
         if len(self.rho_grid) < 1 or not all(0.0 <= g <= 1.0 for g in self.rho_grid):
             raise ValueError(f"rho_grid must hold values in [0, 1], got {self.rho_grid!r}")
+        if not (isinstance(self.grid_prune, (int, float)) and not isinstance(self.grid_prune, bool)
+                and 0.0 <= self.grid_prune < 1.0):
+            raise ValueError(f"grid_prune must be a number in [0, 1), got {self.grid_prune!r}")
         finite_pos("bqlps_lambda", self.bqlps_lambda, strict=False)
         if not (isinstance(self.bqlps_maxiter, int) and self.bqlps_maxiter >= 1):
             raise ValueError(f"bqlps_maxiter must be an int >= 1, got {self.bqlps_maxiter!r}")
@@ -285,6 +292,17 @@ class _PosteriorGrid:
     def apply_all(self):
         for i in range(len(self.pending)):
             self.L(i)
+
+    def keep(self, idx):
+        """Only the grid points ``idx`` from now on: every per-point array subset, the
+        recorded updates and cached products included (nothing recomputed)."""
+        self.mus = self.mus[idx]
+        self.Ls = np.ascontiguousarray(self.Ls[idx])
+        self.pending = [self.pending[i] for i in idx]
+        self.cache = [(P, C[idx], ver) for P, C, ver in self.cache]
+        if self.last is not None:
+            beta, q, U, W = self.last
+            self.last = (beta, q, U[idx], W[idx])
 
     def full(self, i):
         S = self.L(i).copy()
@@ -676,7 +694,28 @@ class UnknownRhoKTDFBAgent(KTDAgent):
         else:
             self._grid = _PosteriorGrid(mus, Sigmas)
         self.log_weights = np.full(n, -math.log(n))
+        self.alive = np.arange(n)
+        """indices into the full grid of the points still in the mixture"""
         self.t = 0
+
+    def _prune(self):
+        """Drop the grid points whose weight is below grid_prune x the largest, for good;
+        the surviving posteriors are untouched (their arrays are only subset)."""
+        eps = self.config.grid_prune
+        if eps <= 0.0:
+            return
+        lw = self.log_weights
+        keep = np.flatnonzero(lw >= lw.max() + math.log(eps))
+        if keep.size == lw.size:
+            return
+        self.alive, self.rho_tp_grid, self.rho_tn_grid = self.alive[keep], self.rho_tp_grid[keep], \
+            self.rho_tn_grid[keep]
+        lw = lw[keep]
+        self.log_weights = lw - np.logaddexp.reduce(lw)
+        if self._stacked:
+            self._mus, self._Sigmas = self._mus[keep], self._Sigmas[keep]
+        else:
+            self._grid.keep(keep)
 
     @property
     def posts(self):
@@ -693,9 +732,12 @@ class UnknownRhoKTDFBAgent(KTDAgent):
         return np.exp(self.log_weights)
 
     def rho_posterior(self) -> np.ndarray:
-        """The grid weights as an (N, N) array [rho_tp index, rho_tn index]."""
+        """The grid weights as an (N, N) array [rho_tp index, rho_tn index] (0 where a
+        point was pruned)."""
         n = len(self.config.rho_grid)
-        return self.weights.reshape(n, n)
+        full = np.zeros(n * n)
+        full[self.alive] = self.weights
+        return full.reshape(n, n)
 
     def _all_moments(self):
         if self._stacked:
@@ -769,6 +811,7 @@ class UnknownRhoKTDFBAgent(KTDAgent):
         g.update(beta, UT, WT, ZT, has_z, diag_add)
         lw = self.log_weights + logZ
         self.log_weights = lw - np.logaddexp.reduce(lw)
+        self._prune()
 
     def _update_stacked(self, A, reward, h, feedback):
         """Alg. 1 (+ Alg. 2) for all grid points at once, in batched numpy."""
@@ -817,12 +860,22 @@ class UnknownRhoKTDFBAgent(KTDAgent):
             Sig[:, np.arange(d), np.arange(d)] += q
         self._Sigmas = 0.5 * (Sig + np.swapaxes(Sig, 1, 2))
         self._mus = mu1
+        if A is not None:
+            self._prune()
 
     def _arrays(self):
         mus, Sigmas = self._all_moments()
-        return {"mus": mus, "Sigmas": Sigmas, "log_weights": self.log_weights}
+        out = {"mus": mus, "Sigmas": Sigmas, "log_weights": self.log_weights}
+        if self.alive.size < len(self.config.rho_grid) ** 2:   # pruned: which points survive
+            out["alive"] = self.alive
+        return out
 
     def _set_arrays(self, arrays):
+        if "alive" in arrays:   # a pruned grid: the surviving points' rho
+            g = np.asarray(self.config.rho_grid, dtype=float)
+            tp, tn = (a.ravel() for a in np.meshgrid(g, g, indexing="ij"))
+            self.alive = np.array(arrays["alive"], dtype=np.int64)
+            self.rho_tp_grid, self.rho_tn_grid = tp[self.alive], tn[self.alive]
         if self._stacked:
             self._mus = np.array(arrays["mus"], dtype=float)
             self._Sigmas = np.array(arrays["Sigmas"], dtype=float)
