@@ -256,7 +256,7 @@ def test_export_refuses_to_write_over_its_own_store(tmp_path, capsys):
 
 @pytest.mark.parametrize("damage", ["garbage", "truncated"])
 def test_a_damaged_store_is_refused_in_one_line_and_left_as_it_was(tmp_path, capsys, damage):
-    path = _stored(tmp_path, [TrialConfig("pendulum", "ktd", seed=s, steps=2000) for s in range(40)])
+    path = _stored(tmp_path, [TrialConfig("pendulum", "ktd", seed=s, steps=50) for s in range(40)])   # ~6 pages
     data = path.read_bytes()
     path.write_bytes(os.urandom(8192) if damage == "garbage" else data[:len(data) // 2])
     before = _listing(tmp_path)
