@@ -266,3 +266,38 @@ env.close()
     assert r.returncode == 0, r.stderr
     shape, inked = r.stdout.split(")")
     assert shape.strip() == "(300, 240, 3" and int(inked) > 500
+
+
+def test_ktdfb_live_end_to_end_saves_the_agent(tmp_path):
+    """The command itself: bind, print the address, step while a page is connected, end at
+    --max-steps, store the session with its agent (then evaluate reads it)."""
+    pytest.importorskip("uvicorn")
+    websockets = pytest.importorskip("websockets.sync.client")
+    import re
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    store = tmp_path / "live.sqlite"
+    proc = subprocess.Popen([sys.executable, "-m", "ktdfb.cli", "live", "pendulum", "--port", str(port), "--max-steps",
+                             "15", "--steps-per-second", "30", "--window", "2", "--store", str(store)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        token = re.search(r"open http://127\.0\.0\.1:\d+/\?token=(\S+)", line).group(1)
+        frames = 0
+        with websockets.connect(f"ws://127.0.0.1:{port}/ws?token={token}") as ws:
+            while json.loads(ws.recv(timeout=60))["type"] != "ended":
+                frames += 1
+        out, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0 and frames == 15, err
+    with Store(store, readonly=True) as st:
+        (sid,) = st.session_ids()
+        rec = st.session(sid)
+    assert rec["steps"] == 15 and rec["agent"] is not None and f"replay with: ktdfb replay {sid}" in out
+    with Store(store, readonly=True) as st:
+        agent, domain = load_trained(sid, store=st)
+    assert domain == "pendulum" and agent.t == 15
