@@ -329,11 +329,12 @@ def _int_list(text: str, what: str) -> list[int]:
 
 def _check_record(rec: dict) -> None:
     """A row of an export is a record this code could have written (ValueError if not)."""
+    from ..agents import AGENTS
     from ..session import SEED_MAX
     from .runner import DOMAINS
 
     c = rec["config"]
-    agents = ("ktd", "ktd-fb", "ktd-fb-unknown", "bql-ps")
+    agents = sorted(AGENTS)
     if c["domain"] not in DOMAINS:
         raise ValueError(f"domain must be one of {', '.join(DOMAINS)}, got {c['domain']!r}")
     if c["agent"] not in agents:
