@@ -246,11 +246,16 @@ def _check_store_path(path):
         raise _bad_argument(f"{e}") from None
 
 
-def _address(text: str) -> str:
-    """An argparse type: a Dask scheduler address, [tcp|tls|ws|wss]://HOST:PORT or HOST:PORT."""
+def _split_address(text: str):
+    """A scheduler address as a URL (HOST:PORT means tcp://HOST:PORT)."""
     import urllib.parse
 
-    url = urllib.parse.urlsplit(text if "://" in text else "tcp://" + text)
+    return urllib.parse.urlsplit(text if "://" in text else "tcp://" + text)
+
+
+def _address(text: str) -> str:
+    """An argparse type: a Dask scheduler address, [tcp|tls|ws|wss]://HOST:PORT or HOST:PORT."""
+    url = _split_address(text)
     try:
         port = url.port
     except ValueError:
@@ -267,13 +272,12 @@ def _connect(address: str):
     """A Dask client of the scheduler at ``address``, or a one-line error (exit 1) quickly
     when nothing answers there."""
     import socket
-    import urllib.parse
 
     try:
         from dask.distributed import Client
     except ImportError:
         raise SystemExit("ktdfb: error: --address needs the cluster extra: pip install 'ktdfb[cluster]'") from None
-    url = urllib.parse.urlsplit(address if "://" in address else "tcp://" + address)
+    url = _split_address(address)
     try:
         socket.create_connection((url.hostname, url.port), timeout=10).close()
     except OSError as e:
