@@ -3,9 +3,10 @@ filter, on real trials: finished episodes, greedy-action agreement, step time.
 
 Run:  .venv/bin/python benchmarks/grid_prune.py --domains pendulum --seeds 20 --eps 1e-6
 
-For each domain, trainer accuracy and seed: the exact filter's trial (grid_prune = 0),
-the pruned agent's own trial (its finished episodes), and the pruned agent fed the exact
-trial's transitions and labels (the greedy action of both compared at every step).
+For each domain, trainer accuracy and seed: the exact filter's trial (grid_prune = 0,
+its greedy action recorded after every update), the pruned agent's own trial (its
+finished episodes), and the pruned agent fed the exact trial's transitions and labels
+(its greedy action compared with the exact one's at every step).
 Prints per cell the mean finished episodes of both with the Welch p, the share of steps
 whose greedy actions agree, the grid points left at the end, and the ratio of the two
 agents' CPU time per step measured side by side.
@@ -67,9 +68,8 @@ def main():
             fin_e, fin_p, agree, left, ratio = [], [], [], [], []
             for seed in range(args.seeds):
                 history = []
-                exact, _, t_e = _trial(domain, rho, seed, args.steps, 0.0, history)
-                # the exact agent's greedy action after each update, and the pruned one's on the same data
-                g_exact = _replay_greedy(domain, history, 0.0)
+                exact, g_exact, t_e = _trial(domain, rho, seed, args.steps, 0.0, history)
+                # the pruned agent's greedy action after each update on the exact trial's data
                 g_pruned = _replay_greedy(domain, history, args.eps)
                 pruned, _, t_p = _trial(domain, rho, seed, args.steps, args.eps)
                 fin_e.append(exact.finished)

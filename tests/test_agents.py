@@ -142,6 +142,75 @@ def test_complement_by_the_mixture_identity_equals_the_disjoint_decomposition(k)
         assert np.linalg.eigvalsh(Cy).min() > 0
 
 
+def _mixture_reference(m, S, good, rho_tp, rho_tn):
+    """feedback_y_posterior's (Ey, Cy, log Z) from the public engine at 30x its accuracy."""
+    from ktdfb import tmvn
+    from ktdfb.feedback import label_weights
+
+    k = m.size
+    opts = dict(rng=1, qmc_rtol=1e-5, qmc_max_points=2**18)
+    w_in, w_out = label_weights(good, rho_tp, rho_tn)
+    on = tmvn.truncated_moments(m, S, np.zeros(k), **opts)
+    if w_in >= w_out:
+        pieces = [(w_out, m, S), ((w_in - w_out) * np.exp(on.log_prob), on.mean, on.cov)]
+    else:
+        off = tmvn.complement_moments(m, S, np.zeros(k), **opts)
+        pieces = [(w_in * np.exp(on.log_prob), on.mean, on.cov), (w_out * np.exp(off.log_prob), off.mean, off.cov)]
+    Z = sum(w for w, _, _ in pieces)
+    Ey = sum(w * mp for w, mp, _ in pieces) / Z
+    Cy = sum(w * (Cp + np.outer(mp - Ey, mp - Ey)) for w, mp, Cp in pieces) / Z
+    return Ey, Cy, np.log(Z)
+
+
+@pytest.mark.parametrize("k", [4, 7])
+@pytest.mark.parametrize("shift", [1.5, 2.5, 6.0])
+@pytest.mark.parametrize("good", [True, False])
+@pytest.mark.parametrize("rho", [(1.0, 1.0), (0.8, 0.7)])
+def test_light_sides_keep_the_posterior_accuracy(k, shift, good, rho):
+    # one side of the orthant light (alpha near 1 for a good label, near 0 for a bad one):
+    # the feedback moments then come from the light side at a looser tolerance, or, when
+    # even its largest possible effect is below the tolerance (shift 6), from the bound
+    # alone; (Ey, Cy, log Z) must stay within the engine's accuracy (s.e. 3e-4 of y's
+    # standard deviations; 5 s.e. allowed) of a reference at 30x that accuracy
+    import warnings
+
+    from ktdfb.feedback import feedback_y_posterior
+
+    rng = np.random.default_rng(k * 100 + int(10 * shift))
+    for _ in range(2):
+        B = rng.normal(size=(k, k))
+        S = B @ B.T / k + 0.5 * np.eye(k)
+        sd = np.sqrt(np.diag(S))
+        m = (shift if good else -shift) * sd * rng.uniform(1.0, 1.5, size=k)
+        Ey, Cy, logZ = feedback_y_posterior(m, S, good, *rho)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            Ey_r, Cy_r, logZ_r = _mixture_reference(m, S, good, *rho)
+        tol = 5 * 3e-4
+        assert np.abs(Ey - Ey_r).max() <= tol * sd.max()
+        assert np.abs(Cy - Cy_r).max() <= tol * np.outer(sd, sd).max()
+        assert logZ == pytest.approx(logZ_r, abs=tol)
+        if shift == 6.0:     # the bound alone: the label leaves y's Gaussian as it was
+            assert np.allclose(Ey, m, rtol=1e-13, atol=0) and np.allclose(Cy, S, rtol=0, atol=1e-13 * np.abs(S).max())
+
+
+def test_tail_factors_bound_the_tail_moments():
+    # G and H against the half-space tail, where the conditional moments are known exactly
+    from scipy.stats import norm, truncnorm
+
+    from ktdfb.feedback import _tail_factors
+
+    for p in (1e-8, 1e-5, 1e-3, 0.05, 0.25):
+        t = norm.isf(p)
+        lam = truncnorm.mean(t, np.inf)                     # E[z | z > t]
+        t2 = norm.isf(p / 2)
+        b2 = truncnorm.moment(2, t2, np.inf)                # E[z^2 | z > t2] = E[z^2 | |z| > t2]
+        G, H = _tail_factors(p)
+        r = p / (1 - p)
+        assert G == pytest.approx(r * (1 + 2 * lam / (1 - p)), rel=1e-9)
+        assert H == pytest.approx(r * max(lam, 1 + b2 + lam**2 / (1 - p)), rel=1e-9)
+
+
 def test_uninformative_trainer_leaves_the_posterior_unchanged():
     rng = np.random.default_rng(3)
     mu, Sigma = _rand_post(6, rng)
@@ -207,8 +276,11 @@ def _transitions(n, rng):
             [None, True, False][int(rng.integers(3))]
 
 
+@pytest.mark.parametrize("fused_pass", [False, True])
 @pytest.mark.parametrize("noise", [("none", 0.0), ("isotropic", 0.01), ("forgetting", 0.02)])
-def test_fused_agent_equals_pure_functions(noise):
+def test_fused_agent_equals_pure_functions(noise, fused_pass, monkeypatch):
+    # fused_pass: the covariance updated by the one-pass kernel used from FUSED_MIN_DIM on
+    monkeypatch.setattr(ag, "FUSED_MIN_DIM", 0 if fused_pass else 10**9)
     feats = TableFeatures(3, 2)
     cfg = dict(gamma=0.9, sigma_r=0.5, noise_kind=noise[0], noise_value=noise[1], rho_tp=0.85, rho_tn=0.75)
     agent = ag.KTDFBAgent(feats, seed=0, **cfg)
@@ -220,6 +292,9 @@ def test_fused_agent_equals_pure_functions(noise):
         mu, Sigma = ktd_update(mu, Sigma, h, r, 0.5, Sigma_w=Sw)
         if f is not None:
             mu, Sigma, _ = feedback_update(mu, Sigma, feats(s), a, f, 0.85, 0.75)
+        if a2 == 1:     # a product between updates, as act() makes one
+            agent.q_posterior(s2)
+    assert agent.post.fused is fused_pass
     assert np.abs(agent.mu - mu).max() < 1e-10
     assert np.abs(agent.Sigma - Sigma).max() < 1e-10
 

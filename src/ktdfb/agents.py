@@ -162,6 +162,20 @@ def _carry_product_t(CT, Phi, last):
     return C
 
 
+# From this dimension on, a posterior's recorded update and its next product are one
+# compiled pass over the triangle (``_linalg.sym_update_prod_t``) instead of BLAS's
+# update pass and one dsymv pass per action: the triangle no longer fits in cache, so
+# each BLAS pass reads it from memory again (docs/performance.md, "Real trials").  The
+# classic domains (d <= 768) stay on the BLAS path, which their stored results used.
+FUSED_MIN_DIM = 1024
+
+
+def _no_update(d):
+    """The identity update in ``sym_update_prod_t``'s form (a product-only pass)."""
+    none = np.empty((0, d))
+    return (1.0, 0.0, none, none, True, 0.0)
+
+
 class _Posterior:
     """N(mu, Sigma) with Sigma's lower triangle (C order) authoritative.
 
@@ -172,13 +186,12 @@ class _Posterior:
 
     An update of Sigma is recorded at once (version, factors) but applied to the
     triangle at its next read (``L``), i.e. in the next act(), right before that act's
-    products: the write and the read of Sigma then follow each other while it is in
-    cache.  With the unknown-accuracy agent's 36 covariances (out of cache) this saves
-    one read of each per step; results are unchanged (the same BLAS calls on the same
-    data, only later).
+    products: the write and the read of Sigma then follow each other.  At d >=
+    ``FUSED_MIN_DIM`` the two are one pass (``_linalg.sym_update_prod_t``); below it, the
+    BLAS update (dsyr, dsyrk or dsyr2k) and then one dsymv per column.
     """
 
-    __slots__ = ("mu", "_L", "version", "last", "cache", "_pending")
+    __slots__ = ("mu", "_L", "version", "last", "cache", "_pending", "fused")
 
     def __init__(self, mu, Sigma):
         self.mu = np.array(mu, dtype=float)
@@ -187,6 +200,7 @@ class _Posterior:
         self.last = None
         self.cache: list = []
         self._pending = None
+        self.fused = self._L.shape[0] >= FUSED_MIN_DIM
 
     @property
     def L(self) -> np.ndarray:
@@ -198,6 +212,10 @@ class _Posterior:
     def _apply(self):
         kind, beta, c, U, W, diag_add = self._pending
         self._pending = None
+        if self.fused:
+            none = np.empty((0, self._L.shape[0]))
+            sym_update_prod_t(self._L, *_fused_form(kind, beta, c, U, W, diag_add), none, none)
+            return
         if kind == "syr":      # beta = 1, Sigma + c u u'
             blas.dsyr(c, U, a=self._L.T, lower=0, overwrite_a=1)
         elif kind == "syrk":   # beta Sigma + c Z Z' (Z = U)
@@ -208,7 +226,15 @@ class _Posterior:
             self._L[np.diag_indices_from(self._L)] += diag_add
 
     def prod(self, X):
-        """Sigma @ X for X (d, c), reading one triangle (dsymv per column, or dsymm)."""
+        """Sigma @ X for X (d, c), reading one triangle (one fused pass, dsymv per column,
+        or dsymm)."""
+        if self.fused:
+            XT = np.ascontiguousarray(X.T)
+            outT = np.empty(XT.shape)
+            pending, self._pending = self._pending, None
+            upd = _no_update(XT.shape[1]) if pending is None else _fused_form(*pending)
+            sym_update_prod_t(self._L, *upd, XT, outT)
+            return outT.T
         L = self.L
         if X.shape[1] <= _SYMV_MAX_COLUMNS:
             out = np.empty(X.shape, order="F")
@@ -250,6 +276,18 @@ class _Posterior:
         else:
             pending = ("syr2k", beta, 0.0, Uf, Wf, diag_add)
         self._record(pending, beta, diag_add, Uf, Wf)
+
+
+def _fused_form(kind, beta, c, U, W, diag_add):
+    """A recorded update of :class:`_Posterior` as ``sym_update_prod_t``'s (beta, c, F, G,
+    same, diag_add), whose update is beta L + c (F' G + G' F) + diag_add I."""
+    if kind == "syr":       # Sigma + c u u' = Sigma + (c / 2) (u u' + u u')
+        F = U.reshape(1, -1)
+        return (1.0, 0.5 * c, F, F, True, diag_add)
+    if kind == "syrk":      # beta Sigma + c Z Z'
+        F = np.ascontiguousarray(U.T)
+        return (beta, 0.5 * c, F, F, True, diag_add)
+    return (beta, 0.5, np.ascontiguousarray(U.T), np.ascontiguousarray(W.T), False, diag_add)
 
 
 class _PosteriorGrid:

@@ -34,7 +34,7 @@ import scipy.linalg
 
 from . import tmvn
 from ._orthant import chol_solve, cholesky, symmetrize
-from ._special import jit
+from ._special import jit, ndtri_exp
 from .ktd import _check_moments
 
 __all__ = ["difference_matrix", "label_weights", "feedback_update", "feedback_y_posterior"]
@@ -72,6 +72,11 @@ def label_weights(good: bool, rho_tp: float, rho_tn: float) -> tuple[float, floa
 # orthant problems (7 QMC runs for the octopus).  k <= 3 is closed form: always exact.
 _SUBTRACT_BELOW = 0.5
 _SUBTRACT_MIN_K = 4
+# The tail rules below hold for a side of probability at most this (the bounds of
+# _tail_factors are increasing in it there), and never ask a QMC run for more than
+# _TAIL_RTOL_MAX: the across-shift standard error needs a few hundred points to mean much.
+_TAIL_MAX_P = 0.25
+_TAIL_RTOL_MAX = 0.05
 
 
 @jit
@@ -86,6 +91,8 @@ def _complement_from_orthant(m, S, log_alpha, m_in, C_in, out_m, out_C):
 
     S = alpha C_in + (1 - alpha) C_out + alpha (1 - alpha) dd', d = m_in - m_out
     = (m_in - m) / (1 - alpha), so C_out = (S - alpha C_in) / (1 - alpha) - alpha dd'.
+    The identity is symmetric in the two sides: given the complement's moments and
+    log(1 - alpha) it returns the orthant's and log alpha.
     """
     alpha = math.exp(log_alpha)
     beta = 1.0 - alpha
@@ -101,15 +108,119 @@ def _complement_from_orthant(m, S, log_alpha, m_in, C_in, out_m, out_C):
 
 
 @jit
+def _tail_bounds(m, S):
+    """(p_out, p_in) for alpha = Pr(y >= 0), y ~ N(m, S): exact bounds 1 - alpha <= p_out =
+    sum_i Pr(y_i < 0) (the union bound) and alpha <= p_in = min_i Pr(y_i >= 0)."""
+    p_out = 0.0
+    p_in = 1.0
+    for i in range(m.shape[0]):
+        z = m[i] / math.sqrt(S[i, i])
+        p_out += 0.5 * math.erfc(z / math.sqrt(2.0))
+        p_in = min(p_in, 0.5 * math.erfc(-z / math.sqrt(2.0)))
+    return min(p_out, 1.0), p_in
+
+
+@jit
+def _tail_factors(p):
+    """(G, H) for a side of y's Gaussian of probability beta <= p <= _TAIL_MAX_P, in units
+    of the standard deviations of y.
+
+    With lambda(p) = phi(t) / p, Pr(z > t) = p (the largest |E[z_i | B]| of a standardised
+    coordinate over events B of probability p) and b2(p) = 1 + t2 phi(t2) / (p / 2),
+    Pr(|z| > t2) = p (the largest E[z_i^2 | B]):
+
+    * G = p / (1 - p) (1 + 2 lambda / (1 - p)): the other side's moments, from this side's
+      by the mixture identity (:func:`_complement_from_orthant`), carry this side's
+      errors times at most G;
+    * H = p / (1 - p) max(lambda, 1 + b2 + lambda^2 / (1 - p)): the other side's moments
+      differ from (m, S) by at most H.
+    beta lambda(beta), beta lambda(beta)^2 and beta b2(beta) increase with beta on
+    (0, _TAIL_MAX_P], so p bounds them all.
+    """
+    t = -ndtri_exp(math.log(p))
+    lam = math.exp(-0.5 * t * t) / math.sqrt(2.0 * math.pi) / p
+    t2 = -ndtri_exp(math.log(0.5 * p))
+    b2 = 1.0 + t2 * math.exp(-0.5 * t2 * t2) / math.sqrt(2.0 * math.pi) / (0.5 * p)
+    r = p / (1.0 - p)
+    return r * (1.0 + 2.0 * lam / (1.0 - p)), r * max(lam, 1.0 + b2 + lam * lam / (1.0 - p))
+
+
+@jit
+def _orthant_piece(m, S, p_out, sob_v, sob_s, rtol, nmax, out_m, out_C, scratch_m, scratch_C):
+    """Moments of N(m, S) on the orthant to ``rtol`` (in units of y's standard deviations);
+    returns (status, log alpha).
+
+    When the complement is light (p_out small, k >= 4): if it moves the moments by less
+    than rtol (H <= rtol), the orthant's moments are (m, S) and log alpha = log(1 - p_out
+    / 2) (an error below p_out / 2 <= rtol); else they come from the complement's by the
+    mixture identity, whose errors shrink by G, so the complement needs only rtol / G.
+    """
+    k = m.shape[0]
+    if k >= _SUBTRACT_MIN_K and p_out <= _TAIL_MAX_P:
+        G, H = _tail_factors(p_out)
+        if H <= rtol:
+            out_m[:] = m
+            out_C[:, :] = S
+            return 0, math.log1p(-0.5 * p_out)
+        if G < 1.0:
+            st, lc, _ = tmvn._item_complement(m, S, np.zeros(k), sob_v, sob_s, min(rtol / G, _TAIL_RTOL_MAX),
+                                              nmax, scratch_m, scratch_C)
+            if st == 0:
+                la = _complement_from_orthant(m, S, lc, scratch_m, scratch_C, out_m, out_C)
+                if _is_pd(out_C):
+                    return 0, la
+    st, la, _ = tmvn._item_moments(m, S, np.zeros(k), sob_v, sob_s, rtol, nmax, True, out_m, out_C)
+    return st, la
+
+
+@jit
+def _complement_piece(m, S, p_in, sob_v, sob_s, rtol, nmax, in_m, in_C, out_m, out_C):
+    """Moments of N(m, S) on the orthant (in_m, in_C) and off it (out_m, out_C), to rtol in
+    the mixture w_in alpha N_in + w_out (1 - alpha) N_out with w_in < w_out; returns
+    (log alpha, log(1 - alpha)).
+
+    When the orthant is light (p_in small, k >= 4): if it moves the moments by less than
+    rtol (H <= rtol), the complement's moments are (m, S) and the orthant piece is left
+    out (log alpha = -inf; its weight is below w_in p_in); else the orthant is computed to
+    rtol / G (its own weight in the mixture is below G too) and the complement follows
+    by the mixture identity.  Otherwise as before: the orthant to rtol, the identity when
+    alpha <= 1/2 and k >= 4, the disjoint decomposition when that is not positive definite.
+    """
+    k = m.shape[0]
+    zero = np.zeros(k)
+    rt = rtol
+    if k >= _SUBTRACT_MIN_K and p_in <= _TAIL_MAX_P:
+        G, H = _tail_factors(p_in)
+        if H <= rtol:
+            out_m[:] = m
+            out_C[:, :] = S
+            in_m[:] = m      # finite, for the zero-weight piece of the mixture
+            in_C[:, :] = S
+            return -math.inf, math.log1p(-0.5 * p_in)
+        if G < 1.0:
+            rt = min(rtol / G, _TAIL_RTOL_MAX)
+    st, la, _ = tmvn._item_moments(m, S, zero, sob_v, sob_s, rt, nmax, True, in_m, in_C)
+    lc = math.nan
+    if k >= _SUBTRACT_MIN_K and la <= math.log(_SUBTRACT_BELOW):
+        lc = _complement_from_orthant(m, S, la, in_m, in_C, out_m, out_C)
+        if not _is_pd(out_C):
+            lc = math.nan
+    if math.isnan(lc):
+        st, lc, _ = tmvn._item_complement(m, S, zero, sob_v, sob_s, rtol, nmax, out_m, out_C)
+    return la, lc
+
+
+@jit
 def _mixture_item(m, S, w_in, w_out, sob_v, sob_s, rtol, nmax, Ey, Cy, pm, pc, logw):
     """One item's two positive-weight pieces, moment-matched into (Ey, Cy); returns
     log Z, or NaN when the label has zero probability.  pm (2, k), pc (2, k, k), logw (2,)
-    are scratch."""
-    k = m.shape[0]
-    zero = np.zeros(k)
-    st, la, _ = tmvn._item_moments(m, S, zero, sob_v, sob_s, rtol, nmax, True, pm[1], pc[1])
+    are scratch.  ``rtol``: the accuracy of (Ey, Cy), in units of y's standard deviations
+    (the pieces' own tolerances follow from their weights: :func:`_orthant_piece`,
+    :func:`_complement_piece`)."""
+    p_out, p_in = _tail_bounds(m, S)
     if w_in >= w_out:
         # N(m, S) with weight w_out;  the orthant part with weight (w_in - w_out) alpha
+        st, la = _orthant_piece(m, S, p_out, sob_v, sob_s, rtol, nmax, pm[1], pc[1], pm[0], pc[0])
         pm[0] = m
         pc[0] = S
         logw[0] = math.log(w_out) if w_out > 0.0 else -math.inf
@@ -117,14 +228,8 @@ def _mixture_item(m, S, w_in, w_out, sob_v, sob_s, rtol, nmax, Ey, Cy, pm, pc, l
         logw[1] = math.log(dw) + la if dw > 0.0 else -math.inf
     else:
         # the orthant part with weight w_in alpha;  the complement with w_out (1 - alpha)
+        la, lc = _complement_piece(m, S, p_in, sob_v, sob_s, rtol, nmax, pm[1], pc[1], pm[0], pc[0])
         logw[1] = math.log(w_in) + la if w_in > 0.0 else -math.inf
-        lc = math.nan
-        if k >= _SUBTRACT_MIN_K and la <= math.log(_SUBTRACT_BELOW):
-            lc = _complement_from_orthant(m, S, la, pm[1], pc[1], pm[0], pc[0])
-            if not _is_pd(pc[0]):
-                lc = math.nan
-        if math.isnan(lc):
-            st, lc, _ = tmvn._item_complement(m, S, zero, sob_v, sob_s, rtol, nmax, pm[0], pc[0])
         logw[0] = math.log(w_out) + lc
     if logw.max() == -math.inf:
         return math.nan

@@ -1,0 +1,261 @@
+"""Real trials, step by step: each agent's step in passes over Sigma, and its pieces.
+
+Run:  .venv/bin/python benchmarks/real_trials.py --domains octopus acrobot \\
+          --agents ktd ktd-fb bql-ps --rhos 1,1 0.8,0.7 --windows 0:100 450:550 1950:2050
+
+For each domain, agent and trainer accuracy, one trial of the domain's preset with the
+simulated trainer (``ktdfb run``'s trial, seed ``--seed``) is stepped to the end of the
+last window.  Inside each window every step's CPU time is split into exclusive pieces:
+
+* ``env``: the environment's step; ``features``: the feature maps;
+* ``act``: the exploration rule and the Q-value posterior, less the pieces below;
+* ``update``: Alg. 1 and the agent's own bookkeeping, less the pieces below;
+* ``moments``: the feedback kernel (Alg. 2's y-space moments and factors);
+* ``cov``: passes over Sigma (the fused kernel, BLAS updates and products);
+* ``refit`` and ``prob-opt``: BQL+PS's L-BFGS refit and its probability of optimality.
+
+Each piece is printed as a multiple of one ``np.copyto`` of the d x d Sigma, timed in the
+same process before and after each window (the floor of a covariance step is one such
+pass).  For the labelled steps of a window it also prints the median truncation
+probability alpha, the share of labels by the route their feedback moments took
+(``feedback._mixture_item``: the tail bound alone, the light side at a looser
+tolerance, or the direct QMC run) and the median QMC points per label (all 8 shifts;
+each run's count is the smallest ``qmc_max_points`` at which the public engine does not
+warn, found again outside the timed region).
+``--neighbour`` runs a second copy of the same command beside it, as experiments run.
+BLAS runs on one thread, as in every trial.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import time
+import warnings
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from ktdfb import agents as ag
+from ktdfb import feedback as fb
+from ktdfb import tmvn
+from ktdfb.references import reference_policy
+from ktdfb.session import Session, SessionConfig
+from ktdfb.trainers import SimulatedTrainer
+
+PIECES = ("env", "features", "act", "update", "moments", "cov", "refit", "prob-opt")
+
+
+class Clock:
+    """Exclusive CPU time per piece: a nested piece's time is not counted in its caller's."""
+
+    def __init__(self):
+        self.total = dict.fromkeys(PIECES, 0.0)
+        self.stack: list = []
+        self.overhead = 0.0       # the benchmark's own work inside a timed call
+
+    def untimed(self, fn, *args):
+        t0 = time.process_time()
+        out = fn(*args)
+        dt = time.process_time() - t0
+        self.overhead += dt
+        if self.stack:
+            self.stack[-1] += dt
+        return out
+
+    def wrap(self, piece, fn):
+        def timed(*args, **kwargs):
+            t0 = time.process_time()
+            self.stack.append(0.0)
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                inner = self.stack.pop()
+                dt = time.process_time() - t0
+                self.total[piece] += dt - inner
+                if self.stack:
+                    self.stack[-1] += dt
+        return timed
+
+
+_ORIGINAL = {name: getattr(ag, name) for name in
+             ("sym_update_prod_t", "_prob_optimal", "_fused_feedback", "_fused_feedback_grid")}
+_ORIGINAL_POSTERIOR = (ag._Posterior._apply, ag._Posterior.prod)
+
+
+def _restore():
+    for name, fn in _ORIGINAL.items():
+        setattr(ag, name, fn)
+    ag._Posterior._apply, ag._Posterior.prod = _ORIGINAL_POSTERIOR
+
+
+def _instrument(clock, sess, labels):
+    """Wrap the pieces of this session's agent and of the agents module (undone by _restore)."""
+    agent = sess.agent
+    sess.env.step = clock.wrap("env", sess.env.step)
+    agent._phi = clock.wrap("features", agent._phi)
+    agent.act = clock.wrap("act", agent.act)
+    agent.observe = clock.wrap("update", agent.observe)
+    for name in ("sym_update_prod_t", "_prob_optimal"):
+        setattr(ag, name, clock.wrap("cov" if name.startswith("sym") else "prob-opt", getattr(ag, name)))
+    ag._Posterior._apply = clock.wrap("cov", ag._Posterior._apply)
+    ag._Posterior.prod = clock.wrap("cov", ag._Posterior.prod)
+    if hasattr(agent, "_refit"):
+        agent._refit = clock.wrap("refit", agent._refit)
+    fused = clock.wrap("moments", ag._fused_feedback)
+
+    def feedback(Cs, Phi, action, h, Ph, s, mu1, beta, diag_add, *rest):
+        labels.append(clock.untimed(_y_problem, Cs, Phi, action, h, Ph, s, mu1, beta, diag_add, rest[1], rest[2]))
+        return fused(Cs, Phi, action, h, Ph, s, mu1, beta, diag_add, *rest)
+
+    ag._fused_feedback = feedback
+    grid = clock.wrap("moments", ag._fused_feedback_grid)
+    ag._fused_feedback_grid = grid
+
+
+def _y_problem(Cs, Phi, action, h, Ph, s, mu1, beta, diag_add, w_in, w_out):
+    """(m, S, w_in, w_out) of the label's y-space problem, as _fused_feedback forms it."""
+    D = ag.difference_matrix(Phi.shape[0], action)
+    A = D @ Phi
+    SbA = beta * (Cs @ D.T) + diag_add * A.T
+    P1 = SbA - np.outer(Ph, h @ SbA) / s
+    S = A @ P1
+    return A @ mu1, 0.5 * (S + S.T), w_in, w_out
+
+
+def _points(fn, m, S, rtol):
+    """QMC points per shift that ``fn`` (a public tmvn function) uses at ``rtol``: the
+    smallest power-of-two cap at which it does not warn (its loop doubles from the minimum)."""
+    n = tmvn.QMC_MIN_POINTS
+    while n < tmvn.DEFAULT_QMC_MAX_POINTS:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            try:
+                fn(m, S, np.zeros(m.size), rng=0, qmc_rtol=rtol, qmc_max_points=n)
+                return n
+            except tmvn.TmvnAccuracyWarning:
+                n *= 2
+    return n
+
+
+def _label_stats(problems, rtol):
+    """Per window: median alpha; the share of labels whose feedback moments came from the
+    tail bound alone, from the light side, or directly (``feedback._mixture_item``'s
+    routes); the median QMC points of a label (8 shifts; 0 for the bound and for k <= 3;
+    the complement's pieces counted at the cap of the most demanding one)."""
+    if not problems:
+        return float("nan"), "", float("nan")
+    alphas, routes, points = [], [], []
+    for m, S, w_in, w_out in problems:
+        k = m.size
+        alphas.append(tmvn.upper_orthant_prob(m, S, np.zeros(k), rng=0))
+        p_out, p_in = fb._tail_bounds(m, S)
+        p = p_out if w_in >= w_out else p_in
+        G, H = fb._tail_factors(p) if p <= fb._TAIL_MAX_P else (np.inf, np.inf)
+        if k < fb._SUBTRACT_MIN_K:
+            routes.append("exact")
+            points.append(0)
+        elif H <= rtol:
+            routes.append("bound")
+            points.append(0)
+        elif G < 1.0:
+            routes.append("light")
+            rt = min(rtol / G, fb._TAIL_RTOL_MAX)
+            if w_in >= w_out:     # the orthant from its complement's k - 3 QMC pieces
+                points.append(8 * (k - 3) * _points(tmvn.complement_moments, m, S, rt))
+            else:                 # the orthant at rt, the complement by the identity
+                points.append(8 * _points(tmvn.truncated_moments, m, S, rt))
+        else:
+            routes.append("direct")
+            n = 8 * _points(tmvn.truncated_moments, m, S, rtol)
+            if w_in < w_out and alphas[-1] > fb._SUBTRACT_BELOW:
+                n += 8 * (k - 3) * _points(tmvn.complement_moments, m, S, rtol)
+            points.append(n)
+    if routes.count("exact") == len(routes):
+        return float(np.median(alphas)), "closed form", 0.0
+    share = "/".join(f"{100 * routes.count(r) / len(routes):.0f}" for r in ("bound", "light", "direct"))
+    return float(np.median(alphas)), share, float(np.median(points))
+
+
+def _copy_time(d, reps=15):
+    a, b = np.ones((d, d)), np.empty((d, d))
+    ts = []
+    for _ in range(reps):
+        t0 = time.process_time()
+        np.copyto(b, a)
+        ts.append(time.process_time() - t0)
+    return float(np.median(ts))
+
+
+def run(domain, agent, rho, windows, seed):
+    warm = Session(SessionConfig(domain, agent, *rho, seed=seed + 1))   # compiled kernels loaded first
+    warm_trainer = SimulatedTrainer(reference_policy(domain), *rho, seed=warm.trainer_seed)
+    for _ in range(20):
+        warm.step(warm_trainer)
+    sess = Session(SessionConfig(domain, agent, *rho, seed=seed))
+    trainer = SimulatedTrainer(reference_policy(domain), *rho, seed=sess.trainer_seed)
+    clock, labels = Clock(), []
+    _instrument(clock, sess, labels)
+    try:
+        return sess.agent.dim, _windows(sess, trainer, clock, labels, windows)
+    finally:
+        _restore()
+
+
+def _windows(sess, trainer, clock, labels, windows):
+    d = sess.agent.dim
+    rows = []
+    for lo, hi in windows:
+        while sess.t < lo:
+            sess.step(trainer)
+        copy = _copy_time(d)
+        clock.total = dict.fromkeys(PIECES, 0.0)
+        clock.overhead = 0.0
+        labels.clear()
+        t0 = time.process_time()
+        for _ in range(hi - lo):
+            sess.step(trainer)
+        step = (time.process_time() - t0 - clock.overhead) / (hi - lo)
+        copy = 0.5 * (copy + _copy_time(d))
+        pieces = {p: v / (hi - lo) / copy for p, v in clock.total.items()}
+        rows.append((lo, hi, step * 1e3, step / copy, pieces, _label_stats(list(labels), tmvn.DEFAULT_QMC_RTOL)))
+    return rows
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--domains", nargs="+", default=["octopus", "acrobot"])
+    ap.add_argument("--agents", nargs="+", default=["ktd", "ktd-fb", "bql-ps"])
+    ap.add_argument("--rhos", nargs="+", default=["1,1", "0.8,0.7"])
+    ap.add_argument("--windows", nargs="+", default=["0:100", "450:550", "1950:2050"])
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--neighbour", action="store_true", help="run a second copy of this command beside it")
+    args = ap.parse_args()
+    neighbour = None
+    if args.neighbour:
+        argv = [a for a in sys.argv[1:] if a != "--neighbour"]
+        neighbour = subprocess.Popen([sys.executable, __file__, *argv], stdout=subprocess.DEVNULL)
+    windows = [tuple(int(x) for x in w.split(":")) for w in args.windows]
+    print(f"{'domain':8s} {'agent':15s} {'rho':8s} {'steps':>10s} {'ms':>7s} {'copies':>6s} "
+          + " ".join(f"{p:>8s}" for p in PIECES) + f" {'alpha':>7s} {'bound/light/direct %':>20s} {'points':>7s}")
+    try:
+        with threadpool_limits(1):
+            for domain in args.domains:
+                for agent in args.agents:
+                    for rho_text in args.rhos:
+                        if agent == "ktd" and rho_text != args.rhos[0]:
+                            continue   # KTD ignores the labels
+                        rho = tuple(float(x) for x in rho_text.split(","))
+                        d, rows = run(domain, agent, rho, windows, args.seed)
+                        for lo, hi, ms, copies, pieces, (alpha, routes, points) in rows:
+                            print(f"{domain:8s} {agent:15s} {rho_text:8s} {lo:>5d}-{hi:<4d} {ms:7.2f} {copies:6.2f} "
+                                  + " ".join(f"{pieces[p]:8.2f}" for p in PIECES)
+                                  + f" {alpha:7.4f} {routes:>20s} {points:7.0f}", flush=True)
+    finally:
+        if neighbour is not None:
+            neighbour.terminate()
+
+
+if __name__ == "__main__":
+    main()
