@@ -11,7 +11,11 @@ one refit (median of rounds, measured in alternating blocks), the evaluations a 
 makes, and the refit over its evaluations' cost (above 1: the optimizer's own work).
 The history is random positive features and random labels with a perfect trainer's
 likelihood; the cost does not depend on the values.  A trial's BQL+PS cost is the sum
-over its labels, so it grows as T^2 (docs/performance.md).  BLAS on one thread.
+over its labels.  A second table gives the refit's cost per label as the agent spends it
+(``BQLPSAgent._absorb_label``: refits spaced out beyond ``bqlps_refit_labels`` labels),
+averaged over the labels up to the T-th (the last 50 for T = 500, where every label is
+refitted, the last 400 beyond, where refits are spaced out), against the cost at T = 500,
+and the same with a refit after every label (``bqlps_refit_labels = 0``, its last 10).  BLAS on one thread.
 """
 
 from __future__ import annotations
@@ -59,6 +63,46 @@ def main():
                   f"| {m['refit']:8.2f} ({ne:4.0f})     | {m['refit'] / (ne * m['objective']):5.2f}   {label}")
 
 
+class _BlockedFeatures:
+    """Stands for action-blocked features (the agent then stores psi(s) per label)."""
+
+    def __init__(self, n):
+        self.n_features = n
+
+    def state_features(self, s):
+        raise NotImplementedError
+
+    def __call__(self, s):
+        raise NotImplementedError
+
+
+def per_label():
+    rng = np.random.default_rng(1)
+    print("\nrefit cost per label as the agent spends it (mean over the labels up to the T-th; ms)")
+    print("  n    M      T | spaced (x T = 500) | every label (x T = 500)")
+    for n, M, label in [(256, 3, "acrobot"), (332, 8, "octopus")]:
+        base = {}
+        for T in (500, 2000, 10000):
+            row = []
+            for every in (500, 0):
+                agent = BQLPSAgent(_BlockedFeatures(n), n_actions=M, dim=M * n, seed=0, rho_tp=1.0,
+                                   rho_tn=1.0, bqlps_refit_labels=every)
+                # the labels (T - w, T]: a history of T - w labels, refitted at its last one
+                labels = (50 if T <= 500 else 400) if every else 10
+                for _ in range(T - labels):
+                    agent._push_label(rng.random(n) / n, int(rng.integers(M)), bool(rng.random() < 0.5))
+                agent._fitted_at = T - labels
+                agent.v = 0.1 * rng.normal(size=M * n)
+                t0 = time.process_time()
+                for _ in range(labels):
+                    agent._absorb_label(rng.random(n) / n, int(rng.integers(M)), bool(rng.random() < 0.5))
+                cost = (time.process_time() - t0) / labels * 1e3
+                base.setdefault(every, cost)
+                row.append(f"{cost:8.2f} ({cost / base[every]:5.1f} x)")
+            print(f"{n:4d} {M:4d} {T:6d} | {row[0]:>18s} | {row[1]:>18s}   {label}", flush=True)
+
+
 if __name__ == "__main__":
     with threadpool_limits(limits=1, user_api="blas"):
         main()
+        per_label()

@@ -457,6 +457,49 @@ def test_bqlps_gradient_and_learned_feedback_policy():
     assert agent.feedback_policy(feats(s)).argmax() == 2
 
 
+def test_bqlps_refits_are_spaced_out_and_each_refit_sees_the_whole_history(tmp_path):
+    feats = TableFeatures(3, 2)
+    R = 4
+    agent = ag.BQLPSAgent(feats, seed=0, rho_tp=0.9, rho_tn=0.8, bqlps_refit_labels=R)
+    fits = []
+    refit = agent._refit
+    agent._refit = lambda Phis, acts, good: (fits.append((len(acts), Phis.copy(), acts.copy(), good.copy())),
+                                             refit(Phis, acts, good))[1]
+    rng = np.random.default_rng(3)
+    seen = []
+    for _ in range(60):
+        s = rng.normal(size=2)
+        a, f = int(rng.integers(3)), bool(rng.random() < 0.5)
+        agent.observe(s, a, 0.0, s, a, True, feedback=f)
+        seen.append((feats(s), a, f))     # TableFeatures have no state_features: Phi_s is kept
+    # the schedule, written out: every label up to R, then a gap of at least n / R labels
+    expected, last = [], 0
+    for n in range(1, 61):
+        if n <= R or n - last >= n / R:
+            expected.append(n)
+            last = n
+    assert [n for n, *_ in fits] == expected and expected[-1] < 60
+    for n, Phis, acts, good in fits:     # every refit read all n labels, in order
+        assert np.array_equal(Phis, np.stack([x for x, _, _ in seen[:n]]))
+        assert np.array_equal(acts, [a for _, a, _ in seen[:n]]) and np.array_equal(good, [f for *_, f in seen[:n]])
+    # saved and loaded mid-gap, the agent refits at the same label as without the round trip
+    path = tmp_path / "b.npz"
+    agent.save(path)
+    back = ag.load_agent(path, feats, seed=0)
+    assert back.n_labels == 60 and back._fitted_at == agent._fitted_at
+    for x in (agent, back):
+        for _ in range(20):
+            x.observe(np.zeros(2), 1, 0.0, np.zeros(2), 1, True, feedback=True)
+    assert back._fitted_at == agent._fitted_at and np.array_equal(back.v, agent.v)
+    # 0: a refit after every label
+    every = ag.BQLPSAgent(feats, seed=0, bqlps_refit_labels=0)
+    every._refit = lambda Phis, acts, good: (fits.append(len(acts)), refit(Phis, acts, good))[1]
+    fits.clear()
+    for _ in range(12):
+        every.observe(np.zeros(2), 0, 0.0, np.zeros(2), 0, True, feedback=False)
+    assert fits == list(range(1, 13))
+
+
 @pytest.mark.parametrize("noise", [("none", 0.0), ("isotropic", 0.01), ("forgetting", 0.02)])
 def test_stacked_and_per_posterior_unknown_rho_agents_agree(noise, monkeypatch):
     feats = TableFeatures(3, 2)
@@ -600,6 +643,38 @@ def test_grid_pruning_drops_light_points_and_leaves_the_survivors_exact(domain):
     assert (b.rho_posterior().ravel()[dropped] == 0).all()
     # the exact filter (grid_prune = 0) is today's agent: no point dropped, nothing new saved
     assert "alive" not in a._arrays() and "alive" in b._arrays()
+
+
+@pytest.mark.parametrize("stacked", [True, False])
+def test_the_exact_filter_drops_only_points_whose_weight_underflows(stacked, monkeypatch):
+    monkeypatch.setattr(ag.UnknownRhoKTDFBAgent, "STACK_MAX_DIM", 256 if stacked else 0)
+    feats = TableFeatures(3, 2)
+    agent = ag.UnknownRhoKTDFBAgent(feats, seed=0, rho_grid=(0.5, 0.8, 1.0))
+    lw = np.log(np.full(9, 1 / 9))
+    lw[[2, 5]] -= [700.0, 745.3]        # exp(-700) > 0; exp(-745.3) == 0.0 (below the smallest subnormal)
+    assert np.exp(lw[2] - lw.max()) > 0 and np.exp(lw[5] - lw.max()) == 0
+    agent.log_weights = lw
+    agent._prune()
+    assert list(agent.alive) == [0, 1, 2, 3, 4, 6, 7, 8] and agent.rho_posterior().ravel()[5] == 0
+    before = agent.posts[3].full()
+    agent.observe(np.zeros(2), 0, 0.0, np.zeros(2), 1, False, feedback=True)    # the survivors go on
+    assert len(agent.posts) == 8 and not np.array_equal(agent.posts[3].full(), before)
+
+
+def test_a_perfect_accuracy_grid_point_under_an_erring_trainer_does_not_break_the_filter():
+    # pendulum at rho = (0.8, 0.7), seed 1: the rho = (1, 1) point's weight underflows (a
+    # log-weight gap of ~1e10 by step ~1400) and its covariance, truncated by labels it
+    # deems impossible, then lost positive definiteness at step 1587 and stopped the trial
+    from ktdfb.references import reference_policy
+    from ktdfb.session import Session, SessionConfig
+    from ktdfb.trainers import SimulatedTrainer
+
+    sess = Session(SessionConfig("pendulum", "ktd-fb-unknown", 0.8, 0.7, seed=1))
+    trainer = SimulatedTrainer(reference_policy("pendulum"), 0.8, 0.7, seed=sess.trainer_seed)
+    for _ in range(1700):
+        sess.step(trainer)
+    assert sess.agent.alive.size < 36 and 35 not in sess.agent.alive      # (1, 1) is the last grid point
+    assert np.isfinite(sess.agent.q_posterior(sess._state)[1]).all()
 
 
 def test_grid_prune_is_checked():

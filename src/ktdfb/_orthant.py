@@ -843,7 +843,7 @@ def _gge_order(h, R, perm, L, hh):
 
 
 @jit
-def moments_qmc(h, R, mean, cov, sv, sd, rel_tol, n_min, n_max):
+def moments_qmc(h, R, mean, cov, sv, sd, rel_tol, n_min, n_max, prob_only=False):
     """Randomised-QMC importance sampling of all truncated moments (k >= 2).
 
     sv, sd: (n_rep, >= k - 1, bits) scrambled Sobol' direction numbers and (n_rep,
@@ -852,7 +852,9 @@ def moments_qmc(h, R, mean, cov, sv, sd, rel_tol, n_min, n_max):
     integrates w_k in closed form, and weights each point by prod_i Q(c_i).  Stops when
     the across-shift standard error of alpha (relative), of the mean and of the
     covariance (in units of the untruncated scale, 1 here) are all <= rel_tol, or when
-    n_max points per shift are used.  Returns (log alpha, relative s.e. of alpha).
+    n_max points per shift are used.  ``prob_only``: alpha alone (the moments are neither
+    accumulated nor waited for; mean and cov are left unset).  Returns (log alpha,
+    relative s.e. of alpha).
     """
     k = h.shape[0]
     ns = sv.shape[0]
@@ -961,6 +963,9 @@ def moments_qmc(h, R, mean, cov, sv, sd, rel_tol, n_min, n_max):
                         eref[s] = math.exp(lps)
                         ieref[s] = math.exp(-lps)
                     wt = math.exp(lps - ref[s])
+                if prob_only:
+                    W[s] += wt
+                    continue
                 # zhat = L w (conditional mean given w_1..w_{k-1})
                 zs = zhat[s]
                 for a in range(k):
@@ -995,7 +1000,7 @@ def moments_qmc(h, R, mean, cov, sv, sd, rel_tol, n_min, n_max):
             alph[s] = W[s] * math.exp(ref[s] - lmax) / n_done
         am = alph.mean()
         worst = math.sqrt(((alph - am) ** 2).sum() / (ns * (ns - 1))) / am
-        for a in range(k):
+        for a in range(0 if prob_only else k):
             m_bar = 0.0
             for s in range(ns):
                 m_bar += mu[s, a]

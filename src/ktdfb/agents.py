@@ -84,11 +84,17 @@ class AgentConfig:
     grid_prune: float = 0.0
     """unknown-accuracy agent: a grid point whose weight falls below grid_prune times the
     largest weight is dropped for good (no more moments, no more passes over its Sigma);
-    0 is the paper's exact filter (docs/agents.md: what pruning can change)"""
+    0 is the paper's exact filter, where a point leaves only when its weight underflows
+    to 0 in double precision (docs/agents.md: what pruning can change)"""
     bqlps_lambda: float = 1e-3
     """L2 penalty lambda ||v||^2 of the BQL+PS feedback policy"""
     bqlps_maxiter: int = 20
     """L-BFGS iterations per refit of the BQL+PS feedback policy"""
+    bqlps_refit_labels: int = 500
+    """BQL+PS refits after every label while it holds at most this many, then after every
+    (labels / bqlps_refit_labels)-th: a refit reads the whole history, so the refit's cost
+    per label stays that of a history of this size (docs/performance.md); 0: after
+    every label"""
 
     def validate(self) -> "AgentConfig":
         def finite_pos(name, v, strict=True):
@@ -114,6 +120,9 @@ class AgentConfig:
         finite_pos("bqlps_lambda", self.bqlps_lambda, strict=False)
         if not (isinstance(self.bqlps_maxiter, int) and self.bqlps_maxiter >= 1):
             raise ValueError(f"bqlps_maxiter must be an int >= 1, got {self.bqlps_maxiter!r}")
+        if not (isinstance(self.bqlps_refit_labels, int) and not isinstance(self.bqlps_refit_labels, bool)
+                and self.bqlps_refit_labels >= 0):
+            raise ValueError(f"bqlps_refit_labels must be an int >= 0, got {self.bqlps_refit_labels!r}")
         return self
 
 
@@ -692,13 +701,19 @@ class KTDFBAgent(KTDAgent):
         return _prob_optimal(q_mean, q_cov, self.rng)
 
 
-def _prob_optimal(q_mean, q_cov, rng):
+def _prob_optimal(q_mean, q_cov, rng, rtol=tmvn.DEFAULT_QMC_RTOL, max_points=tmvn.DEFAULT_QMC_MAX_POINTS):
+    """Pr(a is optimal) for each action under Q ~ N(q_mean, q_cov): M orthant probabilities
+    of the differences, each to relative standard error ``rtol``."""
     M = q_mean.size
     Ds = np.stack([difference_matrix(M, a) for a in range(M)])
     means = Ds @ q_mean
     covs = Ds @ q_cov @ np.swapaxes(Ds, 1, 2)
     covs = 0.5 * (covs + np.swapaxes(covs, 1, 2))
-    return tmvn.upper_orthant_prob(means, covs, np.zeros(M - 1), rng=rng)
+    return tmvn.upper_orthant_prob(means, covs, np.zeros(M - 1), rng=rng, qmc_rtol=rtol, qmc_max_points=max_points)
+
+
+# exp(-x) is exactly 0.0 in double precision from x = 745.14 on (below the smallest subnormal)
+_UNDERFLOW_GAP = 745.2
 
 
 class UnknownRhoKTDFBAgent(KTDAgent):
@@ -738,12 +753,18 @@ class UnknownRhoKTDFBAgent(KTDAgent):
 
     def _prune(self):
         """Drop the grid points whose weight is below grid_prune x the largest, for good;
-        the surviving posteriors are untouched (their arrays are only subset)."""
+        the surviving posteriors are untouched (their arrays are only subset).
+
+        With grid_prune = 0 (the exact filter) a point goes only when its weight relative
+        to the largest underflows to zero in double precision (log-weight gap >
+        ``_UNDERFLOW_GAP``): it then adds exactly nothing to any mixture, and its posterior,
+        truncated again and again by labels it deems impossible (rho_tp or rho_tn = 1
+        against a trainer who errs), would go on to overflow or lose positive definiteness.
+        """
         eps = self.config.grid_prune
-        if eps <= 0.0:
-            return
         lw = self.log_weights
-        keep = np.flatnonzero(lw >= lw.max() + math.log(eps))
+        gap = -math.log(eps) if eps > 0.0 else _UNDERFLOW_GAP
+        keep = np.flatnonzero(lw >= lw.max() - gap)
         if keep.size == lw.size:
             return
         self.alive, self.rho_tp_grid, self.rho_tn_grid = self.alive[keep], self.rho_tp_grid[keep], \
@@ -942,9 +963,31 @@ class BQLPSAgent(KTDAgent):
     def _init_state(self):
         super()._init_state()
         self.v = np.zeros(self.dim)
-        self._hist_phi: list[np.ndarray] = []
-        self._hist_a: list[int] = []
-        self._hist_f: list[bool] = []
+        self._init_state_history()
+
+    def _init_state_history(self):
+        # the label history in arrays of doubling capacity: rows [:n_labels] are the labels
+        shape = (self.dim // self.n_actions,) if self._blocked() else (self.n_actions, self.dim)
+        self._hist_phi = np.empty((16, *shape))
+        self._hist_a = np.empty(16, dtype=np.int64)
+        self._hist_f = np.empty(16, dtype=bool)
+        self.n_labels = 0
+        self._fitted_at = 0       # n_labels at the last refit
+
+    def _push_label(self, x, action, good):
+        n = self.n_labels
+        if n == self._hist_a.shape[0]:
+            grow = lambda a: np.concatenate([a, np.empty_like(a)])   # noqa: E731
+            self._hist_phi, self._hist_a, self._hist_f = grow(self._hist_phi), grow(self._hist_a), grow(self._hist_f)
+        self._hist_phi[n], self._hist_a[n], self._hist_f[n] = x, action, good
+        self.n_labels = n + 1
+
+    def _refit_due(self) -> bool:
+        """After every label up to ``bqlps_refit_labels`` labels, then once per
+        n_labels / bqlps_refit_labels new labels (0: always)."""
+        R = self.config.bqlps_refit_labels
+        n = self.n_labels
+        return R == 0 or n <= R or n - self._fitted_at >= n / R
 
     def feedback_policy(self, Phi) -> np.ndarray:
         z = Phi @ self.v
@@ -1006,36 +1049,46 @@ class BQLPSAgent(KTDAgent):
             return
         nf = self.dim // self.n_actions
         # action-blocked features: keep psi(s) (the block of the taken action) only
-        self._hist_phi.append(Phi[action, action * nf:(action + 1) * nf].copy() if self._blocked() else Phi)
-        self._hist_a.append(action)
-        self._hist_f.append(bool(feedback))
-        res = self._refit(np.stack(self._hist_phi), np.array(self._hist_a), np.array(self._hist_f))
+        self._absorb_label(Phi[action, action * nf:(action + 1) * nf] if self._blocked() else Phi, action,
+                           bool(feedback))
+
+    def _absorb_label(self, x, action, good):
+        """Store a label (x: psi(s) or Phi_s) and refit v when the schedule says so."""
+        self._push_label(x, action, good)
+        if not self._refit_due():
+            return
+        n = self.n_labels
+        res = self._refit(self._hist_phi[:n], self._hist_a[:n], self._hist_f[:n])
+        self._fitted_at = n
         if np.isfinite(res.x).all():
             self.v = res.x
 
     def _refit(self, Phis, acts, good):
         """L-BFGS on the whole label history from the current v (warm start): each of its
-        ~maxiter evaluations reads the history once, so a label costs O(labels so far)
-        and a trial O(T^2) (docs/performance.md, benchmarks/bqlps.py)."""
+        ~maxiter evaluations reads the history once, so a refit costs O(labels so far);
+        ``_refit_due`` spaces the refits so that a label costs O(bqlps_refit_labels)
+        (docs/performance.md, benchmarks/bqlps.py)."""
         return scipy.optimize.minimize(self._objective, self.v, jac=True, method="L-BFGS-B",
                                        args=(Phis, acts, good), options={"maxiter": self.config.bqlps_maxiter})
 
     def _arrays(self):
         out = super()._arrays()
+        n = self.n_labels
         out["v"] = self.v
-        out["hist_phi"] = (np.stack(self._hist_phi) if self._hist_phi
-                           else np.zeros((0, self.dim // self.n_actions) if self._blocked()
-                                         else (0, self.n_actions, self.dim)))
-        out["hist_a"] = np.array(self._hist_a, dtype=np.int64)
-        out["hist_f"] = np.array(self._hist_f, dtype=bool)
+        out["hist_phi"] = self._hist_phi[:n].copy()
+        out["hist_a"] = self._hist_a[:n].copy()
+        out["hist_f"] = self._hist_f[:n].copy()
+        out["fitted_at"] = np.array(self._fitted_at)
         return out
 
     def _set_arrays(self, arrays):
         super()._set_arrays(arrays)
         self.v = np.array(arrays["v"], dtype=float)
-        self._hist_phi = list(arrays["hist_phi"])
-        self._hist_a = [int(a) for a in arrays["hist_a"]]
-        self._hist_f = [bool(f) for f in arrays["hist_f"]]
+        self._init_state_history()
+        for x, a, f in zip(arrays["hist_phi"], arrays["hist_a"], arrays["hist_f"]):
+            self._push_label(x, int(a), bool(f))
+        # a file written before refits were spaced out was refitted at its last label
+        self._fitted_at = int(arrays["fitted_at"]) if "fitted_at" in arrays else self.n_labels
 
 
 AGENTS = {cls.name: cls for cls in (KTDAgent, KTDFBAgent, UnknownRhoKTDFBAgent, BQLPSAgent)}

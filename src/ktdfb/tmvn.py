@@ -106,8 +106,9 @@ def _psd_repair(C):
 
 
 @jit
-def _core_moments(h, R, ez, cz, sob_v, sob_s, rtol, nmax):
-    """Standardised truncated moments, engine chosen by dimension; (log alpha, rel se)."""
+def _core_moments(h, R, ez, cz, sob_v, sob_s, rtol, nmax, prob_only=False):
+    """Standardised truncated moments, engine chosen by dimension; (log alpha, rel se).
+    ``prob_only``: the QMC engine runs for alpha alone (ez, cz unset for k >= 4)."""
     k = h.shape[0]
     if k == 1:
         return _o.moments_k1(h, ez, cz), 0.0
@@ -115,7 +116,7 @@ def _core_moments(h, R, ez, cz, sob_v, sob_s, rtol, nmax):
         return _o.moments_k2(h, R, ez, cz), 0.0
     if k == 3:
         return _o.moments_tallis(h, R, ez, cz), 0.0
-    return _o.moments_qmc(h, R, ez, cz, sob_v, sob_s, rtol, QMC_MIN_POINTS, nmax)
+    return _o.moments_qmc(h, R, ez, cz, sob_v, sob_s, rtol, QMC_MIN_POINTS, nmax, prob_only)
 
 
 @jit
@@ -160,7 +161,7 @@ def _item_moments(mean, cov, lower, sob_v, sob_s, rtol, nmax, want_moments, out_
         return 0, _o.log_orthant_small(h, R), 0.0
     ez = np.empty(nc)
     cz = np.empty((nc, nc))
-    la, rse = _core_moments(h, R, ez, cz, sob_v, sob_s, rtol, nmax)
+    la, rse = _core_moments(h, R, ez, cz, sob_v, sob_s, rtol, nmax, not want_moments)
     if not want_moments:
         return 0, la, rse
     Ec = np.empty(nc)
