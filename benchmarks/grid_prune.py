@@ -59,6 +59,8 @@ def main():
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--eps", type=float, default=1e-6)
+    ap.add_argument("--first-seed", type=int, default=0)
+    ap.add_argument("--per-seed", action="store_true", help="also print one line per seed as it finishes")
     args = ap.parse_args()
     print(f"{'domain':13s} {'rho':9s} {'exact':>13s} {'pruned':>13s} {'Welch p':>8s} {'greedy agree':>12s} "
           f"{'points left':>11s} {'time ratio':>10s}")
@@ -66,7 +68,7 @@ def main():
         for rho_text in args.rhos:
             rho = tuple(float(x) for x in rho_text.split(","))
             fin_e, fin_p, agree, left, ratio = [], [], [], [], []
-            for seed in range(args.seeds):
+            for seed in range(args.first_seed, args.first_seed + args.seeds):
                 history = []
                 exact, g_exact, t_e = _trial(domain, rho, seed, args.steps, 0.0, history)
                 # the pruned agent's greedy action after each update on the exact trial's data
@@ -77,6 +79,9 @@ def main():
                 agree.append(np.mean(np.array(g_exact) == np.array(g_pruned)))
                 left.append(pruned.agent.alive.size)
                 ratio.append(t_p / t_e)
+                if args.per_seed:
+                    print(f"  seed {seed}: {domain} {rho_text} exact {fin_e[-1]} pruned {fin_p[-1]} "
+                          f"agree {100 * agree[-1]:.3f}% left {left[-1]} ratio {ratio[-1]:.2f}", flush=True)
             me, mp = np.mean(fin_e), np.mean(fin_p)
             print(f"{domain:13s} {rho_text:9s} {me:13.2f} {mp:13.2f} {welch(fin_e, fin_p):8.3f} "
                   f"{100 * np.mean(agree):11.3f}% {np.mean(left):11.1f} {np.median(ratio):10.2f}", flush=True)
