@@ -37,6 +37,7 @@ import warnings
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from ktdfb import _posterior as post
 from ktdfb import agents as ag
 from ktdfb import feedback as fb
 from ktdfb import tmvn
@@ -79,15 +80,14 @@ class Clock:
         return timed
 
 
-_ORIGINAL = {name: getattr(ag, name) for name in
-             ("sym_update_prod_t", "_prob_optimal", "_fused_feedback", "_fused_feedback_grid")}
-_ORIGINAL_POSTERIOR = (ag._Posterior._apply, ag._Posterior.prod)
+_ORIGINAL = {name: getattr(ag, name) for name in ("_prob_optimal", "_fused_feedback", "_fused_feedback_grid")}
+_ORIGINAL_POSTERIOR = (post.sym_update_prod_t, post.Posterior._apply, post.Posterior.prod)
 
 
 def _restore():
     for name, fn in _ORIGINAL.items():
         setattr(ag, name, fn)
-    ag._Posterior._apply, ag._Posterior.prod = _ORIGINAL_POSTERIOR
+    post.sym_update_prod_t, post.Posterior._apply, post.Posterior.prod = _ORIGINAL_POSTERIOR
 
 
 def _instrument(clock, sess, labels):
@@ -97,10 +97,10 @@ def _instrument(clock, sess, labels):
     agent._phi = clock.wrap("features", agent._phi)
     agent.act = clock.wrap("act", agent.act)
     agent.observe = clock.wrap("update", agent.observe)
-    for name in ("sym_update_prod_t", "_prob_optimal"):
-        setattr(ag, name, clock.wrap("cov" if name.startswith("sym") else "prob-opt", getattr(ag, name)))
-    ag._Posterior._apply = clock.wrap("cov", ag._Posterior._apply)
-    ag._Posterior.prod = clock.wrap("cov", ag._Posterior.prod)
+    ag._prob_optimal = clock.wrap("prob-opt", ag._prob_optimal)
+    post.sym_update_prod_t = clock.wrap("cov", post.sym_update_prod_t)
+    post.Posterior._apply = clock.wrap("cov", post.Posterior._apply)
+    post.Posterior.prod = clock.wrap("cov", post.Posterior.prod)
     if hasattr(agent, "_refit"):
         agent._refit = clock.wrap("refit", agent._refit)
     fused = clock.wrap("moments", ag._fused_feedback)

@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from ktdfb import _posterior
 from ktdfb import agents as ag
 from ktdfb.feedback import difference_matrix, feedback_update
 from ktdfb.ktd import ProcessNoise, ktd_update
@@ -280,7 +281,7 @@ def _transitions(n, rng):
 @pytest.mark.parametrize("noise", [("none", 0.0), ("isotropic", 0.01), ("forgetting", 0.02)])
 def test_fused_agent_equals_pure_functions(noise, fused_pass, monkeypatch):
     # fused_pass: the covariance updated by the one-pass kernel used from FUSED_MIN_DIM on
-    monkeypatch.setattr(ag, "FUSED_MIN_DIM", 0 if fused_pass else 10**9)
+    monkeypatch.setattr(_posterior, "FUSED_MIN_DIM", 0 if fused_pass else 10**9)
     feats = TableFeatures(3, 2)
     cfg = dict(gamma=0.9, sigma_r=0.5, noise_kind=noise[0], noise_value=noise[1], rho_tp=0.85, rho_tn=0.75)
     agent = ag.KTDFBAgent(feats, seed=0, **cfg)
