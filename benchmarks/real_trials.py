@@ -139,39 +139,56 @@ def _points(fn, m, S, rtol):
     return n
 
 
+def _route(m, S, w_in, w_out, rtol):
+    """(route, QMC points) of one label's feedback moments, as ``feedback._mixture_item``
+    takes them: 'exact' (k <= 3), 'bound' (no integration), 'light' (the light side at a
+    looser tolerance) or 'direct' (the orthant, and the complement where needed, to rtol)."""
+    k = m.size
+    if k < fb._SUBTRACT_MIN_K:
+        return "exact", 0
+    p_out, p_in = fb._tail_bounds(m, S)
+    pieces = 8 * (k - 3)        # the complement's QMC pieces, 8 shifts each
+    if w_in >= w_out:           # the orthant piece, or its light complement
+        if p_out <= fb._TAIL_MAX_P:
+            G, H = fb._tail_factors(p_out)
+            if H <= rtol:
+                return "bound", 0
+            if G < 1.0:
+                return "light", pieces * _points(tmvn.complement_moments, m, S, min(rtol / G, fb._TAIL_RTOL_MAX))
+        return "direct", 8 * _points(tmvn.truncated_moments, m, S, rtol)
+    if p_in <= fb._TAIL_MAX_P:  # both pieces; a light orthant
+        G, H = fb._tail_factors(p_in)
+        if H <= rtol:
+            return "bound", 0
+        if G < 1.0:
+            return "light", 8 * _points(tmvn.truncated_moments, m, S, min(rtol / G, fb._TAIL_RTOL_MAX))
+    elif p_out <= fb._TAIL_MAX_P:   # a light complement
+        if w_in == 0.0:
+            return "direct", pieces * _points(tmvn.complement_moments, m, S, rtol)
+        G, H = fb._tail_factors(p_out)
+        f = max(1.0, w_out / w_in)
+        if H * f <= rtol:
+            return "bound", 0
+        if G * f < 1.0:
+            return "light", pieces * _points(tmvn.complement_moments, m, S, min(rtol / (G * f), fb._TAIL_RTOL_MAX))
+    n = 8 * _points(tmvn.truncated_moments, m, S, rtol)
+    if tmvn.upper_orthant_prob(m, S, np.zeros(k), rng=0) > fb._SUBTRACT_BELOW:
+        n += pieces * _points(tmvn.complement_moments, m, S, rtol)
+    return "direct", n
+
+
 def _label_stats(problems, rtol):
-    """Per window: median alpha; the share of labels whose feedback moments came from the
-    tail bound alone, from the light side, or directly (``feedback._mixture_item``'s
-    routes); the median QMC points of a label (8 shifts; 0 for the bound and for k <= 3;
-    the complement's pieces counted at the cap of the most demanding one)."""
+    """Per window: median alpha; the share of labels by route (``_route``); the median QMC
+    points of a label (all 8 shifts; a complement's pieces counted at the cap of the most
+    demanding one)."""
     if not problems:
         return float("nan"), "", float("nan")
     alphas, routes, points = [], [], []
     for m, S, w_in, w_out in problems:
-        k = m.size
-        alphas.append(tmvn.upper_orthant_prob(m, S, np.zeros(k), rng=0))
-        p_out, p_in = fb._tail_bounds(m, S)
-        p = p_out if w_in >= w_out else p_in
-        G, H = fb._tail_factors(p) if p <= fb._TAIL_MAX_P else (np.inf, np.inf)
-        if k < fb._SUBTRACT_MIN_K:
-            routes.append("exact")
-            points.append(0)
-        elif H <= rtol:
-            routes.append("bound")
-            points.append(0)
-        elif G < 1.0:
-            routes.append("light")
-            rt = min(rtol / G, fb._TAIL_RTOL_MAX)
-            if w_in >= w_out:     # the orthant from its complement's k - 3 QMC pieces
-                points.append(8 * (k - 3) * _points(tmvn.complement_moments, m, S, rt))
-            else:                 # the orthant at rt, the complement by the identity
-                points.append(8 * _points(tmvn.truncated_moments, m, S, rt))
-        else:
-            routes.append("direct")
-            n = 8 * _points(tmvn.truncated_moments, m, S, rtol)
-            if w_in < w_out and alphas[-1] > fb._SUBTRACT_BELOW:
-                n += 8 * (k - 3) * _points(tmvn.complement_moments, m, S, rtol)
-            points.append(n)
+        alphas.append(tmvn.upper_orthant_prob(m, S, np.zeros(m.size), rng=0))
+        route, n = _route(m, S, w_in, w_out, rtol)
+        routes.append(route)
+        points.append(n)
     if routes.count("exact") == len(routes):
         return float(np.median(alphas)), "closed form", 0.0
     share = "/".join(f"{100 * routes.count(r) / len(routes):.0f}" for r in ("bound", "light", "direct"))

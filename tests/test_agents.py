@@ -166,13 +166,15 @@ def _mixture_reference(m, S, good, rho_tp, rho_tn):
 @pytest.mark.parametrize("k", [4, 7])
 @pytest.mark.parametrize("shift", [1.5, 2.5, 6.0])
 @pytest.mark.parametrize("good", [True, False])
+@pytest.mark.parametrize("agrees", [True, False])
 @pytest.mark.parametrize("rho", [(1.0, 1.0), (0.8, 0.7)])
-def test_light_sides_keep_the_posterior_accuracy(k, shift, good, rho):
-    # one side of the orthant light (alpha near 1 for a good label, near 0 for a bad one):
-    # the feedback moments then come from the light side at a looser tolerance, or, when
-    # even its largest possible effect is below the tolerance (shift 6), from the bound
-    # alone; (Ey, Cy, log Z) must stay within the engine's accuracy (s.e. 3e-4 of y's
-    # standard deviations; 5 s.e. allowed) of a reference at 30x that accuracy
+def test_light_sides_keep_the_posterior_accuracy(k, shift, good, agrees, rho):
+    # one side of the orthant light: alpha near 1 (shift > 0) or near 0, and the label agreeing
+    # with the posterior (good at alpha ~ 1, bad at alpha ~ 0) or not; the feedback moments
+    # then come from the light side at a looser tolerance, or, when even its largest possible
+    # effect is below the tolerance (shift 6, a label that agrees), from the bound alone;
+    # (Ey, Cy, log Z) must stay within the engine's accuracy (s.e. 3e-4 of y's standard
+    # deviations; 5 s.e. allowed) of a reference at 30x that accuracy
     import warnings
 
     from ktdfb.feedback import feedback_y_posterior
@@ -182,16 +184,20 @@ def test_light_sides_keep_the_posterior_accuracy(k, shift, good, rho):
         B = rng.normal(size=(k, k))
         S = B @ B.T / k + 0.5 * np.eye(k)
         sd = np.sqrt(np.diag(S))
-        m = (shift if good else -shift) * sd * rng.uniform(1.0, 1.5, size=k)
+        m = (shift if good == agrees else -shift) * sd * rng.uniform(1.0, 1.5, size=k)
+        if shift == 6.0 and not agrees and rho == (1.0, 1.0):
+            continue   # a label of probability ~1e-9 against a perfect trainer: beyond the reference
         Ey, Cy, logZ = feedback_y_posterior(m, S, good, *rho)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             Ey_r, Cy_r, logZ_r = _mixture_reference(m, S, good, *rho)
-        tol = 5 * 3e-4
+        # 5 s.e. of the default tolerance; a good label on a far-tail orthant (alpha ~ 1e-5)
+        # takes the direct QMC run, whose documented accuracy there is 1e-3 (docs/tmvn.md)
+        tol = 2e-3 if good and not agrees else 5 * 3e-4
         assert np.abs(Ey - Ey_r).max() <= tol * sd.max()
         assert np.abs(Cy - Cy_r).max() <= tol * np.outer(sd, sd).max()
         assert logZ == pytest.approx(logZ_r, abs=tol)
-        if shift == 6.0:     # the bound alone: the label leaves y's Gaussian as it was
+        if shift == 6.0 and agrees:     # the bound alone: the label leaves y's Gaussian as it was
             assert np.allclose(Ey, m, rtol=1e-13, atol=0) and np.allclose(Cy, S, rtol=0, atol=1e-13 * np.abs(S).max())
 
 

@@ -174,17 +174,24 @@ def _orthant_piece(m, S, p_out, sob_v, sob_s, rtol, nmax, out_m, out_C, scratch_
 
 
 @jit
-def _complement_piece(m, S, p_in, sob_v, sob_s, rtol, nmax, in_m, in_C, out_m, out_C):
+def _complement_piece(m, S, p_in, p_out, w_in, w_out, sob_v, sob_s, rtol, nmax, in_m, in_C, out_m, out_C):
     """Moments of N(m, S) on the orthant (in_m, in_C) and off it (out_m, out_C), to rtol in
     the mixture w_in alpha N_in + w_out (1 - alpha) N_out with w_in < w_out; returns
-    (log alpha, log(1 - alpha)).
+    (log alpha, log(1 - alpha)).  Where k >= 4:
 
-    When the orthant is light (p_in small, k >= 4): if it moves the moments by less than
-    rtol (H <= rtol), the complement's moments are (m, S) and the orthant piece is left
-    out (log alpha = -inf; its weight is below w_in p_in); else the orthant is computed to
-    rtol / G (its own weight in the mixture is below G too) and the complement follows
-    by the mixture identity.  Otherwise as before: the orthant to rtol, the identity when
-    alpha <= 1/2 and k >= 4, the disjoint decomposition when that is not positive definite.
+    * a light orthant (p_in small): if it moves the moments by less than rtol (H <= rtol),
+      the complement's moments are (m, S) and the orthant piece is left out (log alpha =
+      -inf; its weight is below w_in p_in); else the orthant is computed to rtol / G (its
+      own weight in the mixture is below G too) and the complement follows by the mixture
+      identity;
+    * a light complement (p_out small): with w_in = 0 the orthant has no weight and the
+      complement is computed alone, to rtol; else the complement's weight is below
+      f = max(1, w_out / w_in) times p_out / (1 - p_out) of the orthant's, so if H f <=
+      rtol both pieces are (m, S) (the complement left out), and otherwise the complement
+      is computed to rtol / (G f) and the orthant follows by the mixture identity.
+
+    Otherwise: the orthant to rtol, the identity when alpha <= 1/2 and k >= 4, the disjoint
+    decomposition when that is not positive definite.
     """
     k = m.shape[0]
     zero = np.zeros(k)
@@ -199,6 +206,27 @@ def _complement_piece(m, S, p_in, sob_v, sob_s, rtol, nmax, in_m, in_C, out_m, o
             return -math.inf, math.log1p(-0.5 * p_in)
         if G < 1.0:
             rt = min(rtol / G, _TAIL_RTOL_MAX)
+    elif k >= _SUBTRACT_MIN_K and p_out <= _TAIL_MAX_P:
+        if w_in == 0.0:
+            st, lc, _ = tmvn._item_complement(m, S, zero, sob_v, sob_s, rtol, nmax, out_m, out_C)
+            in_m[:] = m      # finite, for the zero-weight piece of the mixture
+            in_C[:, :] = S
+            return math.log1p(-math.exp(lc)), lc
+        G, H = _tail_factors(p_out)
+        f = max(1.0, w_out / w_in)
+        if H * f <= rtol:
+            in_m[:] = m
+            in_C[:, :] = S
+            out_m[:] = m
+            out_C[:, :] = S
+            return math.log1p(-0.5 * p_out), -math.inf
+        if G * f < 1.0:
+            st, lc, _ = tmvn._item_complement(m, S, zero, sob_v, sob_s, min(rtol / (G * f), _TAIL_RTOL_MAX),
+                                              nmax, out_m, out_C)
+            if st == 0:
+                la = _complement_from_orthant(m, S, lc, out_m, out_C, in_m, in_C)
+                if _is_pd(in_C):
+                    return la, lc
     st, la, _ = tmvn._item_moments(m, S, zero, sob_v, sob_s, rt, nmax, True, in_m, in_C)
     lc = math.nan
     if k >= _SUBTRACT_MIN_K and la <= math.log(_SUBTRACT_BELOW):
@@ -228,7 +256,8 @@ def _mixture_item(m, S, w_in, w_out, sob_v, sob_s, rtol, nmax, Ey, Cy, pm, pc, l
         logw[1] = math.log(dw) + la if dw > 0.0 else -math.inf
     else:
         # the orthant part with weight w_in alpha;  the complement with w_out (1 - alpha)
-        la, lc = _complement_piece(m, S, p_in, sob_v, sob_s, rtol, nmax, pm[1], pc[1], pm[0], pc[0])
+        la, lc = _complement_piece(m, S, p_in, p_out, w_in, w_out, sob_v, sob_s, rtol, nmax, pm[1], pc[1], pm[0],
+                                   pc[0])
         logw[1] = math.log(w_in) + la if w_in > 0.0 else -math.inf
         logw[0] = math.log(w_out) + lc
     if logw.max() == -math.inf:
