@@ -89,11 +89,12 @@ class AgentConfig:
     """L2 penalty lambda ||v||^2 of the BQL+PS feedback policy"""
     bqlps_maxiter: int = 20
     """L-BFGS iterations per refit of the BQL+PS feedback policy"""
-    bqlps_refit_labels: int = 500
-    """BQL+PS refits after every label while it holds at most this many, then after every
-    (labels / bqlps_refit_labels)-th: a refit reads the whole history, so the refit's cost
-    per label stays that of a history of this size (docs/performance.md); 0: after
-    every label"""
+    bqlps_refit_labels: int = 0
+    """0 (the default, ``algorithms.md`` Sec. 6): BQL+PS refits after every label.  R > 0:
+    after every label while it holds at most R, then after every (labels / R)-th, so
+    that a label's refit cost stays that of an R-label history (a refit reads the whole
+    history); it changes the policy, since each refit stops at ``bqlps_maxiter``
+    iterations (docs/agents.md, docs/performance.md)"""
 
     def validate(self) -> "AgentConfig":
         def finite_pos(name, v, strict=True):
@@ -704,8 +705,8 @@ class BQLPSAgent(KTDAgent):
         self.n_labels = n + 1
 
     def _refit_due(self) -> bool:
-        """After every label up to ``bqlps_refit_labels`` labels, then once per
-        n_labels / bqlps_refit_labels new labels (0: always)."""
+        """After every label (``bqlps_refit_labels`` = 0), or up to R = bqlps_refit_labels
+        labels and then once per n_labels / R new labels."""
         R = self.config.bqlps_refit_labels
         n = self.n_labels
         return R == 0 or n <= R or n - self._fitted_at >= n / R
