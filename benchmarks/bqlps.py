@@ -12,10 +12,11 @@ makes, and the refit over its evaluations' cost (above 1: the optimizer's own wo
 The history is random positive features and random labels with a perfect trainer's
 likelihood; the cost does not depend on the values.  A trial's BQL+PS cost is the sum
 over its labels.  A second table gives the refit's cost per label as the agent spends it
-(``BQLPSAgent._absorb_label``: refits spaced out beyond ``bqlps_refit_labels`` labels),
-averaged over the labels up to the T-th (the last 50 for T = 500, where every label is
-refitted, the last 400 beyond, where refits are spaced out), against the cost at T = 500,
-and the same with a refit after every label (``bqlps_refit_labels = 0``, its last 10).  BLAS on one thread.
+(``BQLPSAgent._absorb_label``) with ``bqlps_refit_labels = 500`` (refits spaced out beyond
+500 labels), averaged over the labels up to the T-th (the last 50 for T = 500, where every
+label is refitted, the last 400 beyond), against the cost at T = 500, and the same with a
+refit after every label (``bqlps_refit_labels = 0``, the default; its last 10 labels).
+BLAS on one thread.
 """
 
 from __future__ import annotations
