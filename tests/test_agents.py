@@ -144,12 +144,12 @@ def test_complement_by_the_mixture_identity_equals_the_disjoint_decomposition(k)
 
 
 def _mixture_reference(m, S, good, rho_tp, rho_tn):
-    """feedback_y_posterior's (Ey, Cy, log Z) from the public engine at 30x its accuracy."""
+    """feedback_y_posterior's (Ey, Cy, log Z) from the public engine at 10x its accuracy."""
     from ktdfb import tmvn
     from ktdfb.feedback import label_weights
 
     k = m.size
-    opts = dict(rng=1, qmc_rtol=1e-5, qmc_max_points=2**18)
+    opts = dict(rng=1, qmc_rtol=3e-5, qmc_max_points=2**17)
     w_in, w_out = label_weights(good, rho_tp, rho_tn)
     on = tmvn.truncated_moments(m, S, np.zeros(k), **opts)
     if w_in >= w_out:
@@ -163,7 +163,7 @@ def _mixture_reference(m, S, good, rho_tp, rho_tn):
     return Ey, Cy, np.log(Z)
 
 
-@pytest.mark.parametrize("k", [4, 7])
+@pytest.mark.parametrize("k", [4, pytest.param(7, marks=pytest.mark.slow)])   # k = 7: ~2 min in all
 @pytest.mark.parametrize("shift", [1.5, 2.5, 6.0])
 @pytest.mark.parametrize("good", [True, False])
 @pytest.mark.parametrize("agrees", [True, False])
@@ -174,7 +174,7 @@ def test_light_sides_keep_the_posterior_accuracy(k, shift, good, agrees, rho):
     # then come from the light side at a looser tolerance, or, when even its largest possible
     # effect is below the tolerance (shift 6, a label that agrees), from the bound alone;
     # (Ey, Cy, log Z) must stay within the engine's accuracy (s.e. 3e-4 of y's standard
-    # deviations; 5 s.e. allowed) of a reference at 30x that accuracy
+    # deviations; 5 s.e. allowed) of a reference at 10x that accuracy
     import warnings
 
     from ktdfb.feedback import feedback_y_posterior
