@@ -93,7 +93,7 @@ class AgentConfig:
     """0 (the default, ``algorithms.md`` Sec. 6): BQL+PS refits after every label.  R > 0:
     after every label while it holds at most R, then after every (labels / R)-th, so
     that a label's refit cost stays that of an R-label history (a refit reads the whole
-    history); it changes the policy, since each refit stops at ``bqlps_maxiter``
+    history); fewer refits change the trajectory, since each stops at ``bqlps_maxiter``
     iterations (docs/agents.md, docs/performance.md)"""
 
     def validate(self) -> "AgentConfig":
