@@ -256,9 +256,9 @@ class PosteriorGrid:
     def _products(self, Phi):
         n, (M, d) = self.mus.shape[0], Phi.shape
         CT = np.empty((n, M, d))
-        none = np.empty((0, d))
+        identity = no_update(d)
         for i in range(n):   # the recorded update and the product in one pass over the triangle
-            upd = self.pending[i] or (1.0, 0.0, none, none, True, 0.0)
+            upd = self.pending[i] or identity
             sym_update_prod_t(self.Ls[i], *upd, Phi, CT[i])
             self.pending[i] = None
         return CT

@@ -245,7 +245,8 @@ def _mixture_item(m, S, w_in, w_out, sob_v, sob_s, rtol, nmax, Ey, Cy, pm, pc, l
     are scratch.  ``rtol``: the accuracy of (Ey, Cy), in units of y's standard deviations
     (the pieces' own tolerances follow from their weights: :func:`_orthant_piece`,
     :func:`_complement_piece`)."""
-    p_out, p_in = _tail_bounds(m, S)
+    # the tail bounds serve only the k >= 4 routes; 1 turns them off below
+    p_out, p_in = _tail_bounds(m, S) if m.shape[0] >= _SUBTRACT_MIN_K else (1.0, 1.0)
     if w_in >= w_out:
         # N(m, S) with weight w_out;  the orthant part with weight (w_in - w_out) alpha
         st, la = _orthant_piece(m, S, p_out, sob_v, sob_s, rtol, nmax, pm[1], pc[1], pm[0], pc[0])
