@@ -72,7 +72,7 @@ def test_store_keeps_forced_restarts_and_opens_an_older_store(tmp_path):
         assert got["episode_ends"] == [3, 9] and got["restarts"] == [] and got["platform"] == ""
         st.put({**rec, "platform": "p"})
         assert st.get("k")["restarts"] == [1540, 3000] and st.get("k")["platform"] == "p"
-    # a store from before the platform column (sessions 5-7's, code 0.4.0): migrated too
+    # a store from before the platform column (code 0.4.0): migrated too
     con = sqlite3.connect(old)
     con.execute("ALTER TABLE trials DROP COLUMN platform")
     con.commit()
@@ -418,7 +418,7 @@ def test_export_gives_back_every_record_and_report_reads_it(tmp_path, capsys):
         with pytest.raises(SystemExit, match=msg):
             main(["export", *argv])
     assert not (tmp_path / "x.csv").exists() and not (tmp_path / "x.txt").exists()
-    # an export from before the platform column (sessions 6-7's): read, with platform ''
+    # an export from before the platform column (0.4.0): read, with platform ''
     with open(csv_path, newline="") as f:
         rows = list(csv.reader(f))
     col = rows[0].index("platform")

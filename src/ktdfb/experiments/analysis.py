@@ -83,8 +83,8 @@ def _key_but_steps(r):
 def same_platform(a, b) -> bool:
     """Whether two stored trials say they ran on one platform
     (:func:`ktdfb.experiments.runner.numerics_platform`): only then must two runs of one
-    configuration and code agree bit for bit.  A record from before the platform was
-    recorded (sessions 6-7's exports) says ''."""
+    configuration and code agree bit for bit.  A record written before records named their
+    platform (0.4.0 exports) says ''."""
     return bool(a.get("platform")) and a.get("platform") == b.get("platform")
 
 

@@ -69,7 +69,7 @@ VARIANTS = [
     ("acrobot", "book Euler integrator", {"env_kwargs": {"integrator": "euler", "start": "gymnasium"}}, {}),
     ("acrobot", "start at rest", {"env_kwargs": {"integrator": "rk4", "start": "rest"}}, {}),
     ("acrobot", "gamma 0.99", {"gamma": 0.99}, {}),
-    ("acrobot", "reference: session 1's (103.4 steps)", {}, {}, {"file": "reference_acrobot_v1.npz"}),
+    ("acrobot", "reference: the first (103.4 steps)", {}, {}, {"file": "reference_acrobot_v1.npz"}),
     ("acrobot", "UCB c = 0.5", {}, {"ucb_c": 0.5}),
     ("acrobot", "UCB c = 8", {}, {"ucb_c": 8.0}),
     ("acrobot", "sigma_r = 2", {"sigma_r": 2.0}, {}),

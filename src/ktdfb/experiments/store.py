@@ -49,7 +49,7 @@ _SELECT = ("key, domain, agent, rho_tp, rho_tn, seed, steps, finished, episode_e
 _COLUMNS = ("domain", "agent", "rho_tp", "rho_tn", "seed", "steps", "finished", "wall_s", "counts", "version")
 # an export holds every field of a record, so read_csv_export gives back what the store held
 _EXPORT_COLUMNS = _COLUMNS + ("episode_ends", "restarts", "key", "platform")
-# absent from the exports of sessions 6-7 (written before records said their platform): read as ''
+# absent from 0.4.0 exports written before records said their platform: read as ''
 _OPTIONAL_COLUMNS = ("platform",)
 
 
