@@ -136,17 +136,24 @@ def test_a_seed_beyond_64_bits_is_refused_before_the_trial_runs():
         TrialConfig("pendulum", "ktd", seed=2**63).validate()
 
 
-def test_an_address_where_nothing_listens_fails_fast_in_one_line(tmp_path, capsys):
+def test_an_address_where_nothing_listens_fails_fast_in_one_line(tmp_path, capsys, monkeypatch):
+    # "Fast" without a clock: the refused TCP probe answers before any Dask client (whose
+    # connect waits out its own timeout) is built.
+    distributed = pytest.importorskip("dask.distributed")
+
+    def no_client(*args, **kwargs):
+        raise AssertionError("a Dask client was built for an address where nothing listens")
+
+    monkeypatch.setattr(distributed, "Client", no_client)
     with socket.socket() as s:      # a port that was free a moment ago
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     store = tmp_path / "n.sqlite"
-    t0 = time.time()
     with pytest.raises(SystemExit) as e:
         main(["run", "pendulum", "ktd", "--steps", "10", "--trials", "1", "--quiet",
               "--address", f"tcp://127.0.0.1:{port}", "--store", str(store)])
     text = _one_line_error(e, capsys, 1)
-    assert "no scheduler answers there" in text and time.time() - t0 < 15 and not store.exists()
+    assert "no scheduler answers there" in text and not store.exists()
 
 
 # ------------------------------------------------------------ the live command's address
