@@ -3,7 +3,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv install test test-slow demo bench api-docs clean clean-cache
+.PHONY: venv install test test-slow demo results bench api-docs clean clean-cache
 
 venv: $(BIN)/python
 
@@ -26,6 +26,11 @@ test-slow: $(STAMP)
 # the main job on embedded defaults: the quick Table 2 / Figures 2-3 reproduction
 demo: $(STAMP)
 	$(BIN)/python -m ktdfb.demo --out results/demo
+
+# docs/results' tables, figures and docs/reproduction.md's blocks from the committed records
+results: $(STAMP)
+	$(BIN)/ktdfb report --store docs/results/records/*.csv --summaries docs/results/summaries_without_records.csv \
+		--out docs/results --page docs/reproduction.md
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/tmvn.py

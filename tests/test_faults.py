@@ -90,12 +90,14 @@ def test_killing_a_sweep_leaves_no_process_of_it(tmp_path, sig):
         time.sleep(2.0)                                    # the workers are inside their trials
         kids = _children(proc.pid)
         proc.send_signal(sig)
-        proc.wait(10)
-        deadline = time.time() + 5.0
+        # generous limits: on a loaded machine the workers' shutdown takes its time; what is
+        # checked is that none is left, not how fast
+        proc.wait(60)
+        deadline = time.time() + 30.0
         while time.time() < deadline and any(_alive(k) for k in kids):
             time.sleep(0.1)
         left = [k for k in kids if _alive(k)]
-        assert not left, f"still running 5 s after {sig.name} of the driver: {left}"
+        assert not left, f"still running 30 s after {sig.name} of the driver: {left}"
         if sig != signal.SIGKILL:      # it said what it kept, in one line, and the store is usable
             err = proc.stderr.read().decode().strip().splitlines()
             assert proc.returncode == 130 and len(err) == 1 and "run the same command again to resume" in err[0]

@@ -108,7 +108,9 @@ _EXAMPLES = {
   ktdfb live ktdfb.examples.cartpole:preset --max-steps 2000""",
     "report": """examples:
   ktdfb report --store results/full/store.sqlite --out results/partial
-  ktdfb report --store machine1.sqlite machine2.sqlite trials.csv --out results/merged""",
+  ktdfb report --store machine1.sqlite machine2.sqlite trials.csv --out results/merged
+  ktdfb report --store docs/results/records/*.csv --summaries docs/results/summaries_without_records.csv \
+      --out docs/results --page docs/reproduction.md      (make results)""",
     "export": """examples:
   ktdfb export --store runs.sqlite --out trials.csv
   ktdfb export --store runs.sqlite --out trials.parquet""",
@@ -188,6 +190,13 @@ def _parser():
                     help="SQLite store(s) of finished trials, or their CSV exports (several: e.g. one "
                          "per machine; a trial stored in two counts once)")
     rs.add_argument("--out", type=pathlib.Path, required=True, help="directory for table2.md, PNGs and CSVs")
+    rs.add_argument("--summaries", type=pathlib.Path, default=None,
+                    help="CSV of cells whose trials survive only as (mean, s.e., trials) over named seeds, pooled "
+                         "with the records (docs/results/summaries_without_records.csv); writes the results "
+                         "directory's files: table2, figure2, figure3, deviations")
+    rs.add_argument("--page", type=pathlib.Path, default=None,
+                    help="with --summaries: a Markdown page whose <!-- begin NAME --> ... <!-- end NAME --> "
+                         "blocks are refilled (docs/reproduction.md)")
     rs.add_argument("--domains", nargs="+", choices=DOMAIN_NAMES, default=None,
                     help="default: every domain with trials in the store")
     ex = command("export", "every trial of a store, every field, as CSV (or Parquet)")
@@ -534,6 +543,8 @@ def cmd_report(args) -> int:
     except StoreError as e:
         raise SystemExit(f"ktdfb: error: {e}") from None
     stores = " ".join(str(p) for p in args.store)
+    if args.summaries is not None or args.page is not None:
+        return _report_results(args, records, differing)
     domains = args.domains or [d for d in DOMAIN_NAMES if any(r["config"]["domain"] == d for r in records)]
     records = [r for r in records if r["config"]["domain"] in domains]
     if not records:
@@ -584,6 +595,36 @@ def cmd_report(args) -> int:
         print(f"ktdfb: figures skipped: {e}", file=sys.stderr)
     print(f"wrote {', '.join(written)} to {args.out} (Figure 2 horizon: "
           + ", ".join(f"{d} {f2[d]}" for d in domains) + ")")
+    return 0
+
+
+def _report_results(args, records, differing) -> int:
+    """``ktdfb report --summaries``: the committed results' files from the records and the
+    summaries of cells without records (:mod:`ktdfb.experiments.results`)."""
+    from .experiments.analysis import longest_trials
+    from .experiments.results import read_summaries, write_results
+
+    if args.summaries is None:
+        raise _bad_argument("--page needs --summaries (the results directory's summaries CSV)")
+    if args.domains:
+        raise _bad_argument("--domains cannot be combined with --summaries: the results hold every domain")
+    if not args.summaries.is_file():
+        raise _bad_argument(f"--summaries {args.summaries}: no such file")
+    if args.page is not None and not args.page.is_file():
+        raise _bad_argument(f"--page {args.page}: no such file")
+    try:
+        summaries = read_summaries(args.summaries)
+        records = longest_trials(records, differing)
+    except ValueError as e:
+        raise SystemExit(f"ktdfb: error: {e}") from None
+    try:
+        import matplotlib  # noqa: F401
+        figures = True
+    except ImportError:
+        print("ktdfb: figures skipped: figures need matplotlib: pip install 'ktdfb[plot]'", file=sys.stderr)
+        figures = False
+    written = write_results(records, summaries, args.out, args.page, figures=figures)
+    print(f"wrote {', '.join(written)} ({len(records)} trials from records, {len(summaries)} summary rows)")
     return 0
 
 

@@ -1,10 +1,10 @@
 """Which unstated setting moves a Table 2 entry, and by how much.
 
-    python -m ktdfb.experiments.deviations --out docs/results/deviations.md [--trials 10] [--jobs 2] [--match TEXT]
+    python -m ktdfb.experiments.deviations --out deviations.md [--trials 10] [--jobs 2] [--match TEXT]
 
 Table 2's setting (2000 steps, perfect trainer) is rerun with one setting the paper does
 not give changed at a time, for the agents whose entries differ most from the paper's
-(see docs/results/README.md): the mountain car's start distribution, discount, prior and
+(docs/reproduction.md, "Deviations"): the mountain car's start distribution, discount, prior and
 the quality of the trainer's reference; the pendulum's RBF width; the acrobot's integrator,
 start, discount, reference and RBF width; process noise (none, q I or forgetting, in every
 domain and the octopus); the octopus' 83rd feature input, control step and trainer's heuristic.

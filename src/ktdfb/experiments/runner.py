@@ -8,7 +8,7 @@ the CPU that numba compiles for, the BLAS kernels and the library versions).  On
 platform the last bits of BLAS and vectorised reductions differ, and a near-tie between
 two actions can go the other way: from there on the trial is another sample of the same
 algorithm (seen between two machines of different platforms on a few acrobot seeds; two
-machines of one platform agreed on every trial compared: docs/results/README.md).  Each
+machines of one platform agreed on every trial compared: docs/reproduction.md).  Each
 record says its platform.
 After each episode end the environment is reset at once; finished episodes are
 counted as the paper does (pendulum: failures; the other domains: successes).  Where

@@ -1,0 +1,485 @@
+"""The committed results: per-trial records and the few cells that survive only as
+summaries, turned into Table 2, Figures 2-3, the deviations and the paper's claims.
+
+``docs/results/`` holds the data (``records/*.csv``, as ``ktdfb export`` writes them, and
+``summaries_without_records.csv``); ``make results`` calls ``ktdfb report --summaries``,
+which calls :func:`write_results`.  Every output is a pure function of those files, so a
+test regenerates them and compares.
+
+A summary row is (mean, s.e., trials) of one cell over a named seed set, with the commit
+that committed it.  It pools with the records of the same cell exactly
+(:func:`ktdfb.experiments.analysis.pooled`), each seed counted once: records replace the
+summary only when they hold every one of its seeds; records of some of its seeds are left
+out (they are already counted in it).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import pathlib
+import re
+from dataclasses import dataclass, field
+
+from .analysis import PAPER_TABLE2, finished_at, horizons, mean_se, pooled, welch_from_stats
+
+__all__ = ["AGENTS", "DOMAINS", "Cell", "Summary", "claims", "deviations", "figure2_curves", "figure3_points",
+           "fill_page", "read_summaries", "render", "seeds_text", "table2_cells", "write_results"]
+
+DOMAINS = ("pendulum", "mountain-car", "acrobot", "octopus")
+AGENTS = ("ktd-fb", "ktd-fb-unknown", "ktd", "bql-ps")
+LABELS = {"ktd-fb": "KTD+FB", "ktd-fb-unknown": "KTD+FB (unknown rho)", "ktd": "KTD", "bql-ps": "BQL+PS"}
+# the pendulum counts failures: fewer is better; the other domains count successes
+FEWER_IS_BETTER = {"pendulum"}
+SUMMARY_COLUMNS = ("figure", "domain", "agent", "variant", "rho_tp", "rho_tn", "step", "mean", "se", "trials",
+                   "seeds", "code", "commit", "note")
+FIGURE2_EVERY = 100     # Figure 2's curves are tabled every 100 steps
+ALPHA = 0.05            # a claim of a difference holds at two-sided p < ALPHA
+
+
+@dataclass(frozen=True)
+class Summary:
+    """One row of ``summaries_without_records.csv``: a cell (``figure``: table2, figure2,
+    figure3 or deviation) whose trials survive only as (mean, se, trials) over ``seeds``."""
+    figure: str
+    domain: str
+    agent: str
+    variant: str
+    rho: tuple[float, float]
+    step: int
+    mean: float
+    se: float
+    trials: int
+    seeds: frozenset
+    code: str
+    commit: str
+    note: str
+
+    @property
+    def stats(self) -> tuple[float, float, int]:
+        return self.mean, self.se, self.trials
+
+
+@dataclass
+class Cell:
+    """A cell's pooled (mean, s.e., trials) and where its trials come from."""
+    mean: float
+    se: float
+    trials: int
+    sources: list = field(default_factory=list)
+
+    @property
+    def stats(self) -> tuple[float, float, int]:
+        return self.mean, self.se, self.trials
+
+
+def seeds_text(seeds) -> str:
+    """{0, 1, 2, 5} -> '0-2 5' (and back by :func:`_parse_seeds`)."""
+    seeds, out, i = sorted(seeds), [], 0
+    while i < len(seeds):
+        j = i
+        while j + 1 < len(seeds) and seeds[j + 1] == seeds[j] + 1:
+            j += 1
+        out.append(str(seeds[i]) if i == j else f"{seeds[i]}-{seeds[j]}")
+        i = j + 1
+    return " ".join(out)
+
+
+def _parse_seeds(text: str) -> frozenset:
+    seeds = set()
+    for part in text.split():
+        lo, _, hi = part.partition("-")
+        seeds.update(range(int(lo), int(hi or lo) + 1))
+    return frozenset(seeds)
+
+
+def read_summaries(path) -> list[Summary]:
+    """The rows of a summaries CSV (:data:`SUMMARY_COLUMNS`); a row that does not parse
+    raises ValueError naming its line."""
+    out = []
+    with open(path, newline="", encoding="utf-8") as f:
+        reader = csv.DictReader(f)
+        if tuple(reader.fieldnames or ()) != SUMMARY_COLUMNS:
+            raise ValueError(f"{path}: the header must be {','.join(SUMMARY_COLUMNS)}")
+        for line, r in enumerate(reader, start=2):
+            try:
+                s = Summary(r["figure"], r["domain"], r["agent"], r["variant"], (float(r["rho_tp"]), float(r["rho_tn"])),
+                            int(r["step"]), float(r["mean"]), float(r["se"]), int(r["trials"]), _parse_seeds(r["seeds"]),
+                            r["code"], r["commit"], r["note"])
+            except (TypeError, ValueError) as e:
+                raise ValueError(f"{path} line {line}: {e}") from None
+            if s.figure not in ("table2", "figure2", "figure3", "deviation"):
+                raise ValueError(f"{path} line {line}: figure must be table2, figure2, figure3 or deviation")
+            out.append(s)
+    return out
+
+
+def _combine(values: dict, summary: Summary | None) -> Cell:
+    """One cell from its records' values {seed: finished episodes} and the summary of the
+    same cell, if any, each seed once (module docstring)."""
+    if summary is None or summary.seeds <= set(values):
+        cell = Cell(*mean_se(list(values.values())), len(values))
+        if values:
+            cell.sources.append(f"records {seeds_text(values)}")
+        return cell
+    kept = {s: v for s, v in values.items() if s not in summary.seeds}
+    parts = [summary.stats] + ([(*mean_se(list(kept.values())), len(kept))] if kept else [])
+    cell = Cell(*pooled(parts))
+    cell.sources.append(f"summary {summary.commit} {seeds_text(summary.seeds)}")
+    if kept:
+        cell.sources.append(f"records {seeds_text(kept)}")
+    return cell
+
+
+def _perfect(records, domain, agent, steps, rho=(1.0, 1.0)):
+    """The records of one cell that are at least ``steps`` long, by seed."""
+    return {r["config"]["seed"]: r for r in records
+            if (r["config"]["domain"], r["config"]["agent"]) == (domain, agent)
+            and (r["config"]["rho_tp"], r["config"]["rho_tn"]) == rho and r["config"]["steps"] >= steps}
+
+
+def _summary(summaries, figure, domain, agent, step, rho=(1.0, 1.0), variant=""):
+    for s in summaries:
+        if (s.figure, s.domain, s.agent, s.step, s.rho, s.variant) == (figure, domain, agent, step, rho, variant):
+            return s
+    return None
+
+
+def table2_cells(records, summaries) -> dict:
+    """{(domain, agent): Cell} at Table 2's horizon (2000 steps, octopus 4000), perfect
+    trainer; ``records`` one per trial (:func:`ktdfb.experiments.analysis.longest_trials`)."""
+    cells = {}
+    for d in DOMAINS:
+        h = horizons(d)["table2"]
+        for a in AGENTS:
+            values = {s: finished_at(r, h) for s, r in _perfect(records, d, a, h).items()}
+            cells[d, a] = _combine(values, _summary(summaries, "table2", d, a, h))
+    return cells
+
+
+def figure2_curves(records, summaries) -> dict:
+    """{(domain, agent): [(step, Cell), ...]} every :data:`FIGURE2_EVERY` steps up to
+    Figure 2's horizon (5000 steps, octopus 12000); a curve needs trials of that length."""
+    out = {}
+    for d in DOMAINS:
+        h = horizons(d)["figure2"]
+        for a in AGENTS:
+            recs = _perfect(records, d, a, h)
+            rows = []
+            for t in range(FIGURE2_EVERY, h + 1, FIGURE2_EVERY):
+                cell = _combine({s: finished_at(r, t) for s, r in recs.items()}, _summary(summaries, "figure2", d, a, t))
+                if cell.trials:
+                    rows.append((t, cell))
+            if rows and len(rows) == h // FIGURE2_EVERY:
+                out[d, a] = rows
+    return out
+
+
+def figure3_points(records, summaries) -> dict:
+    """{(domain, rho): Cell} of KTD+FB with rho_tp = rho_tn = rho at Figure 3's horizon
+    (2000 steps, octopus 12000)."""
+    out = {}
+    for d in DOMAINS:
+        h = horizons(d)["figure3"]
+        rhos = {r["config"]["rho_tp"] for r in records if r["config"]["domain"] == d
+                and r["config"]["agent"] == "ktd-fb" and r["config"]["rho_tp"] == r["config"]["rho_tn"]
+                and r["config"]["steps"] >= h}
+        rhos |= {s.rho[0] for s in summaries if s.figure == "figure3" and s.domain == d}
+        if len(rhos) < 2:
+            continue
+        for rho in sorted(rhos):
+            values = {s: finished_at(r, h) for s, r in _perfect(records, d, "ktd-fb", h, (rho, rho)).items()}
+            out[d, rho] = _combine(values, _summary(summaries, "figure3", d, "ktd-fb", h, (rho, rho)))
+    return out
+
+
+def deviations(summaries) -> list[tuple[str, str, int, dict]]:
+    """The deviation runs: [(domain, variant, steps, {agent: Summary})] in file order."""
+    rows: dict = {}
+    for s in summaries:
+        if s.figure == "deviation":
+            rows.setdefault((s.domain, s.variant, s.step), {})[s.agent] = s
+    return [(d, v, t, by_agent) for (d, v, t), by_agent in rows.items()]
+
+
+# ---------------------------------------------------------------- the claims of Sec. 5
+
+
+def _better(domain, a: Cell, b: Cell) -> bool:
+    return a.mean < b.mean if domain in FEWER_IS_BETTER else a.mean > b.mean
+
+
+def _beats(cells, other) -> tuple[str, str]:
+    """KTD+FB against ``other`` in every domain: the verdict and the evidence."""
+    held, missing, evidence = [], [], []
+    for d in DOMAINS:
+        fb, ot = cells[d, "ktd-fb"], cells[d, other]
+        if fb.trials < 2 or ot.trials < 2:
+            missing.append(d)
+            continue
+        p = welch_from_stats(fb.stats, ot.stats)
+        ok = _better(d, fb, ot) and p < ALPHA
+        held.append(ok)
+        evidence.append(f"{d} {fb.mean:.2f} vs {ot.mean:.2f}, p = {p:.2g}{'' if ok else ' (not held)'}")
+    evidence += [f"{d}: not yet measured" for d in missing]
+    verdict = "not held" if not all(held) else ("held" if not missing else "held where measured")
+    return verdict, "; ".join(evidence)
+
+
+def _unknown_close(cells) -> tuple[str, str]:
+    """The unknown-accuracy agent within 20% of the known-accuracy agent (the paper's own
+    Table 2 gap is up to 16%, pendulum) in every domain."""
+    held, evidence = [], []
+    for d in DOMAINS:
+        fb, un = cells[d, "ktd-fb"], cells[d, "ktd-fb-unknown"]
+        if fb.trials < 2 or un.trials < 2:
+            evidence.append(f"{d}: not yet measured")
+            continue
+        ratio = un.mean / fb.mean
+        p = welch_from_stats(fb.stats, un.stats)
+        held.append(abs(ratio - 1) <= 0.2)
+        evidence.append(f"{d} ratio {ratio:.3f}, p = {p:.2g}")
+    measured = len(held) == len(DOMAINS)
+    verdict = "not held" if not all(held) else ("held" if measured else "held where measured")
+    return verdict, "; ".join(evidence)
+
+
+def _same(a: Cell, b: Cell) -> bool:
+    return a.trials == b.trials and a.mean == b.mean and (a.se == b.se or (math.isnan(a.se) and math.isnan(b.se)))
+
+
+def _exact(points, cells, pairs) -> tuple[str, str]:
+    """Exact equalities between Figure 3 points (or a Table 2 cell): ``pairs`` gives, per
+    domain, the two (Cell, label) to compare."""
+    held, evidence = [], []
+    for d in DOMAINS:
+        got = pairs(d)
+        if got is None:
+            evidence.append(f"{d}: not yet measured")
+            continue
+        (a, la), (b, lb) = got
+        ok = _same(a, b)
+        held.append(ok)
+        evidence.append(f"{d} {la} {a.mean:.2f} {'=' if ok else '!='} {lb} {b.mean:.2f} ({a.trials} trials)")
+    verdict = "not held" if not all(held) else ("held exactly" if len(held) == len(DOMAINS) else "held exactly where measured")
+    return verdict, "; ".join(evidence)
+
+
+def _improves(points) -> tuple[str, str]:
+    """KTD+FB's count improves with rho from 0.5 to 1 in every domain: rho = 1 is better
+    than rho = 0.5 (p < ALPHA), and no step of 0.1 is significantly worse (a plateau near
+    rho = 1 is not a fall)."""
+    held, evidence = [], []
+    for d in DOMAINS:
+        up = sorted((rho, c) for (dd, rho), c in points.items() if dd == d and rho >= 0.5)
+        if len(up) < 2:
+            evidence.append(f"{d}: not yet measured")
+            continue
+        first, last = up[0][1], up[-1][1]
+        p_all = welch_from_stats(first.stats, last.stats)
+        falls = [(ra, rb) for (ra, a), (rb, b) in zip(up, up[1:])
+                 if _better(d, a, b) and welch_from_stats(a.stats, b.stats) < ALPHA]
+        ok = _better(d, last, first) and p_all < ALPHA and not falls
+        held.append(ok)
+        evidence.append(f"{d} " + " -> ".join(f"{c.mean:.2f}" for _, c in up) + f" (rho 0.5 vs 1: p = {p_all:.2g}"
+                        + "".join(f"; falls {ra:g} to {rb:g}" for ra, rb in falls) + ")")
+    verdict = "not held" if not all(held) else ("held" if len(held) == len(DOMAINS) else "held where measured")
+    return verdict, "; ".join(evidence)
+
+
+def claims(cells, points) -> list[tuple[str, str, str]]:
+    """The claims of the paper's Sec. 5: [(claim, verdict, evidence)]."""
+
+    def half_vs_ktd(d):
+        return None if (d, 0.5) not in points else ((points[d, 0.5], "rho 0.5"), (cells[d, "ktd"], "KTD"))
+
+    def zero_vs_one(d):
+        return None if (d, 0.0) not in points or (d, 1.0) not in points else \
+            ((points[d, 0.0], "rho 0"), (points[d, 1.0], "rho 1"))
+
+    return [
+        ("KTD+FB beats BQL+PS in every domain (Table 2)", *_beats(cells, "bql-ps")),
+        ("KTD+FB beats KTD in every domain (Table 2)", *_beats(cells, "ktd")),
+        ("unknown accuracy is close to known (Table 2; here: within 20%)", *_unknown_close(cells)),
+        ("rho = 0.5 reduces KTD+FB to KTD (Fig. 3)", *_exact(points, cells, half_vs_ktd)),
+        ("an adversarial trainer (rho = 0) teaches as much as a perfect one (Fig. 3)", *_exact(points, cells, zero_vs_one)),
+        ("learning improves with the trainer's accuracy (Fig. 3, rho 0.5 to 1; no significant fall)", *_improves(points)),
+    ]
+
+
+# ---------------------------------------------------------------- rendering
+
+
+def _fmt(c: Cell) -> str:
+    if c.trials == 0:
+        return "not yet run"
+    return f"{c.mean:.2f}" if math.isnan(c.se) else f"{c.mean:.2f} +- {c.se:.2f}"
+
+
+def _p(p: float) -> str:
+    return "-" if math.isnan(p) else f"{p:.2g}"
+
+
+def _csv(rows) -> str:
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerows(rows)
+    return buf.getvalue()
+
+
+def _table2(cells) -> tuple[str, str]:
+    lines = ["| domain | agent | ours (mean +- s.e.) | trials | paper | ours / paper | p vs KTD+FB | trials from |",
+             "|---|---|---|---|---|---|---|---|"]
+    rows = [["domain", "agent", "mean", "se", "trials", "paper_mean", "paper_se", "ratio", "p_vs_ktd_fb", "sources"]]
+    for d in DOMAINS:
+        for a in AGENTS:
+            c = cells[d, a]
+            pm, pse = PAPER_TABLE2[d].get(a, (math.nan, math.nan))
+            ratio = c.mean / pm if c.trials and not math.isnan(pm) else math.nan
+            p = math.nan if a == "ktd-fb" else welch_from_stats(cells[d, "ktd-fb"].stats, c.stats)
+            paper = "-" if math.isnan(pm) else f"{pm:.2f} +- {pse:.2f}"
+            lines.append(f"| {d} | {LABELS[a]} | {_fmt(c)} | {c.trials} | {paper} | "
+                         f"{'-' if math.isnan(ratio) else f'{ratio:.2f}'} | {_p(p)} | {'; '.join(c.sources) or '-'} |")
+            rows.append([d, a, repr(c.mean), repr(c.se), c.trials, repr(pm), repr(pse), repr(ratio), repr(p),
+                         "; ".join(c.sources)])
+    return "\n".join(lines) + "\n", _csv(rows)
+
+
+def _figure2_csv(curves) -> str:
+    rows = [["domain", "agent", "step", "mean", "se", "trials"]]
+    for (d, a), pts in curves.items():
+        rows += [[d, a, t, repr(c.mean), repr(c.se), c.trials] for t, c in pts]
+    return _csv(rows)
+
+
+def _figure3_csv(points) -> str:
+    return _csv([["domain", "rho", "mean", "se", "trials"]]
+                + [[d, repr(rho), repr(c.mean), repr(c.se), c.trials] for (d, rho), c in points.items()])
+
+
+def _deviations(devs) -> tuple[str, str]:
+    lines = ["| domain | variant | steps | KTD+FB | KTD | unknown rho | BQL+PS | trials | commit |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    rows = [list(SUMMARY_COLUMNS[1:4]) + ["steps", "mean", "se", "trials", "commit", "note"]]
+    for d, v, t, by in devs:
+        cols = []
+        for a in ("ktd-fb", "ktd", "ktd-fb-unknown", "bql-ps"):
+            s = by.get(a)
+            cols.append("-" if s is None else _fmt(Cell(s.mean, s.se, s.trials)) + (f" ({s.note})" if s.note else ""))
+            if s is not None:
+                rows.append([d, a, v, t, repr(s.mean), repr(s.se), s.trials, s.commit, s.note])
+        n = sorted({s.trials for s in by.values()})
+        commits = sorted({s.commit for s in by.values()})
+        lines.append(f"| {d} | {v} | {t} | " + " | ".join(cols) + f" | {'/'.join(map(str, n))} | {', '.join(commits)} |")
+    return "\n".join(lines) + "\n", _csv(rows)
+
+
+def _claims(items) -> str:
+    lines = ["| claim of the paper | verdict | evidence |", "|---|---|---|"]
+    lines += [f"| {c} | **{v}** | {e} |" for c, v, e in items]
+    return "\n".join(lines) + "\n"
+
+
+def _cost(records) -> str:
+    """The recorded trials' own run times (``wall_s``: one core each; machines differ) by
+    domain, agent and length."""
+    groups: dict = {}
+    for r in records:
+        c = r["config"]
+        groups.setdefault((DOMAINS.index(c["domain"]), AGENTS.index(c["agent"]), c["steps"]), []).append(r["wall_s"])
+    lines = ["| domain | agent | steps | trials recorded | s per trial (median) | hours in all |", "|---|---|---|---|---|---|"]
+    for (d, a, steps), w in sorted(groups.items()):
+        w = sorted(w)
+        lines.append(f"| {DOMAINS[d]} | {LABELS[AGENTS[a]]} | {steps} | {len(w)} | {w[len(w) // 2]:.0f} | "
+                     f"{sum(w) / 3600:.2f} |")
+    return "\n".join(lines) + "\n"
+
+
+def render(records, summaries, *, _parts=None) -> dict[str, str]:
+    """Every text output, by name: ``table2.md``/``.csv``, ``figure2.csv``,
+    ``figure3.csv``, ``deviations.md``/``.csv`` ``claims.md`` and ``cost.md`` (the page's blocks)."""
+    cells, curves, points = _parts or _compute(records, summaries)
+    t2_md, t2_csv = _table2(cells)
+    dev_md, dev_csv = _deviations(deviations(summaries))
+    return {"table2.md": t2_md, "table2.csv": t2_csv, "figure2.csv": _figure2_csv(curves),
+            "figure3.csv": _figure3_csv(points), "deviations.md": dev_md, "deviations.csv": dev_csv,
+            "claims.md": _claims(claims(cells, points)), "cost.md": _cost(records)}
+
+
+def _compute(records, summaries):
+    return table2_cells(records, summaries), figure2_curves(records, summaries), figure3_points(records, summaries)
+
+
+def _figures(curves, points, out: pathlib.Path) -> list[str]:
+    """figure2.png and figure3.png (matplotlib, the ``plot`` extra), byte-stable: no
+    metadata that changes between runs."""
+    import numpy as np
+
+    from .plots import AGENT_STYLE, TITLES, _plt, draw_curve, figure2_axes
+
+    plt = _plt()
+    meta = {"Software": None}
+    written = []
+    domains = [d for d in DOMAINS if any(k[0] == d for k in curves)]
+    if domains:
+        fig, axes = plt.subplots(1, len(domains), figsize=(4.2 * len(domains), 3.4), squeeze=False)
+        for ax, d in zip(axes[0], domains):
+            for a in AGENTS:
+                if (d, a) in curves:
+                    t = np.array([p[0] for p in curves[d, a]], float)
+                    m = np.array([p[1].mean for p in curves[d, a]])
+                    se = np.nan_to_num(np.array([p[1].se for p in curves[d, a]]))
+                    draw_curve(ax, a, f"{AGENT_STYLE[a][0]} ({curves[d, a][-1][1].trials})", t, m, se)
+            figure2_axes(ax, d)
+            ax.legend(fontsize=7, loc="upper left")
+        fig.tight_layout()
+        fig.savefig(out / "figure2.png", dpi=100, metadata=meta)
+        plt.close(fig)
+        written.append("figure2.png")
+    domains = [d for d in DOMAINS if any(k[0] == d for k in points)]
+    if domains:
+        fig, axes = plt.subplots(1, len(domains), figsize=(4.2 * len(domains), 3.4), squeeze=False)
+        for ax, d in zip(axes[0], domains):
+            pts = sorted((rho, c) for (dd, rho), c in points.items() if dd == d)
+            ax.errorbar([r for r, _ in pts], [c.mean for _, c in pts], yerr=[np.nan_to_num(c.se) for _, c in pts],
+                        marker="o", color="tab:red", capsize=3, lw=1.5)
+            ax.axvline(0.5, color="gray", lw=0.8, ls=":")
+            ax.set_title(TITLES.get(d, d))
+            ax.set_xlabel("rho_TP = rho_TN (< 0.5: adversarial)")
+            ax.set_ylabel(f"finished episodes in {horizons(d)['figure3']} steps")
+            ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(out / "figure3.png", dpi=100, metadata=meta)
+        plt.close(fig)
+        written.append("figure3.png")
+    return written
+
+
+_BLOCK = re.compile(r"(<!-- begin (?P<name>[\w.]+) -->\n)(.*?)(<!-- end (?P=name) -->)", re.S)
+
+
+def fill_page(text: str, outputs: dict[str, str]) -> str:
+    """``text`` with each block ``<!-- begin NAME -->...<!-- end NAME -->`` replaced by
+    ``outputs[NAME]``; an unknown NAME raises KeyError."""
+    return _BLOCK.sub(lambda m: m.group(1) + outputs[m.group("name")] + m.group(4), text)
+
+
+def write_results(records, summaries, out, page=None, *, figures: bool = True) -> list[str]:
+    """Write :func:`render`'s files (all but ``claims.md`` and ``cost.md``, which only the page shows)
+    and the figures into ``out``, and refill ``page``'s blocks; returns the names written."""
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    parts = _compute(records, summaries)
+    outputs = render(records, summaries, _parts=parts)
+    written = []
+    for name, text in outputs.items():
+        if name not in ("claims.md", "cost.md"):
+            (out / name).write_text(text, encoding="utf-8")
+            written.append(name)
+    if figures:
+        written += _figures(parts[1], parts[2], out)
+    if page is not None:
+        page = pathlib.Path(page)
+        page.write_text(fill_page(page.read_text(encoding="utf-8"), outputs), encoding="utf-8")
+        written.append(str(page))
+    return written

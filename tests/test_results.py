@@ -1,0 +1,150 @@
+"""The committed results (docs/results, docs/reproduction.md) are what ``make results``
+writes from the committed records, and its pooling counts each seed once."""
+
+import math
+import pathlib
+import shutil
+import subprocess
+
+import pytest
+
+from ktdfb.cli import main
+from ktdfb.experiments import results
+from ktdfb.experiments.analysis import longest_trials, mean_se, pooled, welch
+from ktdfb.experiments.store import read_csv_export
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "docs" / "results"
+PAGE = ROOT / "docs" / "reproduction.md"
+SUMMARIES = RESULTS / "summaries_without_records.csv"
+
+
+def _summary(seeds, values):
+    m, se = mean_se(values)
+    return results.Summary("table2", "acrobot", "ktd", "", (1.0, 1.0), 2000, m, se, len(values), frozenset(seeds),
+                           "", "abc1234", "")
+
+
+def test_a_summary_pools_with_records_of_other_seeds_and_each_seed_counts_once():
+    """Against the trials themselves: disjoint records pool with the summary exactly; records
+    of all its seeds replace it; records of some of its seeds are left out (already in it)."""
+    earlier = {0: 3.0, 1: 5.0, 2: 10.0}
+    whole = {**earlier, 3: 7.0, 4: 1.0}
+    s = _summary(earlier, list(earlier.values()))
+    cell = results._combine({3: 7.0, 4: 1.0}, s)
+    assert cell.stats == pytest.approx((*mean_se(list(whole.values())), 5))
+    assert cell.sources == ["summary abc1234 0-2", "records 3-4"]
+    cell = results._combine({**whole, 1: 6.0}, s)           # all its seeds rerun: the records replace it
+    assert cell.stats == pytest.approx((*mean_se([3.0, 6.0, 10.0, 7.0, 1.0]), 5))
+    assert cell.sources == ["records 0-4"]
+    cell = results._combine({1: 99.0, 3: 7.0, 4: 1.0}, s)  # seed 1 is counted in the summary
+    assert cell.stats == pytest.approx((*mean_se(list(whole.values())), 5))
+    assert pooled([s.stats]) == pytest.approx(s.stats)
+
+
+def test_seed_ranges_read_back():
+    for seeds in ([0], [0, 1, 2, 5], [*range(30), *range(70, 100)], []):
+        assert results._parse_seeds(results.seeds_text(seeds)) == frozenset(seeds)
+
+
+def test_a_malformed_summaries_file_is_refused_naming_its_line(tmp_path):
+    bad = tmp_path / "s.csv"
+    bad.write_text("figure,domain\ntable2,acrobot\n")
+    with pytest.raises(ValueError, match="the header must be"):
+        results.read_summaries(bad)
+    lines = SUMMARIES.read_text().splitlines()
+    bad.write_text("\n".join([lines[0], lines[1].replace(",2000,", ",two thousand,", 1)]) + "\n")
+    with pytest.raises(ValueError, match="line 2"):
+        results.read_summaries(bad)
+
+
+def _cell(values):
+    return results.Cell(*mean_se(values), len(values))
+
+
+def test_a_claim_fails_in_the_domain_where_it_fails():
+    cells = {(d, a): results.Cell(math.nan, math.nan, 0) for d in results.DOMAINS for a in results.AGENTS}
+    fb, bql = [20.0, 21.0, 22.0, 20.5], [18.0, 18.5, 17.0, 18.2]
+    cells["acrobot", "ktd-fb"], cells["acrobot", "bql-ps"] = _cell(fb), _cell(bql)
+    verdict, evidence = results._beats(cells, "bql-ps")
+    assert verdict == "held where measured" and f"p = {welch(fb, bql):.2g}" in evidence
+    cells["pendulum", "ktd-fb"], cells["pendulum", "bql-ps"] = _cell([5.0, 6.0, 5.5]), _cell([4.0, 4.5, 4.2])
+    verdict, evidence = results._beats(cells, "bql-ps")    # the pendulum counts failures: more is worse
+    assert verdict == "not held" and "(not held)" in evidence
+    same = results.Cell(1.0, 0.5, 10)
+    assert results._exact({}, cells, lambda d: ((same, "a"), (results.Cell(1.0, 0.5, 10), "b")))[0] == "held exactly"
+    assert results._exact({}, cells, lambda d: ((same, "a"), (results.Cell(1.0, 0.51, 10), "b")))[0] == "not held"
+
+
+def test_an_unknown_page_block_is_an_error():
+    assert results.fill_page("x\n<!-- begin a.md -->\nold\n<!-- end a.md -->\n", {"a.md": "new\n"}) == \
+        "x\n<!-- begin a.md -->\nnew\n<!-- end a.md -->\n"
+    with pytest.raises(KeyError):
+        results.fill_page("<!-- begin b.md -->\n<!-- end b.md -->", {"a.md": ""})
+
+
+def test_the_committed_results_are_what_make_results_writes(tmp_path):
+    """Regenerate docs/results and the page's blocks into a temporary folder and compare: the
+    text files byte for byte; the figures are redrawn (their bytes depend on the matplotlib
+    version, so only their presence is compared)."""
+    page = tmp_path / "reproduction.md"
+    shutil.copy(PAGE, page)
+    records = sorted((RESULTS / "records").glob("*.csv"))
+    assert main(["report", "--store", *map(str, records), "--summaries", str(SUMMARIES),
+                 "--out", str(tmp_path / "results"), "--page", str(page)]) == 0
+    assert page.read_text() == PAGE.read_text(), "docs/reproduction.md is stale: run make results"
+    committed = {p.name for p in RESULTS.iterdir() if p.is_file()} - {SUMMARIES.name}
+    written = {p.name for p in (tmp_path / "results").iterdir()}
+    assert written == committed, "docs/results holds files make results does not write, or lacks some"
+    for name in sorted(written):
+        if not name.endswith(".png"):
+            assert (tmp_path / "results" / name).read_text() == (RESULTS / name).read_text(), name
+
+
+def test_the_records_hold_each_trial_once_and_agree_on_one_platform():
+    """Every committed record parses, and longest_trials finds no two runs of one seed and code
+    that disagree on one platform (it raises if it does)."""
+    recs = [r for p in sorted((RESULTS / "records").glob("*.csv")) for r in read_csv_export(p)]
+    keys = [(r["key"], r.get("platform", "")) for r in recs]
+    assert len(keys) == len(set(keys))
+    assert longest_trials(recs)
+
+
+def test_report_summaries_arguments_are_checked(tmp_path, capsys):
+    records = sorted((RESULTS / "records").glob("*.csv"))[:1]
+    for argv, text in ((["--page", str(PAGE)], "--page needs --summaries"),
+                       (["--summaries", str(tmp_path / "none.csv")], "no such file"),
+                       (["--summaries", str(SUMMARIES), "--domains", "acrobot"], "--domains cannot be combined")):
+        with pytest.raises(SystemExit):
+            main(["report", "--store", *map(str, records), "--out", str(tmp_path / "o"), *argv])
+        assert text in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+# ------------------------------------------------------------ the tree speaks of itself only
+
+_PERIOD = r"\b(sess" + r"ion|sitt" + r"ing|work peri" + r"od)s? ?#?[0-9]{1,3}\b"
+_MACHINE = r"(/wo" + r"rk/|/ho" + r"me/[a-z]|/Us" + r"ers/[A-Za-z]|/ro" + r"ot/|[A-Z]:\\\\Us" + r"ers)"
+
+
+def _tracked():
+    if shutil.which("git") is None or not (ROOT / ".git").exists():
+        pytest.skip("not a git checkout: the tracked files are unknown")
+    out = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True).stdout
+    return [ROOT / p for p in out.decode().split("\0") if p]
+
+
+def test_no_tracked_file_names_a_work_period_or_a_machine_path():
+    import re
+
+    period, machine = re.compile(_PERIOD, re.I), re.compile(_MACHINE)
+    found = []
+    for path in _tracked():
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (UnicodeDecodeError, FileNotFoundError, IsADirectoryError):
+            continue
+        for n, line in enumerate(text.splitlines(), 1):
+            if period.search(line) or machine.search(line):
+                found.append(f"{path.relative_to(ROOT)}:{n}: {line.strip()[:100]}")
+    assert not found, "\n".join(found)
