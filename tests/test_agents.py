@@ -306,12 +306,9 @@ def test_fused_agent_equals_pure_functions(noise, fused_pass, monkeypatch):
     assert np.abs(agent.Sigma - Sigma).max() < 1e-10
 
 
-@pytest.mark.parametrize("stacked", [True, False])
-def test_unknown_rho_weights_equal_direct_posterior_over_the_grid(stacked, monkeypatch):
-    monkeypatch.setattr(ag.UnknownRhoKTDFBAgent, "STACK_MAX_DIM", 256 if stacked else 0)
+def test_unknown_rho_weights_equal_direct_posterior_over_the_grid():
     feats = TableFeatures(3, 2)
     agent = ag.UnknownRhoKTDFBAgent(feats, seed=0, rho_grid=(0.6, 0.8, 1.0), gamma=0.9)
-    assert agent._stacked is stacked
     grid = [(tp, tn) for tp in (0.6, 0.8, 1.0) for tn in (0.6, 0.8, 1.0)]
     posts = [(agent.posts[0].mu.copy(), agent.posts[0].full()) for _ in grid]
     logZ = np.zeros(len(grid))
@@ -332,9 +329,7 @@ def test_unknown_rho_weights_equal_direct_posterior_over_the_grid(stacked, monke
     assert agent.rho_posterior().shape == (3, 3)
 
 
-@pytest.mark.parametrize("stacked", [True, False])
-def test_unknown_rho_learns_the_trainers_accuracy(stacked, monkeypatch):
-    monkeypatch.setattr(ag.UnknownRhoKTDFBAgent, "STACK_MAX_DIM", 256 if stacked else 0)
+def test_unknown_rho_learns_the_trainers_accuracy():
     feats = TableFeatures(3, 2)
     agent = ag.UnknownRhoKTDFBAgent(feats, seed=0, rho_grid=(0.5, 0.75, 1.0))
     rng = np.random.default_rng(5)
@@ -507,41 +502,41 @@ def test_bqlps_refits_are_spaced_out_and_each_refit_sees_the_whole_history(tmp_p
     assert fits == list(range(1, 13))
 
 
+@pytest.mark.parametrize("with_act", [False, True])
 @pytest.mark.parametrize("noise", [("none", 0.0), ("isotropic", 0.01), ("forgetting", 0.02)])
-def test_stacked_and_per_posterior_unknown_rho_agents_agree(noise, monkeypatch):
+def test_unknown_rho_grid_equals_direct_posteriors_under_process_noise(noise, with_act):
+    # every grid point's posterior, weight and the mixture's q-posterior against Alg. 1 and
+    # Alg. 2 applied point by point (ktd_update, feedback_update); act() between steps
+    # exercises the grid's cached products and the updates applied inside its product pass
+    from ktdfb.ktd import ProcessNoise
+
     feats = TableFeatures(3, 2)
-    kw = dict(seed=0, rho_grid=(0.5, 0.8, 1.0), gamma=0.9, noise_kind=noise[0], noise_value=noise[1])
-    stacked = ag.UnknownRhoKTDFBAgent(feats, **kw)
-    monkeypatch.setattr(ag.UnknownRhoKTDFBAgent, "STACK_MAX_DIM", 0)
-    listed = ag.UnknownRhoKTDFBAgent(feats, **kw)
-    assert stacked._stacked and not listed._stacked
+    grid = [(tp, tn) for tp in (0.5, 0.8, 1.0) for tn in (0.5, 0.8, 1.0)]
+    agent = ag.UnknownRhoKTDFBAgent(feats, seed=0, rho_grid=(0.5, 0.8, 1.0), gamma=0.9,
+                                    noise_kind=noise[0], noise_value=noise[1])
+    posts = [(agent.posts[0].mu.copy(), agent.posts[0].full()) for _ in grid]
+    logZ = np.zeros(len(grid))
     for s, a, r, s2, a2, term, f in _transitions(40, np.random.default_rng(9)):
-        for agent in (stacked, listed):
-            agent.observe(s, a, r, s2, a2, term, f)
-    assert np.abs(stacked.weights - listed.weights).max() < 1e-10
-    assert np.abs(stacked.mu - listed.mu).max() < 1e-10
-    assert np.abs(stacked.Sigma - listed.Sigma).max() < 1e-10
-    s = np.array([0.3, 0.1])
-    for x, y in zip(stacked.q_posterior(s), listed.q_posterior(s)):
-        assert np.abs(x - y).max() < 1e-10
-
-
-
-def test_grid_posteriors_with_act_between_steps_agree_with_stacked(monkeypatch):
-    # act() between observe() calls: the grid's cached products and the updates applied
-    # inside the product pass (``_linalg.sym_update_prod_t``) give the stacked posteriors
-    feats = TableFeatures(3, 2)
-    kw = dict(seed=0, rho_grid=(0.5, 0.8, 1.0), gamma=0.9)
-    stacked = ag.UnknownRhoKTDFBAgent(feats, **kw)
-    monkeypatch.setattr(ag.UnknownRhoKTDFBAgent, "STACK_MAX_DIM", 0)
-    listed = ag.UnknownRhoKTDFBAgent(feats, **kw)
-    for s, a, r, s2, a2, term, f in _transitions(40, np.random.default_rng(5)):
-        for agent in (stacked, listed):
+        if with_act:
             agent.act(s2)
-            agent.observe(s, a, r, s2, a2, term, f)
-    assert np.abs(stacked.weights - listed.weights).max() < 1e-10
-    assert np.abs(stacked.mu - listed.mu).max() < 1e-10
-    assert np.abs(stacked.Sigma - listed.Sigma).max() < 1e-10
+        agent.observe(s, a, r, s2, a2, term, f)
+        h = feats(s)[a] - (0 if term else 0.9 * feats(s2)[a2])
+        for i, (tp, tn) in enumerate(grid):
+            m, S = ktd_update(*posts[i], h, r, 0.5, ProcessNoise(*noise))
+            if f is not None:
+                m, S, lz = feedback_update(m, S, feats(s), a, f, tp, tn)
+                logZ[i] += lz
+            posts[i] = (m, S)
+    w = np.exp(logZ - logZ.max())
+    w /= w.sum()
+    assert np.abs(agent.weights - w).max() < 1e-10
+    mus, Sigmas = np.array([m for m, _ in posts]), np.array([S for _, S in posts])
+    m = w @ mus
+    Sig = np.einsum("n,nij->ij", w, Sigmas) + (mus.T * w) @ mus - np.outer(m, m)
+    assert np.abs(agent.mu - m).max() < 1e-10 and np.abs(agent.Sigma - Sig).max() < 1e-10
+    Phi = feats(np.array([0.3, 0.1]))
+    q_mean, q_cov = agent.q_posterior(np.array([0.3, 0.1]))
+    assert np.abs(q_mean - Phi @ m).max() < 1e-10 and np.abs(q_cov - Phi @ Sig @ Phi.T).max() < 1e-10
 
 
 @pytest.mark.parametrize("same", [True, False])
@@ -614,7 +609,7 @@ def test_act_on_an_overflowed_posterior_raises_a_clear_error():
             agent.act(np.array([0.1, 0.2]))
 
 
-@pytest.mark.parametrize("domain", ["pendulum", "acrobot"])   # the stacked path (d = 75) and the grid path (768)
+@pytest.mark.parametrize("domain", ["pendulum", "acrobot"])   # d = 75 and d = 768
 def test_grid_pruning_drops_light_points_and_leaves_the_survivors_exact(domain):
     from ktdfb.agents import make_agent
     from ktdfb.references import reference_policy
@@ -629,32 +624,32 @@ def test_grid_pruning_drops_light_points_and_leaves_the_survivors_exact(domain):
     p = sess.preset
     agents = [make_agent("ktd-fb-unknown", p.features(), gamma=p.gamma, sigma_r=p.sigma_r, prior_mean=p.prior_mean,
                          prior_var=p.prior_var, seed=0, grid_prune=eps) for eps in (0.0, 1e-3)]
-    for agent in agents:   # the same transitions and labels into both, in the SARSA order
+    a, b = agents
+    lowest = np.ones(36)       # each point's lowest weight relative to the largest, in the exact filter
+    for agent in agents:
         agent.act(history[0].state)
-        for r in history:
+    for r in history:          # the same transitions and labels into both, in the SARSA order
+        for agent in agents:
             if r.next_action is not None:
                 agent.act(r.next_state)
             agent.observe(r.state, r.action, r.reward, r.next_state, r.next_action, r.terminal, r.label)
-    a, b = agents
+        lowest = np.minimum(lowest, a.weights / a.weights.max())
     assert b.alive.size < a.alive.size == 36
-    # every survivor's posterior is the exact filter's to rounding (the batched products over
-    # the grid round in their last bits by batch size: measured <= 1e-14); the weights renormalise
+    # every survivor's posterior is the exact filter's to rounding; the weights renormalise
     for j, i in enumerate(b.alive):
         assert np.abs(b.posts[j].mu - a.posts[i].mu).max() < 1e-12
         assert np.abs(b.posts[j].full() - a.posts[i].full()).max() < 1e-12
     w = a.weights[b.alive]
     assert np.allclose(b.weights, w / w.sum(), rtol=1e-9)
     dropped = np.setdiff1d(np.arange(36), b.alive)
-    assert a.weights[dropped].max() < 1e-3 * a.weights.max()
+    assert lowest[dropped].max() < 1e-3      # a point leaves when it falls below eps, for good
     assert b.rho_posterior().shape == (6, 6) and abs(b.rho_posterior().sum() - 1) < 1e-12
     assert (b.rho_posterior().ravel()[dropped] == 0).all()
     # the exact filter (grid_prune = 0) is today's agent: no point dropped, nothing new saved
     assert "alive" not in a._arrays() and "alive" in b._arrays()
 
 
-@pytest.mark.parametrize("stacked", [True, False])
-def test_the_exact_filter_drops_only_points_whose_weight_underflows(stacked, monkeypatch):
-    monkeypatch.setattr(ag.UnknownRhoKTDFBAgent, "STACK_MAX_DIM", 256 if stacked else 0)
+def test_the_exact_filter_drops_only_points_whose_weight_underflows():
     feats = TableFeatures(3, 2)
     agent = ag.UnknownRhoKTDFBAgent(feats, seed=0, rho_grid=(0.5, 0.8, 1.0))
     lw = np.log(np.full(9, 1 / 9))

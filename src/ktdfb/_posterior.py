@@ -193,8 +193,7 @@ def fused_form(kind, beta, c, U, W, diag_add):
 
 
 class PosteriorGrid:
-    """n posteriors N(mu_i, Sigma_i) updated in lockstep: the unknown-accuracy agent's grid
-    above ``STACK_MAX_DIM``.
+    """n posteriors N(mu_i, Sigma_i) updated in lockstep: the unknown-accuracy agent's grid.
 
     The scheme of :class:`Posterior` (triangles authoritative, an update recorded at once
     and applied at the next read, Sigma_i Phi' carried across one update by its factors),

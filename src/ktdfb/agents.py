@@ -39,7 +39,7 @@ from . import tmvn
 from ._posterior import Posterior, PosteriorGrid, PostView
 from .exploration import EXPLORATION_RULES
 from .feedback import (_fused_feedback, _fused_feedback_grid, check_rho, difference_gram_min_eig,
-                       difference_matrix, feedback_y_posterior, label_weights)
+                       difference_matrix, label_weights)
 from .ktd import ProcessNoise
 
 __all__ = [
@@ -142,11 +142,7 @@ def _ktd_terms(mu, Sphi, phi_next_cols, noise, h, r, sigma_r):
     """Alg. 1's (beta, diag_add, mu1, Ph, s) from Sigma phi(s, a) = ``Sphi``: one posterior
     (mu (d,)) or a grid of them (mu, Sphi, phi_next_cols (n, d); mu1, Ph (n, d), s (n,))."""
     Sh = Sphi if phi_next_cols is None else Sphi - phi_next_cols
-    beta, diag_add = 1.0, 0.0
-    if noise.kind == "forgetting":
-        beta = 1.0 + noise.value
-    elif noise.kind == "isotropic":
-        diag_add = noise.value
+    beta, diag_add = noise.factors
     # P = Sigma_bar h;  s = sigma_r^2 + h' P;  gain = P / s
     Ph = beta * Sh + diag_add * h
     s = sigma_r**2 + Ph @ h
@@ -179,18 +175,6 @@ def _check_rank(Phi, action):
     if lam_min <= 1e-12 * trace:
         raise ValueError("features(state) must have full row rank across actions "
                          "(D_a Phi_s is numerically rank deficient)")
-
-
-def _y_problem_jitter(S, level):
-    """S plus the smallest of level * 100^j I (j = 0..3) that makes it positive definite."""
-    for attempt in range(4):
-        Sj = S + level * 100.0**attempt * np.eye(S.shape[0])
-        try:
-            np.linalg.cholesky(Sj)
-            return Sj
-        except np.linalg.LinAlgError:
-            pass
-    raise ValueError("the posterior covariance has lost positive definiteness beyond rounding")
 
 
 class KTDAgent:
@@ -447,27 +431,21 @@ class UnknownRhoKTDFBAgent(KTDAgent):
     covariance sum omega_i (Sigma_i + mu_i mu_i') - mu mu'): the paper does not say
     how it acts; this is the principled default of ``algorithms.md`` Sec. 5.
 
-    For d <= STACK_MAX_DIM the N*N posteriors are one (N*N, d, d) array updated with
-    batched products (one numpy call per quantity instead of one per grid point);
-    above it, one triangle-stored posterior per grid point with the BLAS hot path.
-    Both compute the same posteriors (tests).
+    The N*N posteriors are a :class:`ktdfb._posterior.PosteriorGrid` (one triangle per
+    grid point), updated by one compiled feedback call for the whole grid and one fused
+    update-and-product pass per triangle.
     """
 
     name = "ktd-fb-unknown"
     uses_feedback = True
-    STACK_MAX_DIM = 256
 
     def _init_state(self):
         g = np.asarray(self.config.rho_grid, dtype=float)
         self.rho_tp_grid, self.rho_tn_grid = (a.ravel() for a in np.meshgrid(g, g, indexing="ij"))
         n = self.rho_tp_grid.size
-        self._stacked = self.dim <= self.STACK_MAX_DIM
         mus = np.full((n, self.dim), self.config.prior_mean)
         Sigmas = np.broadcast_to(self.config.prior_var * np.eye(self.dim), (n, self.dim, self.dim))
-        if self._stacked:
-            self._mus, self._Sigmas = mus, Sigmas.copy()
-        else:
-            self._grid = PosteriorGrid(mus, Sigmas)
+        self._grid = PosteriorGrid(mus, Sigmas)
         self.log_weights = np.full(n, -math.log(n))
         self.alive = np.arange(n)
         """indices into the full grid of the points still in the mixture"""
@@ -493,17 +471,11 @@ class UnknownRhoKTDFBAgent(KTDAgent):
             self.rho_tn_grid[keep]
         lw = lw[keep]
         self.log_weights = lw - np.logaddexp.reduce(lw)
-        if self._stacked:
-            self._mus, self._Sigmas = self._mus[keep], self._Sigmas[keep]
-        else:
-            self._grid.keep(keep)
+        self._grid.keep(keep)
 
     @property
     def posts(self):
         """The grid posteriors (objects with ``mu`` and ``full()``), aligned with the grid."""
-        if self._stacked:
-            return [PostView(lambda i=i: self._mus[i], lambda i=i: self._Sigmas[i].copy())
-                    for i in range(self._mus.shape[0])]
         g = self._grid
         return [PostView(lambda i=i: g.mus[i], lambda i=i: g.full(i)) for i in range(g.mus.shape[0])]
 
@@ -521,8 +493,6 @@ class UnknownRhoKTDFBAgent(KTDAgent):
         return full.reshape(n, n)
 
     def _all_moments(self):
-        if self._stacked:
-            return self._mus, self._Sigmas
         g = self._grid
         return g.mus, np.stack([g.full(i) for i in range(g.mus.shape[0])])
 
@@ -541,13 +511,9 @@ class UnknownRhoKTDFBAgent(KTDAgent):
     def q_posterior(self, state):
         Phi = self._phi(state)
         w = self.weights
-        if self._stacked:
-            qm = self._mus @ Phi.T                                   # (n, M)
-            qc = Phi @ (self._Sigmas @ Phi.T)                        # (n, M, M)
-        else:
-            qm = self._grid.mus @ Phi.T
-            qc = self._grid.prod_phi(Phi) @ Phi.T                    # (Phi Sigma_i Phi')'
-            qc = 0.5 * (qc + np.swapaxes(qc, 1, 2))
+        qm = self._grid.mus @ Phi.T
+        qc = self._grid.prod_phi(Phi) @ Phi.T                        # (Phi Sigma_i Phi')'
+        qc = 0.5 * (qc + np.swapaxes(qc, 1, 2))
         q_mean = w @ qm
         q_cov = np.einsum("n,nij->ij", w, qc) + (qm.T * w) @ qm - np.outer(q_mean, q_mean)
         return q_mean, 0.5 * (q_cov + q_cov.T)
@@ -555,9 +521,6 @@ class UnknownRhoKTDFBAgent(KTDAgent):
     def _update(self, Phi, action, reward, h, feedback):
         if feedback is not None:
             self._check_rank_once(Phi, action)
-        if self._stacked:
-            A = None if feedback is None else difference_matrix(self.n_actions, action) @ Phi
-            return self._update_stacked(A, reward, h, feedback)
         cfg, g = self.config, self._grid
         nc = None
         if self._next is not None:
@@ -594,56 +557,6 @@ class UnknownRhoKTDFBAgent(KTDAgent):
         self.log_weights = lw - np.logaddexp.reduce(lw)
         self._prune()
 
-    def _update_stacked(self, A, reward, h, feedback):
-        """Alg. 1 (+ Alg. 2) for all grid points at once, in batched numpy."""
-        cfg = self.config
-        n, d = self._mus.shape
-        beta, q = 1.0, 0.0
-        if self.noise.kind == "forgetting":
-            beta = 1.0 + self.noise.value
-        elif self.noise.kind == "isotropic":
-            q = self.noise.value
-        X = h[:, None] if A is None else np.column_stack([h, A.T])
-        B = beta * (self._Sigmas @ X) + q * X                        # Sigma_bar [h, A'], (n, d, c)
-        Ph = B[:, :, 0]
-        s = cfg.sigma_r**2 + Ph @ h                                  # (n,)
-        mu1 = self._mus + Ph * ((reward - self._mus @ h) / s)[:, None]
-        if A is None:
-            Sig = beta * self._Sigmas - (Ph[:, :, None] * Ph[:, None, :]) / s[:, None, None]
-        else:
-            BA = B[:, :, 1:]
-            P1 = BA - Ph[:, :, None] * (h @ BA)[:, None, :] / s[:, None, None]   # Sigma_1 A'
-            S = np.einsum("kd,ndj->nkj", A, P1)
-            S = 0.5 * (S + np.swapaxes(S, 1, 2))
-            m = mu1 @ A.T
-            try:
-                np.linalg.cholesky(S)  # all grid points at once; per point only on failure
-            except np.linalg.LinAlgError:
-                for i in range(n):  # jitter only where a collapsed grid posterior needs it
-                    try:
-                        np.linalg.cholesky(S[i])
-                    except np.linalg.LinAlgError:
-                        level = S_JITTER * np.linalg.norm(A) ** 2 * np.abs(np.diag(self._Sigmas[i])).max()
-                        S[i] = _y_problem_jitter(S[i], level)
-            Ey, Cy, logZ = feedback_y_posterior(m, S, bool(feedback), self.rho_tp_grid, self.rho_tn_grid,
-                                                rng=self.rng)
-            Gt = np.linalg.solve(S, np.swapaxes(P1, 1, 2))           # G' = S^-1 P1', (n, k, d)
-            mu1 = mu1 + np.einsum("nkd,nk->nd", Gt, Ey - m)
-            W = np.concatenate([Ph[:, :, None], np.swapaxes(Gt, 1, 2)], axis=2)   # (n, d, 1 + k)
-            k = A.shape[0]
-            D = np.zeros((n, k + 1, k + 1))
-            D[:, 0, 0] = -1.0 / s
-            D[:, 1:, 1:] = Cy - S
-            Sig = beta * self._Sigmas + (W @ D) @ np.swapaxes(W, 1, 2)
-            lw = self.log_weights + logZ
-            self.log_weights = lw - np.logaddexp.reduce(lw)
-        if q:
-            Sig[:, np.arange(d), np.arange(d)] += q
-        self._Sigmas = 0.5 * (Sig + np.swapaxes(Sig, 1, 2))
-        self._mus = mu1
-        if A is not None:
-            self._prune()
-
     def _arrays(self):
         mus, Sigmas = self._all_moments()
         out = {"mus": mus, "Sigmas": Sigmas, "log_weights": self.log_weights}
@@ -657,11 +570,7 @@ class UnknownRhoKTDFBAgent(KTDAgent):
             tp, tn = (a.ravel() for a in np.meshgrid(g, g, indexing="ij"))
             self.alive = np.array(arrays["alive"], dtype=np.int64)
             self.rho_tp_grid, self.rho_tn_grid = tp[self.alive], tn[self.alive]
-        if self._stacked:
-            self._mus = np.array(arrays["mus"], dtype=float)
-            self._Sigmas = np.array(arrays["Sigmas"], dtype=float)
-        else:
-            self._grid = PosteriorGrid(arrays["mus"], arrays["Sigmas"])
+        self._grid = PosteriorGrid(arrays["mus"], arrays["Sigmas"])
         self.log_weights = np.array(arrays["log_weights"], dtype=float)
 
 

@@ -61,15 +61,21 @@ class ProcessNoise:
             return cls("isotropic", float(Sigma_w)) if Sigma_w > 0 else cls()
         raise ValueError(f"Sigma_w must be None, a float q (q * I) or a ProcessNoise, got {type(Sigma_w).__name__}")
 
+    @property
+    def factors(self) -> tuple[float, float]:
+        """(beta, q) with Sigma_bar = beta Sigma + q I: (1, 0) for none, (1, value) for
+        isotropic, (1 + value, 0) for forgetting.  The one place the kinds are told apart."""
+        if self.kind == "forgetting":
+            return 1.0 + self.value, 0.0
+        return 1.0, (self.value if self.kind == "isotropic" else 0.0)
+
     def predict(self, Sigma: np.ndarray) -> np.ndarray:
         """Sigma_bar = Sigma + Sigma_w (a new array)."""
-        if self.kind == "isotropic":
-            out = Sigma.copy()
-            out[np.diag_indices_from(out)] += self.value
-            return out
-        if self.kind == "forgetting":
-            return (1.0 + self.value) * Sigma
-        return Sigma.copy()
+        beta, q = self.factors
+        out = beta * Sigma if beta != 1.0 else Sigma.copy()
+        if q:
+            out[np.diag_indices_from(out)] += q
+        return out
 
 
 def td_vector(phi_sa: np.ndarray, phi_next: np.ndarray | None, gamma: float, terminal: bool) -> np.ndarray:
