@@ -18,7 +18,7 @@ Each piece is printed as a multiple of one ``np.copyto`` of the d x d Sigma, tim
 same process before and after each window (the floor of a covariance step is one such
 pass).  For the labelled steps of a window it also prints the median truncation
 probability alpha, the share of labels by the route their feedback moments took
-(``feedback._mixture_item``: the tail bound alone, the light side at a looser
+(``_feedback_kernels.mixture_item``: the tail bound alone, the light side at a looser
 tolerance, or the direct QMC run) and the median QMC points per label (all 8 shifts;
 each run's count is the smallest ``qmc_max_points`` at which the public engine does not
 warn, found again outside the timed region).
@@ -39,7 +39,7 @@ from threadpoolctl import threadpool_limits
 
 from ktdfb import _posterior as post
 from ktdfb import agents as ag
-from ktdfb import feedback as fb
+from ktdfb import _feedback_kernels as kern
 from ktdfb import tmvn
 from ktdfb.references import reference_policy
 from ktdfb.session import Session, SessionConfig
@@ -80,7 +80,7 @@ class Clock:
         return timed
 
 
-_ORIGINAL = {name: getattr(ag, name) for name in ("_prob_optimal", "_fused_feedback", "_fused_feedback_grid")}
+_ORIGINAL = {name: getattr(ag, name) for name in ("_prob_optimal", "fused_feedback", "fused_feedback_grid")}
 _ORIGINAL_POSTERIOR = (post.sym_update_prod_t, post.Posterior._apply, post.Posterior.prod)
 
 
@@ -103,19 +103,19 @@ def _instrument(clock, sess, labels):
     post.Posterior.prod = clock.wrap("cov", post.Posterior.prod)
     if hasattr(agent, "_refit"):
         agent._refit = clock.wrap("refit", agent._refit)
-    fused = clock.wrap("moments", ag._fused_feedback)
+    fused = clock.wrap("moments", ag.fused_feedback)
 
     def feedback(Cs, Phi, action, h, Ph, s, mu1, beta, diag_add, *rest):
         labels.append(clock.untimed(_y_problem, Cs, Phi, action, h, Ph, s, mu1, beta, diag_add, rest[1], rest[2]))
         return fused(Cs, Phi, action, h, Ph, s, mu1, beta, diag_add, *rest)
 
-    ag._fused_feedback = feedback
-    grid = clock.wrap("moments", ag._fused_feedback_grid)
-    ag._fused_feedback_grid = grid
+    ag.fused_feedback = feedback
+    grid = clock.wrap("moments", ag.fused_feedback_grid)
+    ag.fused_feedback_grid = grid
 
 
 def _y_problem(Cs, Phi, action, h, Ph, s, mu1, beta, diag_add, w_in, w_out):
-    """(m, S, w_in, w_out) of the label's y-space problem, as _fused_feedback forms it."""
+    """(m, S, w_in, w_out) of the label's y-space problem, as fused_feedback forms it."""
     D = ag.difference_matrix(Phi.shape[0], action)
     A = D @ Phi
     SbA = beta * (Cs @ D.T) + diag_add * A.T
@@ -140,39 +140,39 @@ def _points(fn, m, S, rtol):
 
 
 def _route(m, S, w_in, w_out, rtol):
-    """(route, QMC points) of one label's feedback moments, as ``feedback._mixture_item``
+    """(route, QMC points) of one label's feedback moments, as ``_feedback_kernels.mixture_item``
     takes them: 'exact' (k <= 3), 'bound' (no integration), 'light' (the light side at a
     looser tolerance) or 'direct' (the orthant, and the complement where needed, to rtol)."""
     k = m.size
-    if k < fb._SUBTRACT_MIN_K:
+    if k < kern.SUBTRACT_MIN_K:
         return "exact", 0
-    p_out, p_in = fb._tail_bounds(m, S)
+    p_out, p_in = kern.tail_bounds(m, S)
     pieces = 8 * (k - 3)        # the complement's QMC pieces, 8 shifts each
     if w_in >= w_out:           # the orthant piece, or its light complement
-        if p_out <= fb._TAIL_MAX_P:
-            G, H = fb._tail_factors(p_out)
+        if p_out <= kern.TAIL_MAX_P:
+            G, H = kern.tail_factors(p_out)
             if H <= rtol:
                 return "bound", 0
             if G < 1.0:
-                return "light", pieces * _points(tmvn.complement_moments, m, S, min(rtol / G, fb._TAIL_RTOL_MAX))
+                return "light", pieces * _points(tmvn.complement_moments, m, S, min(rtol / G, kern.TAIL_RTOL_MAX))
         return "direct", 8 * _points(tmvn.truncated_moments, m, S, rtol)
-    if p_in <= fb._TAIL_MAX_P:  # both pieces; a light orthant
-        G, H = fb._tail_factors(p_in)
+    if p_in <= kern.TAIL_MAX_P:  # both pieces; a light orthant
+        G, H = kern.tail_factors(p_in)
         if H <= rtol:
             return "bound", 0
         if G < 1.0:
-            return "light", 8 * _points(tmvn.truncated_moments, m, S, min(rtol / G, fb._TAIL_RTOL_MAX))
-    elif p_out <= fb._TAIL_MAX_P:   # a light complement
+            return "light", 8 * _points(tmvn.truncated_moments, m, S, min(rtol / G, kern.TAIL_RTOL_MAX))
+    elif p_out <= kern.TAIL_MAX_P:   # a light complement
         if w_in == 0.0:
             return "direct", pieces * _points(tmvn.complement_moments, m, S, rtol)
-        G, H = fb._tail_factors(p_out)
+        G, H = kern.tail_factors(p_out)
         f = max(1.0, w_out / w_in)
         if H * f <= rtol:
             return "bound", 0
         if G * f < 1.0:
-            return "light", pieces * _points(tmvn.complement_moments, m, S, min(rtol / (G * f), fb._TAIL_RTOL_MAX))
+            return "light", pieces * _points(tmvn.complement_moments, m, S, min(rtol / (G * f), kern.TAIL_RTOL_MAX))
     n = 8 * _points(tmvn.truncated_moments, m, S, rtol)
-    if tmvn.upper_orthant_prob(m, S, np.zeros(k), rng=0) > fb._SUBTRACT_BELOW:
+    if tmvn.upper_orthant_prob(m, S, np.zeros(k), rng=0) > kern.SUBTRACT_BELOW:
         n += pieces * _points(tmvn.complement_moments, m, S, rtol)
     return "direct", n
 

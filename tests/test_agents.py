@@ -205,14 +205,14 @@ def test_tail_factors_bound_the_tail_moments():
     # G and H against the half-space tail, where the conditional moments are known exactly
     from scipy.stats import norm, truncnorm
 
-    from ktdfb.feedback import _tail_factors
+    from ktdfb._feedback_kernels import tail_factors
 
     for p in (1e-8, 1e-5, 1e-3, 0.05, 0.25):
         t = norm.isf(p)
         lam = truncnorm.mean(t, np.inf)                     # E[z | z > t]
         t2 = norm.isf(p / 2)
         b2 = truncnorm.moment(2, t2, np.inf)                # E[z^2 | z > t2] = E[z^2 | |z| > t2]
-        G, H = _tail_factors(p)
+        G, H = tail_factors(p)
         r = p / (1 - p)
         assert G == pytest.approx(r * (1 + 2 * lam / (1 - p)), rel=1e-9)
         assert H == pytest.approx(r * max(lam, 1 + b2 + lam**2 / (1 - p)), rel=1e-9)
@@ -564,7 +564,8 @@ def test_fused_update_and_product_kernel_against_dense_algebra(same):
 
 def test_rank_check_matches_the_gram_eigenvalues():
     # the compiled check equals numpy's eigenvalues of (D_a Phi)(D_a Phi)' and their trace
-    from ktdfb.feedback import difference_gram_min_eig, difference_matrix
+    from ktdfb._feedback_kernels import difference_gram_min_eig
+    from ktdfb.feedback import difference_matrix
 
     rng = np.random.default_rng(11)
     for M in (2, 3, 8):

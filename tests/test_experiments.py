@@ -173,7 +173,7 @@ def test_reproduce_quick_writes_table_and_figures(tmp_path):
 
 
 def test_reproduce_plan_uses_each_domains_horizons_and_trials():
-    from ktdfb.cli import FIG3_RHOS, reproduce_plan
+    from ktdfb.experiments.plan import FIG3_RHOS, reproduce_plan
 
     cfgs, hz, trials, rhos = reproduce_plan("all", ["pendulum", "octopus"])
     assert trials == {"pendulum": 100, "octopus": 40} and rhos == FIG3_RHOS

@@ -148,3 +148,30 @@ def test_no_tracked_file_names_a_work_period_or_a_machine_path():
             if period.search(line) or machine.search(line):
                 found.append(f"{path.relative_to(ROOT)}:{n}: {line.strip()[:100]}")
     assert not found, "\n".join(found)
+
+
+def test_no_module_imports_another_modules_private_names():
+    """Private modules (``_posterior``, ``tmvn._qmc``...) may be imported, but not the
+    private names of any module: each module's internals stay its own."""
+    import ast
+
+    found = []
+    for path in sorted((ROOT / "src" / "ktdfb").rglob("*.py")):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        modules = set()      # names bound to an imported ktdfb module
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and (node.level > 0 or (node.module or "").startswith("ktdfb")):
+                for alias in node.names:
+                    name = alias.name
+                    if name.startswith("_") and not name.startswith("__"):
+                        # a private *module* imported by name is fine: its public names are its interface
+                        mod = path.parent.joinpath(*[".."] * (node.level - 1), *(node.module or "").split("."), name)
+                        if not (mod.with_suffix(".py").resolve().exists() or (mod / "__init__.py").resolve().exists()):
+                            found.append(f"{path.relative_to(ROOT)}:{node.lineno}: imports {name}")
+                            continue
+                    modules.add(alias.asname or name)
+        for node in ast.walk(tree):
+            if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in modules
+                    and node.attr.startswith("_") and not node.attr.startswith("__")):
+                found.append(f"{path.relative_to(ROOT)}:{node.lineno}: uses {node.value.id}.{node.attr}")
+    assert not found, "\n".join(found)

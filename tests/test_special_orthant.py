@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
 
-from ktdfb import _orthant as o
+from ktdfb.tmvn import _exact, _quad, _sobol
 from ktdfb import _special as sp
 
 mp.mp.dps = 60
@@ -51,10 +51,10 @@ def test_ndtri_fast_is_accurate_to_acklams_bound(p):
 
 def test_gauss_kronrod_constants_integrate_polynomials_exactly():
     # K15 is exact to degree 22, the embedded G7 to degree 13 (on [-1, 1])
-    x = np.concatenate([o._XGK, -o._XGK[:-1]])
-    wk = np.concatenate([o._WGK, o._WGK[:-1]])
-    xg = np.concatenate([o._XGK[1::2], -o._XGK[1:-1:2]])
-    wg = np.concatenate([o._WG7, o._WG7[:-1]])
+    x = np.concatenate([_quad._XGK, -_quad._XGK[:-1]])
+    wk = np.concatenate([_quad._WGK, _quad._WGK[:-1]])
+    xg = np.concatenate([_quad._XGK[1::2], -_quad._XGK[1:-1:2]])
+    wg = np.concatenate([_quad._WG7, _quad._WG7[:-1]])
     for deg in range(23):
         exact = 0.0 if deg % 2 else 2.0 / (deg + 1)
         assert abs(np.sum(wk * x**deg) - exact) < 1e-15
@@ -68,7 +68,7 @@ def test_genz_bivariate_matches_scipy_absolutely():
         h = rng.normal(size=2) * 2
         r = rng.uniform(-0.999, 0.999)
         ref = multivariate_normal(mean=[0, 0], cov=[[1, r], [r, 1]]).cdf(-h)
-        assert abs(o.bvn_upper_genz(h[0], h[1], r) - ref) < 1e-14
+        assert abs(_exact.bvn_upper_genz(h[0], h[1], r) - ref) < 1e-14
 
 
 @pytest.mark.parametrize("h1,h2,r", [(8.0, 8.0, -0.5), (6.0, 7.0, -0.9), (20.0, 20.0, 0.3),
@@ -81,28 +81,28 @@ def test_log_bvn_upper_relative_accuracy_in_tails(h1, h2, r):
     # composite Gauss-Legendre in mpmath (its default tanh-sinh struggles on these)
     pts = mp.linspace(lo, lo + 1, 200) + mp.linspace(lo + 1, lo + 12, 100)[1:]
     ref = mp.quad(f, pts, method="gauss-legendre")
-    assert abs(o.log_bvn_upper(h1, h2, r) - float(mp.log(ref))) < 1e-12
+    assert abs(_exact.log_bvn_upper(h1, h2, r) - float(mp.log(ref))) < 1e-12
 
 
 def test_trivariate_factorises_and_matches_bivariate_limit():
     # R block-diagonal: Pr = Pr_1 * Pr_2 exactly
     R = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, -0.6], [0.0, -0.6, 1.0]])
     h = np.array([1.5, 2.0, 0.5])
-    got = o.log_tvn_upper(h, R)
-    want = sp.log_q(1.5) + o.log_bvn_upper(2.0, 0.5, -0.6)
+    got = _exact.log_tvn_upper(h, R)
+    want = sp.log_q(1.5) + _exact.log_bvn_upper(2.0, 0.5, -0.6)
     assert abs(got - want) < 1e-12
     # a coordinate far below its bound is free: reduces to the bivariate
     R = np.array([[1.0, 0.3, 0.2], [0.3, 1.0, 0.5], [0.2, 0.5, 1.0]])
     h = np.array([-40.0, 1.0, 0.5])
-    assert abs(o.log_tvn_upper(h, R) - o.log_bvn_upper(1.0, 0.5, 0.5)) < 1e-12
+    assert abs(_exact.log_tvn_upper(h, R) - _exact.log_bvn_upper(1.0, 0.5, 0.5)) < 1e-12
 
 
 def test_sobol_directions_regenerate_scipys_points():
     from scipy.stats import qmc
 
     d = 6
-    V = o.sobol_directions(d)
-    want = (qmc.Sobol(d, scramble=False, bits=o.SOBOL_BITS).random(1024) * 2**o.SOBOL_BITS).astype(np.uint64)
+    V = _sobol.sobol_directions(d)
+    want = (qmc.Sobol(d, scramble=False, bits=_sobol.SOBOL_BITS).random(1024) * 2**_sobol.SOBOL_BITS).astype(np.uint64)
     x = np.zeros(d, dtype=np.uint64)
     got = [x.copy()]
     for n in range(1, 1024):
@@ -114,7 +114,7 @@ def test_sobol_directions_regenerate_scipys_points():
 def test_scrambled_sobol_keeps_the_net_property():
     # every 1-D projection of the first 2^m points of a scrambled Sobol' net has
     # exactly one point in each interval [j / 2^m, (j + 1) / 2^m)
-    sv, sd = o.scrambled_sobol(5, 3, np.random.default_rng(0))
+    sv, sd = _sobol.scrambled_sobol(5, 3, np.random.default_rng(0))
     m = 9
     for rep in range(3):
         x = np.zeros(5, dtype=np.uint64)
@@ -122,7 +122,7 @@ def test_scrambled_sobol_keeps_the_net_property():
         for n in range(1, 2**m):
             x = x ^ sv[rep, :, (n & -n).bit_length() - 1]
             pts.append(x ^ sd[rep])
-        u = (np.array(pts, dtype=np.float64) + 0.5) / 2**o.SOBOL_BITS
+        u = (np.array(pts, dtype=np.float64) + 0.5) / 2**_sobol.SOBOL_BITS
         assert u.min() > 0 and u.max() < 1
         for j in range(5):
             assert np.array_equal(np.sort(np.floor(u[:, j] * 2**m)), np.arange(2**m))

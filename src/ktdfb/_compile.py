@@ -10,7 +10,8 @@ __all__: list[str] = []
 
 # the modules that define cached kernels (numba writes MODULE.FUNCTION-LINE.pyXY.nbi
 # beside them, in __pycache__)
-_KERNEL_MODULES = ("_special", "_orthant", "_linalg", "tmvn", "feedback", "envs/_octopus_model")
+_KERNEL_MODULES = ("_special", "_linalg", "_feedback_kernels", "tmvn/_small_linalg", "tmvn/_quad", "tmvn/_exact",
+                   "tmvn/_sobol", "tmvn/_qmc", "tmvn/_items", "envs/_octopus_model")
 
 
 def kernels_cached() -> bool:

@@ -201,7 +201,7 @@ class PosteriorGrid:
 
     * everything that is not a pass over a triangle is done for all grid points at once:
       means (n, d), cached products (n, M, d) = (Sigma_i Phi')', factors (n, r, d), one
-      compiled feedback call (``feedback._fused_feedback_grid``); the Python and numpy
+      compiled feedback call (``_feedback_kernels.fused_feedback_grid``); the Python and numpy
       overhead per step no longer grows with n (it was ~5 ms of a 44 ms step at d = 768);
     * the recorded update and the next product are one compiled pass over each triangle
       (``_linalg.sym_update_prod_t``), not BLAS's update pass and one dsymv pass per

@@ -38,8 +38,8 @@ import scipy.optimize
 from . import tmvn
 from ._posterior import Posterior, PosteriorGrid, PostView
 from .exploration import EXPLORATION_RULES
-from .feedback import (_fused_feedback, _fused_feedback_grid, check_rho, difference_gram_min_eig,
-                       difference_matrix, label_weights)
+from ._feedback_kernels import difference_gram_min_eig, fused_feedback, fused_feedback_grid
+from .feedback import check_rho, difference_matrix, label_weights
 from .ktd import ProcessNoise
 
 __all__ = [
@@ -132,7 +132,7 @@ def _fused_terms(post, noise, h, r, sigma_r, Phi_s, action, phi_next_cols):
     Sigma h comes from the cached Sigma Phi_s' (column a) and ``phi_next_cols`` =
     gamma Sigma phi(s', a') (or None).  Returns (beta, diag_add, mu1, Ph, s) with
     Sigma_bar = beta Sigma + diag_add I, Ph = Sigma_bar h, Sigma_1 = Sigma_bar - Ph Ph' / s.
-    The feedback part (Alg. 2) is ``feedback._fused_feedback``.
+    The feedback part (Alg. 2) is ``_feedback_kernels.fused_feedback``.
     """
     Cs = post.prod_phi(Phi_s)
     return _ktd_terms(post.mu, Cs[:, action], phi_next_cols, noise, h, r, sigma_r)
@@ -382,7 +382,7 @@ class KTDFBAgent(KTDAgent):
             self.post.mu = mu1
             self.post.update_rank1(beta, -1.0 / s, Ph, diag_add)
             return
-        # Alg. 2 on top of Alg. 1, compiled (feedback._fused_feedback): one pass over
+        # Alg. 2 on top of Alg. 1, compiled (_feedback_kernels.fused_feedback): one pass over
         # (d, M) data, then one rank-(M) update of Sigma's triangle
         d, k = self.dim, self.n_actions - 1
         W = np.empty((d, k + 1), order="F")
@@ -390,7 +390,7 @@ class KTDFBAgent(KTDAgent):
         Z = np.empty((d, k + 1), order="F")
         mu2 = np.empty(d)
         sob_v, sob_s = tmvn.qmc_points(k, self.rng)
-        st, _, has_z = _fused_feedback(np.asfortranarray(self.post.prod_phi(Phi)), Phi, action, h, Ph, s, mu1,
+        st, _, has_z = fused_feedback(np.asfortranarray(self.post.prod_phi(Phi)), Phi, action, h, Ph, s, mu1,
                                        beta, diag_add, self.post.L, w_in, w_out, sob_v, sob_s,
                                        tmvn.DEFAULT_QMC_RTOL, tmvn.DEFAULT_QMC_MAX_POINTS, S_JITTER, W, U, Z, mu2)
         if st == 1:
@@ -522,18 +522,18 @@ class UnknownRhoKTDFBAgent(KTDAgent):
         if feedback is not None:
             self._check_rank_once(Phi, action)
         cfg, g = self.config, self._grid
-        nc = None
+        next_cols = None
         if self._next is not None:
             Phi_next, a2 = self._next
-            nc = cfg.gamma * g.prod_phi(Phi_next)[:, a2, :]
+            next_cols = cfg.gamma * g.prod_phi(Phi_next)[:, a2, :]
         CT = g.prod_phi(Phi)
-        beta, diag_add, mu1, Ph, s = _ktd_terms(g.mus, CT[:, action, :], nc, self.noise, h, reward, cfg.sigma_r)
+        beta, diag_add, mu1, Ph, s = _ktd_terms(g.mus, CT[:, action, :], next_cols, self.noise, h, reward, cfg.sigma_r)
         if feedback is None:
             g.mus = mu1
             g.update_rank1(beta, -1.0 / s, Ph, diag_add)
             return
         # the compiled Alg. 2 step for every grid point in one call
-        # (feedback._fused_feedback_grid), one QMC point set for all; nothing is written
+        # (_feedback_kernels.fused_feedback_grid), one QMC point set for all; nothing is written
         # until every grid point has succeeded
         n, d, k = g.mus.shape[0], self.dim, self.n_actions - 1
         sob_v, sob_s = tmvn.qmc_points(k, self.rng)
@@ -542,7 +542,7 @@ class UnknownRhoKTDFBAgent(KTDAgent):
         WT, UT, ZT = (np.empty((n, k + 1, d)) for _ in range(3))
         mu2, logZ, has_z = np.empty((n, d)), np.empty(n), np.zeros(n, dtype=bool)
         g.apply_all()   # a no-op after act(); the kernel may read the diagonals
-        st, i = _fused_feedback_grid(CT, Phi, action, h, Ph, s, mu1, beta, diag_add, g.Ls, w_in, w_out,
+        st, i = fused_feedback_grid(CT, Phi, action, h, Ph, s, mu1, beta, diag_add, g.Ls, w_in, w_out,
                                      sob_v, sob_s, tmvn.DEFAULT_QMC_RTOL, tmvn.DEFAULT_QMC_MAX_POINTS, S_JITTER,
                                      WT, UT, ZT, mu2, logZ, has_z)
         if st == 1:

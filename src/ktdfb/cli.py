@@ -28,14 +28,16 @@ import pathlib
 import sys
 import time
 
+from .agents import AGENTS
+from .experiments.plan import CLASSIC_DOMAINS, reproduce_plan
+from .presets import PRESETS
 from .session import SEED_MAX
 
 __all__ = ["main"]
 
-AGENT_NAMES = ("ktd", "ktd-fb", "ktd-fb-unknown", "bql-ps")
-DOMAIN_NAMES = ("pendulum", "mountain-car", "acrobot", "octopus")
-CLASSIC_DOMAINS = ("pendulum", "mountain-car", "acrobot")   # reproduce's default (octopus: hours)
-FIG3_RHOS = tuple(round(0.1 * i, 1) for i in range(11))
+# the choices come from the registries: the agents by name, the domain presets
+AGENT_NAMES = tuple(AGENTS)
+DOMAIN_NAMES = tuple(PRESETS)
 
 
 def _bad_argument(message: str) -> SystemExit:
@@ -137,6 +139,15 @@ def _parser():
         return sub.add_parser(name, parents=list(parents), help=help, description=help, epilog=_EXAMPLES[name],
                               formatter_class=argparse.RawDescriptionHelpFormatter)
 
+    _sweep_commands(command)
+    _live_command(command)
+    _store_commands(command)
+    _agent_commands(command)
+    return p
+
+
+def _sweep_commands(command):
+    """``run`` and ``reproduce``: sweeps of trials, with the options they share."""
     common = _Parser(add_help=False)
     common.add_argument("--jobs", type=_positive, default=None, help="local worker processes (default: all cores)")
     common.add_argument("--store", type=pathlib.Path, default=None, help="SQLite store of finished trials (resumable)")
@@ -164,6 +175,10 @@ def _parser():
     q.add_argument("--trials", type=_positive, default=None,
                    help="trials per setting (default: the paper's 100, octopus 40; --quick: 4)")
     q.add_argument("--quick", action="store_true", help="few trials and rhos: minutes, not hours")
+
+
+def _live_command(command):
+    """``live``: a person labels in the browser."""
     lv = command("live", "a person gives the feedback in the browser (needs ktdfb[live])")
     lv.add_argument("domain", type=_domain, metavar="DOMAIN",
                     help=f"{', '.join(DOMAIN_NAMES)}, or package.module:name of a DomainPreset")
@@ -184,6 +199,10 @@ def _parser():
     lv.add_argument("--rho-tn", type=_rho, default=1.0,
                     help="true-negative rate the known-accuracy agent assumes (default 1)")
     lv.add_argument("--max-steps", type=_positive, default=None, help="end the session after N steps")
+
+
+def _store_commands(command):
+    """``report``, ``export``, ``replay``: what a store holds."""
     rs = command("report", "Table 2 and Figures 2-3 from whatever trials a store holds "
                            "(a sweep still running, or one stopped part-way)")
     rs.add_argument("--store", type=pathlib.Path, nargs="+", required=True,
@@ -206,6 +225,10 @@ def _parser():
     rp = command("replay", "re-run a logged live session and compare its final posterior")
     rp.add_argument("session", help="the session id (ktdfb live prints it)")
     rp.add_argument("--store", type=pathlib.Path, required=True, help="the live store that logged it")
+
+
+def _agent_commands(command):
+    """``watch`` and ``evaluate``: a trained agent."""
     for name, what in (("watch", "write a GIF of a trained agent acting greedily (needs Pillow)"),
                        ("evaluate", "a trained agent's greedy performance over seeded episodes")):
         w = command(name, what)
@@ -221,7 +244,6 @@ def _parser():
             w.add_argument("--max-steps", type=_positive, default=1000,
                            help="an episode's cut-off in steps (default 1000)")
             w.add_argument("--json", action="store_true", help="print one JSON object as the last line")
-    return p
 
 
 def _open_store(path, *, readonly=False):
@@ -363,38 +385,8 @@ def _write_csv(path, rows):
         csv.writer(f).writerows(rows)
 
 
-def reproduce_plan(what: str, domains, n_trials=None, quick=False):
-    """The trials ``ktdfb reproduce`` runs: (configs, horizons per domain, trials per
-    domain, the rhos of Figure 3).  One run per (domain, agent, seed) serves Table 2
-    and Figure 2 (at Figure 2's horizon when both are wanted); Figure 3 reuses the
-    rho = 1 runs when they are at least as long as its horizon."""
-    from .experiments.analysis import horizons
-    from .experiments.runner import TrialConfig
-
-    rhos = (0.0, 0.5, 1.0) if quick else FIG3_RHOS
-    want_t2 = what in ("table2", "all")
-    want_f2 = what in ("figure2", "all")
-    want_f3 = what in ("figure3", "all")
-    hz = {d: horizons(d) for d in domains}
-    if quick:   # Figure 2 cut to Table 2's horizon
-        for h in hz.values():
-            h["figure2"] = h["table2"]
-    trials = {d: n_trials or (4 if quick else hz[d]["trials"]) for d in domains}
-    # one run per (domain, agent, seed) serves Table 2 and Figure 2 (the longer horizon)
-    steps = {d: hz[d]["figure2"] if want_f2 else hz[d]["table2"] for d in domains}
-    cfgs = []
-    if want_t2 or want_f2:
-        cfgs += [TrialConfig(d, a, 1.0, 1.0, s, steps[d]) for d in domains for a in AGENT_NAMES
-                 for s in range(trials[d])]
-    if want_f3:
-        cfgs += [TrialConfig(d, "ktd-fb", r, r, s, hz[d]["figure3"]) for d in domains for r in rhos
-                 for s in range(trials[d])
-                 if not (r == 1.0 and steps[d] >= hz[d]["figure3"] and (want_t2 or want_f2))]
-    return cfgs, hz, trials, rhos
-
-
 def cmd_reproduce(args) -> int:
-    from .experiments.analysis import table2_markdown
+    from .experiments.results import table2_cells, table2_markdown
 
     _check_writable_dir(args.out)
     _check_store_path(args.store)
@@ -408,7 +400,8 @@ def cmd_reproduce(args) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     written = []
     if want_t2:
-        md, rows = table2_markdown(records, args.domains, {d: hz[d]["table2"] for d in args.domains})
+        t2_recs = [r for r in records if r["config"]["steps"] >= hz[r["config"]["domain"]]["table2"]]
+        md, table_csv = table2_markdown(table2_cells(t2_recs, (), args.domains), args.domains)
         per = ", ".join(f"{d} {trials[d]}" for d in args.domains)
         head = (f"# Table 2 (reproduced)\n\n`ktdfb reproduce {args.what}"
                 f"{f' --trials {args.trials}' if args.trials else ''}{' --quick' if args.quick else ''}"
@@ -416,7 +409,7 @@ def cmd_reproduce(args) -> int:
                 f"{wall:.0f} s on this machine (the trials' own run times sum to "
                 f"{sum(r['wall_s'] for r in records):.0f} s; a trial read back from the store costs nothing).\n\n")
         (args.out / "table2.md").write_text(head + md)
-        _write_csv(args.out / "table2.csv", rows)
+        (args.out / "table2.csv").write_text(table_csv)
         written += ["table2.md", "table2.csv"]
         print(md)
     try:
@@ -488,41 +481,6 @@ def cmd_live(args) -> int:
     return 0
 
 
-def _records_of(paths, differing: list) -> list[dict]:
-    """The trials of one or more stores (SQLite, or CSV exports of one: ``*.csv``), each
-    key once.  A key is a configuration and the code that ran it, so a key stored twice
-    on one platform must hold the same record (trials are pure functions of their key);
-    where such records differ the stores are not the same computation, and this raises
-    rather than pick one.  Records of other platforms (or that do not say theirs) may
-    differ: the first is kept and the pair appended to ``differing``."""
-    from .experiments.analysis import same_platform
-    from .experiments.store import Store, StoreError, read_csv_export
-
-    seen: dict[str, tuple] = {}
-    out = []
-    for path in paths:
-        if path.suffix.lower() == ".csv":
-            stored = read_csv_export(path)
-        else:
-            with Store(path, readonly=True) as store:
-                stored = store.records()
-        for r in stored:
-            if r["key"] in seen:
-                first, where = seen[r["key"]]
-                if (first["finished"], first["episode_ends"]) != (r["finished"], r["episode_ends"]):
-                    if not same_platform(first, r):
-                        differing.append((r, first))
-                        continue
-                    c = r["config"]
-                    raise StoreError(f"{path} and {where} hold different records for the same trial "
-                                     f"({c['domain']} {c['agent']} rho=({c['rho_tp']}, {c['rho_tn']}) "
-                                     f"seed {c['seed']}, {c['steps']} steps, code {r.get('version')})")
-                continue
-            seen[r["key"]] = (r, path)
-            out.append(r)
-    return out
-
-
 def cmd_report(args) -> int:
     """The reproduce outputs from the stored trials only (of one store or several):
     nothing is run, every cell says how many trials it has, a seed counts once per
@@ -530,8 +488,9 @@ def cmd_report(args) -> int:
     truncation; of equal length, the newest code's), and a trial counts only where it is
     at least as long as the horizon (Table 2: 2000 steps, Figure 3: 2000, Figure 2: 5000
     or the longest stored)."""
-    from .experiments.analysis import horizons, longest_trials, table2_markdown
-    from .experiments.store import StoreError
+    from .experiments.analysis import horizons, longest_trials
+    from .experiments.results import table2_cells, table2_markdown
+    from .experiments.store import StoreError, read_records
 
     for path in args.store:
         if not path.is_file():
@@ -539,7 +498,7 @@ def cmd_report(args) -> int:
     _check_writable_dir(args.out)
     try:
         differing = []
-        records = _records_of(args.store, differing)
+        records = read_records(args.store, differing)
     except StoreError as e:
         raise SystemExit(f"ktdfb: error: {e}") from None
     stores = " ".join(str(p) for p in args.store)
@@ -572,13 +531,13 @@ def cmd_report(args) -> int:
                and r["config"]["rho_tp"] == r["config"]["rho_tn"]]
     rhos = sorted({r["config"]["rho_tp"] for r in f3_recs})
     args.out.mkdir(parents=True, exist_ok=True)
-    md, rows = table2_markdown(t2_recs, domains, {d: hz[d]["table2"] for d in domains})
+    md, table_csv = table2_markdown(table2_cells(t2_recs, (), domains), domains)
     head = (f"# Table 2 (from a store)\n\n`ktdfb report --store {stores} --out {args.out}`: "
             f"{n_stored} stored trials of {', '.join(domains)} (code {', '.join(versions)}), {len(records)} after "
             "keeping the longest of each (agent, rho, seed); the trials column says how many each cell has. "
             f"The kept trials' own run times sum to {sum(r['wall_s'] for r in records):.0f} s (one core each).{note}\n\n")
     (args.out / "table2.md").write_text(head + md)
-    _write_csv(args.out / "table2.csv", rows)
+    (args.out / "table2.csv").write_text(table_csv)
     written = ["table2.md", "table2.csv"]
     print(md)
     try:

@@ -42,8 +42,8 @@ class ActionBlockedRBF:
     def __init__(self, low, high, n_centres, n_actions, *, periodic=None, width=1.0, bias=False):
         low, high = _check_bounds(low, high)
         n = low.size
-        nc = np.broadcast_to(np.asarray(n_centres, dtype=int), (n,))
-        if (nc < 1).any():
+        per_input = np.broadcast_to(np.asarray(n_centres, dtype=int), (n,))
+        if (per_input < 1).any():
             raise ValueError(f"n_centres must be >= 1, got {n_centres}")
         if not (isinstance(n_actions, (int, np.integer)) and n_actions >= 1):
             raise ValueError(f"n_actions must be an int >= 1, got {n_actions!r}")
@@ -57,11 +57,11 @@ class ActionBlockedRBF:
         spacing = np.empty(n)
         for j in range(n):
             if per[j]:
-                axes.append(np.arange(nc[j]) / nc[j])
-                spacing[j] = 1.0 / nc[j]
+                axes.append(np.arange(per_input[j]) / per_input[j])
+                spacing[j] = 1.0 / per_input[j]
             else:
-                axes.append(np.linspace(0.0, 1.0, nc[j]) if nc[j] > 1 else np.array([0.5]))
-                spacing[j] = 1.0 / max(nc[j] - 1, 1)
+                axes.append(np.linspace(0.0, 1.0, per_input[j]) if per_input[j] > 1 else np.array([0.5]))
+                spacing[j] = 1.0 / max(per_input[j] - 1, 1)
         self.centres = np.array(list(itertools.product(*axes)))          # (n_rbf, n)
         self.sigma = width * spacing                                       # (n,)
         self.bias = bool(bias)

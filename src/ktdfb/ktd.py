@@ -85,7 +85,7 @@ def td_vector(phi_sa: np.ndarray, phi_next: np.ndarray | None, gamma: float, ter
     return np.asarray(phi_sa, float) - gamma * np.asarray(phi_next, float)
 
 
-def _check_moments(mu, Sigma, *, definite=False):
+def check_moments(mu, Sigma, *, definite=False):
     """mu, Sigma as float arrays, checked in O(d^2) (no factorisation): shapes, finite,
     Sigma symmetric with a diagonal >= 0 (> 0 if ``definite``) and every 2 x 2 principal
     minor >= 0 (|Sigma_ij| <= sqrt(Sigma_ii Sigma_jj)).  These catch a negated, NaN or
@@ -129,7 +129,7 @@ def ktd_update(mu, Sigma, h, r, sigma_r, Sigma_w=None):
 
     Parameters
     ----------
-    mu : (d,);  Sigma : (d, d) symmetric PSD (checked cheaply: ``_check_moments``);
+    mu : (d,);  Sigma : (d, d) symmetric PSD (checked cheaply: ``check_moments``);
     h : (d,) (see :func:`td_vector`)
     r : float reward;  sigma_r : float > 0 reward noise standard deviation
     Sigma_w : None, float q >= 0 (q * I) or :class:`ProcessNoise`
@@ -138,7 +138,7 @@ def ktd_update(mu, Sigma, h, r, sigma_r, Sigma_w=None):
     -------
     (mu, Sigma): new arrays; the inputs are not modified.
     """
-    mu, Sigma = _check_moments(mu, Sigma)
+    mu, Sigma = check_moments(mu, Sigma)
     h = np.asarray(h, dtype=float)
     if h.shape != mu.shape:
         raise ValueError(f"h must have shape {mu.shape} to match mu, got {h.shape}")

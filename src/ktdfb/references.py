@@ -28,7 +28,7 @@ from .envs import octopus_heuristic, pendulum_heuristic
 from .features import ActionBlockedRBF
 from .presets import PRESETS
 
-__all__ = ["REFERENCE_FEATURES", "LinearGreedyPolicy", "LinearStatePolicy", "load_reference", "train_reference",
+__all__ = ["REFERENCE_FEATURES", "reference_features", "LinearGreedyPolicy", "LinearStatePolicy", "load_reference", "train_reference",
            "evaluate_policy", "reference_policy", "search_acrobot_policy", "acrobot_policy_features"]
 
 # Features of the KTD-trained references: finer grids than Table 1's (the reference
@@ -60,7 +60,8 @@ class LinearGreedyPolicy:
         return int(np.argmax(self.features(state) @ self.w))
 
 
-def _features(domain: str) -> ActionBlockedRBF:
+def reference_features(domain: str) -> ActionBlockedRBF:
+    """The features of ``domain``'s shipped reference policy (:data:`REFERENCE_FEATURES`)."""
     spec = REFERENCE_FEATURES[domain]
     return ActionBlockedRBF(spec["low"], spec["high"], spec["n_centres"], PRESETS[domain].n_actions,
                             periodic=spec["periodic"])
@@ -86,7 +87,7 @@ def train_reference(domain: str, steps: int, seed: int = 0, *, gamma: float | No
     """
     if domain not in REFERENCE_FEATURES:
         raise ValueError(f"domain must be one of {sorted(REFERENCE_FEATURES)}, got {domain!r}")
-    feats = _features(domain)
+    feats = reference_features(domain)
     gamma = REFERENCE_GAMMA[domain] if gamma is None else gamma
     noise = dict(noise_kind="forgetting", noise_value=forgetting) if forgetting > 0 else {}
     agent = KTDAgent(feats, gamma=gamma, sigma_r=0.5, prior_var=1.0, seed=seed, **noise)
@@ -199,7 +200,7 @@ def load_reference(domain: str) -> LinearGreedyPolicy:
     if domain not in REFERENCE_FEATURES:
         raise ValueError(f"no trained reference for {domain!r} (have {sorted(REFERENCE_FEATURES)})")
     with importlib.resources.as_file(_data_file(domain)) as path, np.load(path) as f:
-        return LinearGreedyPolicy(_features(domain), np.array(f["w"]))
+        return LinearGreedyPolicy(reference_features(domain), np.array(f["w"]))
 
 
 def reference_policy(domain: str):
@@ -279,7 +280,7 @@ def main(argv=None) -> int:
         pol = reference_policy(args.domain)
     elif args.weights:
         with np.load(args.weights) as f:
-            pol = LinearGreedyPolicy(_features(args.domain), np.array(f["w"]))
+            pol = LinearGreedyPolicy(reference_features(args.domain), np.array(f["w"]))
     else:
         pol = load_reference(args.domain)
     print(json.dumps(evaluate_policy(pol, args.domain, args.episodes)))

@@ -85,14 +85,14 @@ MUSCLE_P1, MUSCLE_P2, MUSCLE_REST, MUSCLE_GAINS, MUSCLE_ACTION = _muscles()
 COMP_CORNERS = np.array([(k, k + 1, N_PAIRS + k + 1, N_PAIRS + k) for k in range(N_COMP)], np.int64)
 
 
-def _signed_area(px, py):
+def signed_area(px, py):
     """A = 1/2 (tv - d) x (dt - v) for corners in the order d, dt, tv, v (Sec. 5.2)."""
     ax, ay = px[2] - px[0], py[2] - py[0]
     bx, by = px[1] - px[3], py[1] - py[3]
     return 0.5 * (ax * by - ay * bx)
 
 
-REST_AREA = np.array([_signed_area(_POS0[c, 0], _POS0[c, 1]) for c in COMP_CORNERS])   # all +1
+REST_AREA = np.array([signed_area(_POS0[c, 0], _POS0[c, 1]) for c in COMP_CORNERS])   # all +1
 
 
 def initial_state() -> np.ndarray:
@@ -138,7 +138,7 @@ def node_forces_reference(s, action):
     # 2. pressure: p (rot^- e_in + rot^- e_out) on every corner of every compartment
     for corners, rest in zip(COMP_CORNERS, REST_AREA):
         q = pos[corners]
-        area = _signed_area(q[:, 0], q[:, 1])
+        area = signed_area(q[:, 0], q[:, 1])
         d_area = abs(area) - abs(rest)
         p = np.sign(area) * np.sign(d_area) * math.sqrt(PRESSURE * abs(d_area))
         e_out = np.roll(q, -1, axis=0) - q

@@ -157,7 +157,7 @@ class OctopusArmEnv(RenderMixin, gym.Env):
     def compartment_areas(self) -> np.ndarray:
         """Signed areas (10,) of the compartments in the current state (rest: all +1)."""
         pos, _ = model.nodes_from_state(self.state)
-        return np.array([model._signed_area(pos[c, 0], pos[c, 1]) for c in model.COMP_CORNERS])
+        return np.array([model.signed_area(pos[c, 0], pos[c, 1]) for c in model.COMP_CORNERS])
 
     def _frame(self):
         s = model.initial_state() if self.state is None else self.state

@@ -11,7 +11,7 @@ import numpy as np
 from scipy import stats
 
 __all__ = ["PAPER_TABLE2", "PAPER_HORIZONS", "horizons", "finished_at", "curves", "group", "longest_trials", "mean_se", "pooled",
-           "same_platform", "table2_markdown", "welch", "welch_from_stats"]
+           "same_platform", "welch", "welch_from_stats"]
 
 # Table 2 of the paper: finished episodes after 2000 steps (octopus: 4000), perfect trainer
 PAPER_TABLE2 = {
@@ -20,7 +20,6 @@ PAPER_TABLE2 = {
     "acrobot": {"ktd-fb": (13.11, 0.18), "ktd-fb-unknown": (13.35, 0.12), "ktd": (1.48, 0.06)},
     "octopus": {"ktd-fb": (5.55, 0.43), "ktd-fb-unknown": (2.38, 0.36), "ktd": (1.43, 0.26)},
 }
-TABLE2_AGENTS = ("ktd-fb", "ktd-fb-unknown", "ktd")
 
 # The paper's run lengths and trial counts: Table 2 caption (2000 steps, octopus 4000),
 # Fig. 2 (5000 steps, octopus 12000; 100 trials, octopus 40), Fig. 3 (2000, octopus 12000)
@@ -190,42 +189,3 @@ def welch_from_stats(a: tuple, b: tuple) -> float:
         return 0.0 if ma != mb else 1.0
     return float(stats.ttest_ind_from_stats(ma, sa * math.sqrt(na), na, mb, sb * math.sqrt(nb), nb,
                                             equal_var=False).pvalue)
-
-
-def table2_markdown(records, domains, step_of: dict) -> tuple[str, list[list]]:
-    """Markdown of Table 2 (ours, the paper's, the ratio) and the tests; also CSV rows."""
-    g = group(records)
-    lines = ["| domain | agent | ours (mean +- s.e.) | trials | paper | ours / paper |",
-             "|---|---|---|---|---|---|"]
-    rows = [["domain", "agent", "mean", "se", "trials", "paper_mean", "paper_se", "ratio"]]
-    tests = ["", "| domain | KTD+FB vs BQL+PS: p (means) | KTD+FB vs KTD: p (means) |", "|---|---|---|"]
-    for d in domains:
-        step = step_of[d]
-        vals = {}
-        for agent in TABLE2_AGENTS + ("bql-ps",):
-            recs = g.get((d, agent, 1.0, 1.0), [])
-            vals[agent] = [finished_at(r, step) for r in recs]
-        for agent in TABLE2_AGENTS + ("bql-ps",):
-            m, se = mean_se(vals[agent])
-            pm, pse = PAPER_TABLE2.get(d, {}).get(agent, (math.nan, math.nan))
-            ratio = m / pm if pm and not math.isnan(pm) else math.nan
-            paper = f"{pm:.2f} +- {pse:.2f}" if not math.isnan(pm) else "-"
-            ours = "not run" if not vals[agent] else (f"{m:.2f}" if math.isnan(se) else f"{m:.2f} +- {se:.2f}")
-            lines.append(f"| {d} | {agent} | {ours} | {len(vals[agent])} | {paper} | "
-                         f"{'-' if math.isnan(ratio) else f'{ratio:.2f}'} |")
-            rows.append([d, agent, m, se, len(vals[agent]), pm, pse, ratio])
-        fb = vals["ktd-fb"]
-        cells = []
-        for other in ("bql-ps", "ktd"):
-            if fb and vals[other]:
-                p_value = welch(fb, vals[other])
-                cells.append(("too few trials" if math.isnan(p_value) else f"{p_value:.2g}")
-                             + f" ({np.mean(fb):.2f} vs {np.mean(vals[other]):.2f})")
-            else:
-                cells.append("not run")
-        tests.append(f"| {d} | {cells[0]} | {cells[1]} |")
-    at = ", ".join(f"{d} {step_of[d]}" for d in domains)
-    note = ("\nCounts: pendulum failures (fewer is better), other domains successes (more is better); "
-            f"finished episodes after the first steps ({at}) with a perfect trainer "
-            "(rho_tp = rho_tn = 1). p: Welch's two-sided t-test.")
-    return "\n".join(lines + tests) + "\n" + note + "\n", rows

@@ -33,7 +33,7 @@ from threadpoolctl import threadpool_limits
 
 from ..envs.octopus import octopus_heuristic, octopus_inputs
 from ..presets import PRESETS
-from ..references import LinearGreedyPolicy, _features, evaluate_policy, reference_policy, train_reference
+from ..references import LinearGreedyPolicy, reference_features, evaluate_policy, reference_policy, train_reference
 from ..session import Session, SessionConfig
 from ..trainers import SimulatedTrainer
 from .analysis import PAPER_TABLE2, mean_se
@@ -114,7 +114,7 @@ def variant_reference(idx: int):
     if "file" in ref:
         res = importlib.resources.files("ktdfb") / "data" / ref["file"]
         with importlib.resources.as_file(res) as path, np.load(path) as f:
-            return LinearGreedyPolicy(_features(domain), np.array(f["w"]))
+            return LinearGreedyPolicy(reference_features(domain), np.array(f["w"]))
     return train_reference(domain, progress=False, **ref["train"])
 
 

@@ -6,7 +6,7 @@ import numpy as np
 
 from .analysis import curves, finished_at, group, mean_se
 
-__all__ = ["draw_curve", "figure2", "figure2_axes", "figure3"]
+__all__ = ["draw_curve", "figure2", "figure2_axes", "figure3", "pyplot"]
 
 AGENT_STYLE = {"ktd-fb": ("KTD+FB", "tab:red"), "ktd-fb-unknown": ("KTD+FB (unknown rho)", "tab:orange"),
                "bql-ps": ("BQL+PS", "tab:blue"), "ktd": ("KTD", "tab:gray")}
@@ -14,7 +14,8 @@ TITLES = {"pendulum": "Inverted pendulum (failures)", "mountain-car": "Mountain 
           "acrobot": "Acrobot (successes)", "octopus": "Octopus arm (successes)"}
 
 
-def _plt():
+def pyplot():
+    """matplotlib.pyplot on the Agg backend, or an ImportError that says how to install it."""
     try:
         import matplotlib
         matplotlib.use("Agg")
@@ -48,7 +49,7 @@ def figure2(records, domains, steps, path):
     """Finished episodes over time steps, mean and s.e. band per agent; returns CSV rows.
 
     ``steps``: the horizon, one int or {domain: int} (the octopus runs 12000)."""
-    plt = _plt()
+    plt = pyplot()
     g = group(records)
     fig, axes = plt.subplots(1, len(domains), figsize=(4.2 * len(domains), 3.4), squeeze=False)
     rows = [["domain", "agent", "step", "mean", "se", "trials"]]
@@ -77,7 +78,7 @@ def figure2(records, domains, steps, path):
 def figure3(records, domains, rhos, steps, path):
     """KTD+FB finished episodes after ``steps`` (int or {domain: int}) against
     rho_tp = rho_tn (incl. rho < 0.5)."""
-    plt = _plt()
+    plt = pyplot()
     g = group(records)
     fig, axes = plt.subplots(1, len(domains), figsize=(4.2 * len(domains), 3.4), squeeze=False)
     rows = [["domain", "rho", "mean", "se", "trials"]]

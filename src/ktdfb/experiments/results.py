@@ -25,7 +25,8 @@ from dataclasses import dataclass, field
 from .analysis import PAPER_TABLE2, finished_at, horizons, mean_se, pooled, welch_from_stats
 
 __all__ = ["AGENTS", "DOMAINS", "Cell", "Summary", "claims", "deviations", "figure2_curves", "figure3_points",
-           "fill_page", "read_summaries", "render", "seeds_text", "table2_cells", "write_results"]
+           "fill_page", "read_summaries", "render", "seeds_text", "table2_cells", "table2_markdown",
+           "write_results"]
 
 DOMAINS = ("pendulum", "mountain-car", "acrobot", "octopus")
 AGENTS = ("ktd-fb", "ktd-fb-unknown", "ktd", "bql-ps")
@@ -146,11 +147,11 @@ def _summary(summaries, figure, domain, agent, step, rho=(1.0, 1.0), variant="")
     return None
 
 
-def table2_cells(records, summaries) -> dict:
+def table2_cells(records, summaries=(), domains=DOMAINS) -> dict:
     """{(domain, agent): Cell} at Table 2's horizon (2000 steps, octopus 4000), perfect
     trainer; ``records`` one per trial (:func:`ktdfb.experiments.analysis.longest_trials`)."""
     cells = {}
-    for d in DOMAINS:
+    for d in domains:
         h = horizons(d)["table2"]
         for a in AGENTS:
             values = {s: finished_at(r, h) for s, r in _perfect(records, d, a, h).items()}
@@ -313,7 +314,7 @@ def claims(cells, points) -> list[tuple[str, str, str]]:
 
 def _fmt(c: Cell) -> str:
     if c.trials == 0:
-        return "not yet run"
+        return "not run"
     return f"{c.mean:.2f}" if math.isnan(c.se) else f"{c.mean:.2f} +- {c.se:.2f}"
 
 
@@ -327,22 +328,29 @@ def _csv(rows) -> str:
     return buf.getvalue()
 
 
-def _table2(cells) -> tuple[str, str]:
+def table2_markdown(cells, domains=DOMAINS) -> tuple[str, str]:
+    """Table 2 as Markdown (ours, the trials and where they come from, the paper's value,
+    the ratio, Welch's p against KTD+FB) and as CSV: the one renderer of ``ktdfb report``,
+    ``ktdfb reproduce`` and the results page."""
     lines = ["| domain | agent | ours (mean +- s.e.) | trials | paper | ours / paper | p vs KTD+FB | trials from |",
              "|---|---|---|---|---|---|---|---|"]
     rows = [["domain", "agent", "mean", "se", "trials", "paper_mean", "paper_se", "ratio", "p_vs_ktd_fb", "sources"]]
-    for d in DOMAINS:
+    for d in domains:
         for a in AGENTS:
             c = cells[d, a]
             pm, pse = PAPER_TABLE2[d].get(a, (math.nan, math.nan))
             ratio = c.mean / pm if c.trials and not math.isnan(pm) else math.nan
             p = math.nan if a == "ktd-fb" else welch_from_stats(cells[d, "ktd-fb"].stats, c.stats)
             paper = "-" if math.isnan(pm) else f"{pm:.2f} +- {pse:.2f}"
-            lines.append(f"| {d} | {LABELS[a]} | {_fmt(c)} | {c.trials} | {paper} | "
+            lines.append(f"| {d} | {a} | {_fmt(c)} | {c.trials} | {paper} | "
                          f"{'-' if math.isnan(ratio) else f'{ratio:.2f}'} | {_p(p)} | {'; '.join(c.sources) or '-'} |")
             rows.append([d, a, repr(c.mean), repr(c.se), c.trials, repr(pm), repr(pse), repr(ratio), repr(p),
                          "; ".join(c.sources)])
-    return "\n".join(lines) + "\n", _csv(rows)
+    at = ", ".join(f"{d} {horizons(d)['table2']}" for d in domains)
+    note = ("\nCounts: pendulum failures (fewer is better), other domains successes (more is better); finished "
+            f"episodes after the first steps ({at}) with a perfect trainer (rho_tp = rho_tn = 1). "
+            "p: Welch's two-sided t-test against KTD+FB.\n")
+    return "\n".join(lines) + "\n" + note, _csv(rows)
 
 
 def _figure2_csv(curves) -> str:
@@ -399,7 +407,7 @@ def render(records, summaries, *, _parts=None) -> dict[str, str]:
     """Every text output, by name: ``table2.md``/``.csv``, ``figure2.csv``,
     ``figure3.csv``, ``deviations.md``/``.csv`` ``claims.md`` and ``cost.md`` (the page's blocks)."""
     cells, curves, points = _parts or _compute(records, summaries)
-    t2_md, t2_csv = _table2(cells)
+    t2_md, t2_csv = table2_markdown(cells)
     dev_md, dev_csv = _deviations(deviations(summaries))
     return {"table2.md": t2_md, "table2.csv": t2_csv, "figure2.csv": _figure2_csv(curves),
             "figure3.csv": _figure3_csv(points), "deviations.md": dev_md, "deviations.csv": dev_csv,
@@ -415,9 +423,9 @@ def _figures(curves, points, out: pathlib.Path) -> list[str]:
     metadata that changes between runs."""
     import numpy as np
 
-    from .plots import AGENT_STYLE, TITLES, _plt, draw_curve, figure2_axes
+    from .plots import AGENT_STYLE, TITLES, pyplot, draw_curve, figure2_axes
 
-    plt = _plt()
+    plt = pyplot()
     meta = {"Software": None}
     written = []
     domains = [d for d in DOMAINS if any(k[0] == d for k in curves)]

@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-__all__ = ["Store", "StoreError", "check_store_path", "read_csv_export", "append_csv_export"]
+__all__ = ["Store", "StoreError", "check_store_path", "read_csv_export", "read_records", "append_csv_export"]
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS trials (
@@ -413,4 +413,38 @@ def read_csv_export(path) -> list[dict]:
         raise StoreError(f"{path} line {line + 1}: not CSV ({e})") from None
     finally:
         csv.field_size_limit(limit)
+    return out
+
+
+def read_records(paths, differing: list) -> list[dict]:
+    """The trials of one or more stores (SQLite, or CSV exports of one: ``*.csv``), each
+    key once.  A key is a configuration and the code that ran it, so a key stored twice
+    on one platform must hold the same record (trials are pure functions of their key);
+    where such records differ the stores are not the same computation, and this raises
+    rather than pick one.  Records of other platforms (or that do not say theirs) may
+    differ: the first is kept and the pair appended to ``differing``."""
+    from .analysis import same_platform
+
+    seen: dict[str, tuple] = {}
+    out = []
+    for path in map(pathlib.Path, paths):
+        if path.suffix.lower() == ".csv":
+            stored = read_csv_export(path)
+        else:
+            with Store(path, readonly=True) as store:
+                stored = store.records()
+        for r in stored:
+            if r["key"] in seen:
+                first, where = seen[r["key"]]
+                if (first["finished"], first["episode_ends"]) != (r["finished"], r["episode_ends"]):
+                    if not same_platform(first, r):
+                        differing.append((r, first))
+                        continue
+                    c = r["config"]
+                    raise StoreError(f"{path} and {where} hold different records for the same trial "
+                                     f"({c['domain']} {c['agent']} rho=({c['rho_tp']}, {c['rho_tn']}) "
+                                     f"seed {c['seed']}, {c['steps']} steps, code {r.get('version')})")
+                continue
+            seen[r["key"]] = (r, path)
+            out.append(r)
     return out

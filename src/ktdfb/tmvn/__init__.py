@@ -30,9 +30,11 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from . import _linalg
-from . import _orthant as _o
-from ._special import jit
+from .. import _linalg
+from ._items import (ASYM, BAD_COV, BAD_MEAN, INF_LOWER, NAN_LOWER, NOT_PD, OK, QMC_MIN_POINTS, SYM_RTOL,
+                     batch, batch_complement)
+from ._qmc import N_SHIFTS
+from ._sobol import SOBOL_LOG2_MAX, scrambled_sobol
 
 __all__ = [
     "Moments",
@@ -48,13 +50,7 @@ __all__ = [
 DEFAULT_QMC_SEED = 20160709
 #: default relative standard-error target of the k >= 4 engine
 DEFAULT_QMC_RTOL = 3e-4
-#: lattice points per random shift: first batch and cap (8 shifts)
-QMC_MIN_POINTS = 256
 DEFAULT_QMC_MAX_POINTS = 1 << 14
-# relative asymmetry of cov accepted as rounding
-_SYM_RTOL = 1e-10
-# eigenvalue floor (relative to the largest) of the PSD repair of an output covariance
-_PSD_FLOOR = 1e-15
 
 
 class TmvnAccuracyWarning(UserWarning):
@@ -83,274 +79,6 @@ class Moments:
 
 
 # ----------------------------------------------------------------------------- kernels
-@jit
-def _psd_repair(C):
-    """Symmetrise; if Cholesky fails, clip eigenvalues at a relative floor."""
-    k = C.shape[0]
-    _o.symmetrize(C)
-    L = np.empty((k, k))
-    if _o.cholesky(C, L):
-        return
-    w, V = np.linalg.eigh(C)
-    top = max(w.max(), 0.0)
-    floor = _PSD_FLOOR * top
-    for i in range(k):
-        if w[i] < floor:
-            w[i] = floor
-    C[:, :] = (V * w) @ V.T
-    for a in range(k):
-        for b in range(a):
-            v = 0.5 * (C[a, b] + C[b, a])
-            C[a, b] = v
-            C[b, a] = v
-
-
-@jit
-def _core_moments(h, R, ez, cz, sob_v, sob_s, rtol, nmax, prob_only=False):
-    """Standardised truncated moments, engine chosen by dimension; (log alpha, rel se).
-    ``prob_only``: the QMC engine runs for alpha alone (ez, cz unset for k >= 4)."""
-    k = h.shape[0]
-    if k == 1:
-        return _o.moments_k1(h, ez, cz), 0.0
-    if k == 2:
-        return _o.moments_k2(h, R, ez, cz), 0.0
-    if k == 3:
-        return _o.moments_tallis(h, R, ez, cz), 0.0
-    return _o.moments_qmc(h, R, ez, cz, sob_v, sob_s, rtol, QMC_MIN_POINTS, nmax, prob_only)
-
-
-@jit
-def _item_moments(mean, cov, lower, sob_v, sob_s, rtol, nmax, want_moments, out_mean, out_cov):
-    """One problem: moments of N(mean, cov) on {y >= lower}.
-
-    Returns (status, log_prob, rel_se); status 1: cov not positive definite.
-    Free coordinates (lower = -inf) are handled by Gaussian conditioning.
-    """
-    k = mean.shape[0]
-    Lfull = np.empty((k, k))
-    if not _o.cholesky(cov, Lfull):
-        return 1, math.nan, 0.0
-    ci = np.empty(k, dtype=np.int64)
-    fi = np.empty(k, dtype=np.int64)
-    nc = 0
-    nf = 0
-    for j in range(k):
-        if lower[j] > -math.inf:
-            ci[nc] = j
-            nc += 1
-        else:
-            fi[nf] = j
-            nf += 1
-    out_mean[:] = mean
-    out_cov[:, :] = cov
-    if nc == 0:
-        return 0, 0.0, 0.0
-    ci = ci[:nc]
-    fi = fi[:nf]
-    sd = np.empty(nc)
-    h = np.empty(nc)
-    R = np.empty((nc, nc))
-    for a in range(nc):
-        sd[a] = math.sqrt(cov[ci[a], ci[a]])
-        h[a] = (lower[ci[a]] - mean[ci[a]]) / sd[a]
-    for a in range(nc):
-        for b in range(nc):
-            R[a, b] = cov[ci[a], ci[b]] / (sd[a] * sd[b])
-        R[a, a] = 1.0
-    if not want_moments and nc <= 3:
-        return 0, _o.log_orthant_small(h, R), 0.0
-    ez = np.empty(nc)
-    cz = np.empty((nc, nc))
-    la, rse = _core_moments(h, R, ez, cz, sob_v, sob_s, rtol, nmax, not want_moments)
-    if not want_moments:
-        return 0, la, rse
-    Ec = np.empty(nc)
-    Cc = np.empty((nc, nc))
-    for a in range(nc):
-        Ec[a] = mean[ci[a]] + sd[a] * ez[a]
-        for b in range(nc):
-            Cc[a, b] = sd[a] * sd[b] * cz[a, b]
-    _psd_repair(Cc)
-    for a in range(nc):
-        out_mean[ci[a]] = Ec[a]
-        for b in range(nc):
-            out_cov[ci[a], ci[b]] = Cc[a, b]
-    if nf > 0:
-        # free | constrained is Gaussian: X = S_cc^-1 S_cf, E_f = m_f + X'(E_c - m_c),
-        # Cov_ff = S_ff + X'(C_c - S_cc) X, Cov_fc = X' C_c
-        Scc = np.empty((nc, nc))
-        for a in range(nc):
-            for b in range(nc):
-                Scc[a, b] = cov[ci[a], ci[b]]
-        Lc = np.empty((nc, nc))
-        _o.cholesky(Scc, Lc)
-        X = np.empty((nc, nf))
-        for a in range(nc):
-            for b in range(nf):
-                X[a, b] = cov[ci[a], fi[b]]
-        _o.chol_solve(Lc, X)
-        dE = np.empty(nc)
-        for a in range(nc):
-            dE[a] = Ec[a] - mean[ci[a]]
-        D = Cc - Scc
-        XtD = X.T @ D
-        Cff = XtD @ X
-        XtC = X.T @ Cc
-        for a in range(nf):
-            s = mean[fi[a]]
-            for t in range(nc):
-                s += X[t, a] * dE[t]
-            out_mean[fi[a]] = s
-            for b in range(nf):
-                out_cov[fi[a], fi[b]] = cov[fi[a], fi[b]] + 0.5 * (Cff[a, b] + Cff[b, a])
-            for t in range(nc):
-                out_cov[fi[a], ci[t]] = XtC[a, t]
-                out_cov[ci[t], fi[a]] = XtC[a, t]
-        _psd_repair(out_cov)
-    return 0, la, rse
-
-
-# status codes of the validation kernel (the Python layer turns them into messages)
-_OK, _BAD_MEAN, _BAD_COV, _NAN_LOWER, _INF_LOWER, _ASYM, _NOT_PD = 0, 1, 2, 3, 4, 5, 6
-
-
-@jit
-def _validate(means, covs, lowers):
-    """(code, item, value) of the first invalid input, or (_OK, -1, 0)."""
-    n, k = means.shape
-    big = 0.0
-    for i in range(n):
-        for a in range(k):
-            if not math.isfinite(means[i, a]):
-                return _BAD_MEAN, i, 0.0
-            for b in range(k):
-                v = covs[i, a, b]
-                if not math.isfinite(v):
-                    return _BAD_COV, i, 0.0
-                big = max(big, abs(v))
-    for i in range(lowers.shape[0]):
-        for a in range(k):
-            if lowers[i, a] != lowers[i, a]:
-                return _NAN_LOWER, i, 0.0
-            if lowers[i, a] == math.inf:
-                return _INF_LOWER, i, 0.0
-    tol = _SYM_RTOL * max(big, 1e-300)
-    for i in range(n):
-        for a in range(k):
-            for b in range(a):
-                d = abs(covs[i, a, b] - covs[i, b, a])
-                if d > tol:
-                    return _ASYM, i, d
-    return _OK, -1, 0.0
-
-
-@jit
-def _batch(means, covs, lowers, sob_v, sob_s, rtol, nmax, want_moments, out_m, out_c, out_lp,
-           out_se):
-    """Validate, then compute every item; returns (status, item, value)."""
-    st, item, val = _validate(means, covs, lowers)
-    if st != _OK:
-        return st, item, val
-    n = means.shape[0]
-    shared = lowers.shape[0] == 1
-    for i in range(n):
-        st, lp, se = _item_moments(means[i], covs[i], lowers[0 if shared else i], sob_v, sob_s,
-                                   rtol, nmax, want_moments, out_m[i], out_c[i])
-        if st != 0:
-            return _NOT_PD, i, 0.0
-        out_lp[i] = lp
-        out_se[i] = se
-    return _OK, -1, 0.0
-
-
-@jit
-def _combine(logw, means, covs, out_m, out_c):
-    """Mixture of pieces with log weights: positive-sum mean and covariance."""
-    npc = logw.shape[0]
-    k = means.shape[1]
-    lmax = logw.max()
-    if lmax == -math.inf:
-        out_m[:] = np.nan
-        out_c[:, :] = np.nan
-        return -math.inf
-    w = np.exp(logw - lmax)
-    tot = w.sum()
-    w /= tot
-    for a in range(k):
-        s = 0.0
-        for p in range(npc):
-            s += w[p] * means[p, a]
-        out_m[a] = s
-    for a in range(k):
-        for b in range(k):
-            s = 0.0
-            for p in range(npc):
-                s += w[p] * (covs[p, a, b] + (means[p, a] - out_m[a]) * (means[p, b] - out_m[b]))
-            out_c[a, b] = s
-    _psd_repair(out_c)
-    return lmax + math.log(tot)
-
-
-@jit
-def _item_complement(mean, cov, lower, sob_v, sob_s, rtol, nmax, out_mean, out_cov):
-    """{not all y >= lower} as the disjoint union of pieces
-    {y_c1 >= l_c1, ..., y_c(j-1) >= l_c(j-1), y_cj < l_cj}, each an orthant after
-    flipping the sign of y_cj (``algorithms.md`` Sec. 4)."""
-    k = mean.shape[0]
-    ci = np.empty(k, dtype=np.int64)
-    nc = 0
-    for j in range(k):
-        if lower[j] > -math.inf:
-            ci[nc] = j
-            nc += 1
-    if nc == 0:
-        out_mean[:] = np.nan
-        out_cov[:, :] = np.nan
-        return 0, -math.inf, 0.0
-    logw = np.empty(nc)
-    pm = np.empty((nc, k))
-    pc = np.empty((nc, k, k))
-    worst_se = 0.0
-    for p in range(nc):
-        j = ci[p]
-        m2 = mean.copy()
-        c2 = cov.copy()
-        l2 = np.full(k, -math.inf)
-        for t in range(p):
-            l2[ci[t]] = lower[ci[t]]
-        m2[j] = -m2[j]
-        l2[j] = -lower[j]
-        for t in range(k):
-            c2[j, t] = -c2[j, t]
-            c2[t, j] = -c2[t, j]
-        st, lp, se = _item_moments(m2, c2, l2, sob_v, sob_s, rtol, nmax, True, pm[p], pc[p])
-        if st != 0:
-            return st, math.nan, 0.0
-        worst_se = max(worst_se, se)
-        logw[p] = lp
-        pm[p, j] = -pm[p, j]
-        for t in range(k):
-            pc[p, j, t] = -pc[p, j, t]
-            pc[p, t, j] = -pc[p, t, j]
-    return 0, _combine(logw, pm, pc, out_mean, out_cov), worst_se
-
-
-@jit
-def _batch_complement(means, covs, lowers, sob_v, sob_s, rtol, nmax, want_moments, out_m, out_c,
-                      out_lp, out_se):
-    st, item, val = _validate(means, covs, lowers)
-    if st != _OK:
-        return st, item, val
-    n = means.shape[0]
-    shared = lowers.shape[0] == 1
-    for i in range(n):
-        st, lp, se = _item_complement(means[i], covs[i], lowers[0 if shared else i], sob_v, sob_s,
-                                      rtol, nmax, out_m[i], out_c[i])
-        if st != 0:
-            return _NOT_PD, i, 0.0
-        out_lp[i] = lp
-        out_se[i] = se
-    return _OK, -1, 0.0
 
 
 # ------------------------------------------------------------------------ public layer
@@ -382,8 +110,8 @@ def _check(mean, cov, lower, *, rng, qmc_rtol, qmc_max_points):
         raise ValueError(f"lower must have shape {allowed}, got {lower.shape}")
     if not (qmc_rtol > 0):
         raise ValueError(f"qmc_rtol must be > 0, got {qmc_rtol}")
-    if not QMC_MIN_POINTS <= int(qmc_max_points) <= 1 << _o.SOBOL_LOG2_MAX:
-        raise ValueError(f"qmc_max_points must be in [{QMC_MIN_POINTS}, 2**{_o.SOBOL_LOG2_MAX}], "
+    if not QMC_MIN_POINTS <= int(qmc_max_points) <= 1 << SOBOL_LOG2_MAX:
+        raise ValueError(f"qmc_max_points must be in [{QMC_MIN_POINTS}, 2**{SOBOL_LOG2_MAX}], "
                          f"got {qmc_max_points}")
     means = np.ascontiguousarray(mean.reshape(-1, k))
     covs = np.ascontiguousarray(cov.reshape(-1, k, k))
@@ -396,28 +124,28 @@ def _check(mean, cov, lower, *, rng, qmc_rtol, qmc_max_points):
 def qmc_points(k: int, rng):
     """The scrambled Sobol' replicates a k-dimensional call uses (dummy ones for k < 4)."""
     if k >= 4:
-        return _o.scrambled_sobol(k - 1, _o.N_SHIFTS, _as_generator(rng))
+        return scrambled_sobol(k - 1, N_SHIFTS, _as_generator(rng))
     return _NO_SOBOL
 
 
-_NO_SOBOL = (np.zeros((_o.N_SHIFTS, 1, _o.SOBOL_LOG2_MAX), dtype=np.uint64),
-             np.zeros((_o.N_SHIFTS, 1), dtype=np.uint64))
+_NO_SOBOL = (np.zeros((N_SHIFTS, 1, SOBOL_LOG2_MAX), dtype=np.uint64),
+             np.zeros((N_SHIFTS, 1), dtype=np.uint64))
 _MESSAGES = {
-    _BAD_MEAN: "mean must be finite (found NaN or inf{where})",
-    _BAD_COV: "cov must be finite (found NaN or inf{where})",
-    _NAN_LOWER: "lower must not contain NaN{where}",
-    _INF_LOWER: "lower must not contain +inf (the region would be empty{where})",
-    _ASYM: "cov must be symmetric (max |cov - cov.T| = {value:.3g}{where})",
-    _NOT_PD: "cov must be positive definite{where}: its Cholesky factorisation failed",
+    BAD_MEAN: "mean must be finite (found NaN or inf{where})",
+    BAD_COV: "cov must be finite (found NaN or inf{where})",
+    NAN_LOWER: "lower must not contain NaN{where}",
+    INF_LOWER: "lower must not contain +inf (the region would be empty{where})",
+    ASYM: "cov must be symmetric (max |cov - cov.T| = {value:.3g}{where})",
+    NOT_PD: "cov must be positive definite{where}: its Cholesky factorisation failed",
 }
 
 
 def _raise(status: int, item: int, value: float, batched: bool, n_lower: int) -> None:
     where = ""
-    if batched and (status != _NAN_LOWER and status != _INF_LOWER or n_lower > 1):
+    if batched and (status != NAN_LOWER and status != INF_LOWER or n_lower > 1):
         where = f" in item {item} of the batch"
     msg = _MESSAGES[status].format(value=value, where=where)
-    if status == _NOT_PD and where:
+    if status == NOT_PD and where:
         msg = msg.replace(f" in item {item} of the batch:", f" (item {item} of the batch):")
     raise ValueError(msg)
 
@@ -441,7 +169,7 @@ def _run(kernel, mean, cov, lower, rng, qmc_rtol, qmc_max_points, *, want_moment
     out_se = np.zeros(n)
     st, item, val = kernel(means, covs, lowers, sob_v, sob_s, float(qmc_rtol), int(qmc_max_points),
                            want_moments, out_m, out_c, out_lp, out_se)
-    if st != _OK:
+    if st != OK:
         _raise(st, item, val, batched, lowers.shape[0])
     if k >= 4:
         _warn_se(out_se, qmc_rtol)
@@ -476,7 +204,7 @@ def log_upper_orthant_prob(mean, cov, lower, *, rng=None, qmc_rtol=DEFAULT_QMC_R
     -------
     float, or ndarray (n,) for a batch.
     """
-    batched, lp, _, _ = _run(_batch, mean, cov, lower, rng, qmc_rtol, qmc_max_points,
+    batched, lp, _, _ = _run(batch, mean, cov, lower, rng, qmc_rtol, qmc_max_points,
                              want_moments=False)
     return lp.copy() if batched else float(lp[0])
 
@@ -497,7 +225,7 @@ def truncated_moments(mean, cov, lower, *, rng=None, qmc_rtol=DEFAULT_QMC_RTOL,
     :class:`Moments` whose ``prob`` is Pr(y >= lower) and whose ``mean`` / ``cov`` are
     those of the truncated distribution.
     """
-    return _pack(*_run(_batch, mean, cov, lower, rng, qmc_rtol, qmc_max_points))
+    return _pack(*_run(batch, mean, cov, lower, rng, qmc_rtol, qmc_max_points))
 
 
 def complement_moments(mean, cov, lower, *, rng=None, qmc_rtol=DEFAULT_QMC_RTOL,
@@ -515,7 +243,7 @@ def complement_moments(mean, cov, lower, *, rng=None, qmc_rtol=DEFAULT_QMC_RTOL,
         where = "" if np.ndim(free) == 0 else f" (item {int(np.flatnonzero(free)[0])})"
         raise ValueError(f"lower: every bound is -inf{where}, so the complement {{not all y >= lower}} is "
                          "empty and has no moments")
-    return _pack(*_run(_batch_complement, mean, cov, lower, rng, qmc_rtol, qmc_max_points))
+    return _pack(*_run(batch_complement, mean, cov, lower, rng, qmc_rtol, qmc_max_points))
 
 
 def plane_truncated_moments(mean, cov, A, lower, *, rng=None, qmc_rtol=DEFAULT_QMC_RTOL,
@@ -562,7 +290,7 @@ def plane_truncated_moments(mean, cov, A, lower, *, rng=None, qmc_rtol=DEFAULT_Q
     means = mean.reshape(-1, d)
     covs = np.ascontiguousarray(cov.reshape(-1, d, d))
     for i in range(covs.shape[0]):
-        finite, asym = _linalg.is_symmetric_finite(covs[i], _SYM_RTOL)
+        finite, asym = _linalg.is_symmetric_finite(covs[i], SYM_RTOL)
         where = f" in item {i} of the batch" if batched else ""
         if not finite:
             raise ValueError(f"cov must be finite (found NaN or inf{where})")
