@@ -11,6 +11,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from .agents import AgentConfig
 from .envs.octopus import OCTOPUS_INPUT_HIGH, OCTOPUS_INPUT_LOW, octopus_inputs
 from .features import ActionBlockedAdditiveRBF, ActionBlockedRBF
 
@@ -37,11 +38,11 @@ class DomainPreset:
     """state variables that are angles (wrapped distances)"""
     prior_var: float
     """prior N(prior_mean, prior_var I) (Table 1)"""
-    prior_mean: float = 0.0
+    prior_mean: float = AgentConfig.prior_mean
     """Table 1: 0, except -20 for the octopus"""
-    sigma_r: float = 0.5
-    """reward noise standard deviation (Table 1)"""
-    gamma: float = 0.95
+    sigma_r: float = AgentConfig.sigma_r
+    """reward noise standard deviation (Table 1: 0.5, octopus sqrt(10))"""
+    gamma: float = AgentConfig.gamma
     """discount: the paper gives 0.95 for the pendulum only; the same is used everywhere"""
     counts: str = "successes"
     """what Table 2 counts: 'failures' (pendulum) or 'successes' (goal reached); run lengths
