@@ -175,3 +175,32 @@ def test_no_module_imports_another_modules_private_names():
                     and node.attr.startswith("_") and not node.attr.startswith("__")):
                 found.append(f"{path.relative_to(ROOT)}:{node.lineno}: uses {node.value.id}.{node.attr}")
     assert not found, "\n".join(found)
+
+
+def test_committed_records_of_this_platform_rerun_bit_for_bit():
+    """A sample of the committed records (3 per domain and agent) that name this machine's
+    platform, rerun here: a trial is a pure function of its configuration and code, so its
+    first 300 steps must end the same episodes at the same steps (the truncation property
+    the store relies on).  Records of other platforms cannot be checked here."""
+    import dataclasses
+
+    from ktdfb import __version__
+    from ktdfb.experiments.runner import TrialConfig, numerics_platform, run_trial
+
+    here = numerics_platform()
+    recs = [r for p in sorted((RESULTS / "records").glob("*.csv")) for r in read_csv_export(p)]
+    mine = [r for r in recs if r.get("platform") == here and r.get("version") == __version__]
+    if not mine:
+        pytest.skip("no committed record was computed by this version on this platform")
+    sample = {}
+    for r in sorted(mine, key=lambda r: r["config"]["seed"]):
+        c = r["config"]
+        sample.setdefault((c["domain"], c["agent"]), [])
+        if len(sample[c["domain"], c["agent"]]) < 3:
+            sample[c["domain"], c["agent"]].append(r)
+    n = 300
+    for group in sample.values():
+        for r in group:
+            cfg = TrialConfig(**{f.name: r["config"][f.name] for f in dataclasses.fields(TrialConfig)})
+            again = run_trial(dataclasses.replace(cfg, steps=min(n, cfg.steps)))
+            assert again["episode_ends"] == [e for e in r["episode_ends"] if e <= n], r["key"]
