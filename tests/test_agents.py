@@ -306,29 +306,6 @@ def test_fused_agent_equals_pure_functions(noise, fused_pass, monkeypatch):
     assert np.abs(agent.Sigma - Sigma).max() < 1e-10
 
 
-def test_unknown_rho_weights_equal_direct_posterior_over_the_grid():
-    feats = TableFeatures(3, 2)
-    agent = ag.UnknownRhoKTDFBAgent(feats, seed=0, rho_grid=(0.6, 0.8, 1.0), gamma=0.9)
-    grid = [(tp, tn) for tp in (0.6, 0.8, 1.0) for tn in (0.6, 0.8, 1.0)]
-    posts = [(agent.posts[0].mu.copy(), agent.posts[0].full()) for _ in grid]
-    logZ = np.zeros(len(grid))
-    for s, a, r, s2, a2, term, f in _transitions(30, np.random.default_rng(2)):
-        agent.observe(s, a, r, s2, a2, term, f)
-        h = feats(s)[a] - (0 if term else 0.9 * feats(s2)[a2])
-        for i, (tp, tn) in enumerate(grid):
-            m, S = ktd_update(*posts[i], h, r, 0.5)
-            if f is not None:
-                m, S, lz = feedback_update(m, S, feats(s), a, f, tp, tn)
-                logZ[i] += lz
-            posts[i] = (m, S)
-    w = np.exp(logZ - logZ.max())
-    w /= w.sum()
-    assert np.abs(agent.weights - w).max() < 1e-10
-    for p, (m, S) in zip(agent.posts, posts):
-        assert np.abs(p.mu - m).max() < 1e-10 and np.abs(p.full() - S).max() < 1e-10
-    assert agent.rho_posterior().shape == (3, 3)
-
-
 def test_unknown_rho_learns_the_trainers_accuracy():
     feats = TableFeatures(3, 2)
     agent = ag.UnknownRhoKTDFBAgent(feats, seed=0, rho_grid=(0.5, 0.75, 1.0))
@@ -530,6 +507,9 @@ def test_unknown_rho_grid_equals_direct_posteriors_under_process_noise(noise, wi
     w = np.exp(logZ - logZ.max())
     w /= w.sum()
     assert np.abs(agent.weights - w).max() < 1e-10
+    for p, (m, S) in zip(agent.posts, posts):
+        assert np.abs(p.mu - m).max() < 1e-10 and np.abs(p.full() - S).max() < 1e-10
+    assert agent.rho_posterior().shape == (3, 3)
     mus, Sigmas = np.array([m for m, _ in posts]), np.array([S for _, S in posts])
     m = w @ mus
     Sig = np.einsum("n,nij->ij", w, Sigmas) + (mus.T * w) @ mus - np.outer(m, m)

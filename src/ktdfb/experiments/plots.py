@@ -6,7 +6,7 @@ import numpy as np
 
 from .analysis import curves, finished_at, group, mean_se
 
-__all__ = ["draw_curve", "figure2", "figure2_axes", "figure3", "pyplot"]
+__all__ = ["draw_curve", "figure2", "figure2_axes", "figure3", "figure3_panel", "pyplot"]
 
 AGENT_STYLE = {"ktd-fb": ("KTD+FB", "tab:red"), "ktd-fb-unknown": ("KTD+FB (unknown rho)", "tab:orange"),
                "bql-ps": ("BQL+PS", "tab:blue"), "ktd": ("KTD", "tab:gray")}
@@ -42,6 +42,17 @@ def figure2_axes(ax, domain) -> None:
     ax.set_title(TITLES.get(domain, domain))
     ax.set_xlabel("time step")
     ax.set_ylabel("finished episodes")
+    ax.grid(alpha=0.3)
+
+
+def figure3_panel(ax, domain, rhos, means, ses, steps) -> None:
+    """One domain's panel of Figure 3: KTD+FB's count after ``steps`` against rho, with
+    one s.e. bars."""
+    ax.errorbar(rhos, means, yerr=ses, marker="o", color="tab:red", capsize=3, lw=1.5)
+    ax.axvline(0.5, color="gray", lw=0.8, ls=":")
+    ax.set_title(TITLES.get(domain, domain))
+    ax.set_xlabel("rho_TP = rho_TN (< 0.5: adversarial)")
+    ax.set_ylabel(f"finished episodes in {steps} steps")
     ax.grid(alpha=0.3)
 
 
@@ -92,12 +103,7 @@ def figure3(records, domains, rhos, steps, path):
             ms.append(m)
             ses.append(se if se == se else 0.0)
             rows.append([d, rho, m, se, len(v)])
-        ax.errorbar(rhos, ms, yerr=ses, marker="o", color="tab:red", capsize=3, lw=1.5)
-        ax.axvline(0.5, color="gray", lw=0.8, ls=":")
-        ax.set_title(TITLES.get(d, d))
-        ax.set_xlabel("rho_TP = rho_TN (< 0.5: adversarial)")
-        ax.set_ylabel(f"finished episodes in {steps} steps")
-        ax.grid(alpha=0.3)
+        figure3_panel(ax, d, rhos, ms, ses, steps)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -423,7 +423,7 @@ def _figures(curves, points, out: pathlib.Path) -> list[str]:
     metadata that changes between runs."""
     import numpy as np
 
-    from .plots import AGENT_STYLE, TITLES, pyplot, draw_curve, figure2_axes
+    from .plots import AGENT_STYLE, draw_curve, figure2_axes, figure3_panel, pyplot
 
     plt = pyplot()
     meta = {"Software": None}
@@ -449,13 +449,8 @@ def _figures(curves, points, out: pathlib.Path) -> list[str]:
         fig, axes = plt.subplots(1, len(domains), figsize=(4.2 * len(domains), 3.4), squeeze=False)
         for ax, d in zip(axes[0], domains):
             pts = sorted((rho, c) for (dd, rho), c in points.items() if dd == d)
-            ax.errorbar([r for r, _ in pts], [c.mean for _, c in pts], yerr=[np.nan_to_num(c.se) for _, c in pts],
-                        marker="o", color="tab:red", capsize=3, lw=1.5)
-            ax.axvline(0.5, color="gray", lw=0.8, ls=":")
-            ax.set_title(TITLES.get(d, d))
-            ax.set_xlabel("rho_TP = rho_TN (< 0.5: adversarial)")
-            ax.set_ylabel(f"finished episodes in {horizons(d)['figure3']} steps")
-            ax.grid(alpha=0.3)
+            figure3_panel(ax, d, [r for r, _ in pts], [c.mean for _, c in pts],
+                          [float(np.nan_to_num(c.se)) for _, c in pts], horizons(d)["figure3"])
         fig.tight_layout()
         fig.savefig(out / "figure3.png", dpi=100, metadata=meta)
         plt.close(fig)
