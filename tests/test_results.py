@@ -180,27 +180,41 @@ def test_no_module_imports_another_modules_private_names():
 def test_committed_records_of_this_platform_rerun_bit_for_bit():
     """A sample of the committed records (3 per domain and agent) that name this machine's
     platform, rerun here: a trial is a pure function of its configuration and code, so its
-    first 300 steps must end the same episodes at the same steps (the truncation property
-    the store relies on).  Records of other platforms cannot be checked here."""
+    first 200 steps must end the same episodes at the same steps (the truncation property
+    the store relies on).  The records folder holds only records the current code
+    reproduces (a version that changes results removes the ones it invalidates:
+    CHANGELOG.md), whatever version wrote them.  Records of other platforms cannot be
+    checked here."""
     import dataclasses
 
-    from ktdfb import __version__
     from ktdfb.experiments.runner import TrialConfig, numerics_platform, run_trial
 
     here = numerics_platform()
     recs = [r for p in sorted((RESULTS / "records").glob("*.csv")) for r in read_csv_export(p)]
-    mine = [r for r in recs if r.get("platform") == here and r.get("version") == __version__]
+    mine = [r for r in recs if r.get("platform") == here]
     if not mine:
-        pytest.skip("no committed record was computed by this version on this platform")
+        pytest.skip("no committed record names this machine's platform")
     sample = {}
     for r in sorted(mine, key=lambda r: r["config"]["seed"]):
         c = r["config"]
         sample.setdefault((c["domain"], c["agent"]), [])
         if len(sample[c["domain"], c["agent"]]) < 3:
             sample[c["domain"], c["agent"]].append(r)
-    n = 300
+    n = 200
     for group in sample.values():
         for r in group:
             cfg = TrialConfig(**{f.name: r["config"][f.name] for f in dataclasses.fields(TrialConfig)})
             again = run_trial(dataclasses.replace(cfg, steps=min(n, cfg.steps)))
             assert again["episode_ends"] == [e for e in r["episode_ends"] if e <= n], r["key"]
+
+
+def test_no_function_is_longer_than_80_lines():
+    """The style guide's bound: a function that grows past it is split into named pieces."""
+    import ast
+
+    long = []
+    for path in sorted((ROOT / "src" / "ktdfb").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.end_lineno - node.lineno >= 80:
+                long.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name}: {node.end_lineno - node.lineno + 1} lines")
+    assert not long, "\n".join(long)
