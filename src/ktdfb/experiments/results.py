@@ -4,7 +4,9 @@ summaries, turned into Table 2, Figures 2-3, the deviations and the paper's clai
 ``docs/results/`` holds the data (``records/*.csv``, as ``ktdfb export`` writes them, and
 ``summaries_without_records.csv``); ``make results`` calls ``ktdfb report --summaries``,
 which calls :func:`write_results`.  Every output is a pure function of those files, so a
-test regenerates them and compares.
+test regenerates them and compares.  The records are those the current code reproduces: a
+version that changes some trials' results removes the records it invalidates (``CHANGELOG.md``
+says which) and they are rerun.
 
 A summary row is (mean, s.e., trials) of one cell over a named seed set, with the commit
 that committed it.  It pools with the records of the same cell exactly
