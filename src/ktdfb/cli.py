@@ -19,7 +19,6 @@ its store.  What survives which fault: docs/faults.md.
 from __future__ import annotations
 
 import argparse
-import csv
 import errno
 import json
 import math
@@ -380,55 +379,31 @@ def cmd_run(args) -> int:
     return 0
 
 
-def _write_csv(path, rows):
-    with open(path, "w", newline="") as f:
-        csv.writer(f).writerows(rows)
-
-
 def cmd_reproduce(args) -> int:
-    from .experiments.results import table2_cells, table2_markdown
+    from .experiments.report import write_report
 
     _check_writable_dir(args.out)
     _check_store_path(args.store)
     cfgs, hz, trials, rhos = reproduce_plan(args.what, args.domains, args.trials, args.quick)
-    want_t2 = args.what in ("table2", "all")
-    want_f2 = args.what in ("figure2", "all")
-    want_f3 = args.what in ("figure3", "all")
     t0 = time.time()
     records = list(_sweep(cfgs, args).values())
     wall = time.time() - t0
-    args.out.mkdir(parents=True, exist_ok=True)
-    written = []
+    per = ", ".join(f"{d} {trials[d]}" for d in args.domains)
+    head = (f"# Table 2 (reproduced)\n\n`ktdfb reproduce {args.what}"
+            f"{f' --trials {args.trials}' if args.trials else ''}{' --quick' if args.quick else ''}"
+            f" --domains {' '.join(args.domains)}`: {len(cfgs)} trials ({per} per setting), "
+            f"{wall:.0f} s on this machine (the trials' own run times sum to "
+            f"{sum(r['wall_s'] for r in records):.0f} s; a trial read back from the store costs nothing).\n\n")
+    want_f2 = args.what in ("figure2", "all")
+    want_f3 = args.what in ("figure3", "all")
+    want_t2 = args.what in ("table2", "all")
+    md, written, skipped = write_report(records, args.domains, args.out, head=head, table=want_t2,
+                                        figure2_steps={d: hz[d]["figure2"] for d in args.domains} if want_f2 else None,
+                                        figure3=(records, rhos) if want_f3 else None)
     if want_t2:
-        t2_recs = [r for r in records if r["config"]["steps"] >= hz[r["config"]["domain"]]["table2"]]
-        md, table_csv = table2_markdown(table2_cells(t2_recs, (), args.domains), args.domains)
-        per = ", ".join(f"{d} {trials[d]}" for d in args.domains)
-        head = (f"# Table 2 (reproduced)\n\n`ktdfb reproduce {args.what}"
-                f"{f' --trials {args.trials}' if args.trials else ''}{' --quick' if args.quick else ''}"
-                f" --domains {' '.join(args.domains)}`: {len(cfgs)} trials ({per} per setting), "
-                f"{wall:.0f} s on this machine (the trials' own run times sum to "
-                f"{sum(r['wall_s'] for r in records):.0f} s; a trial read back from the store costs nothing).\n\n")
-        (args.out / "table2.md").write_text(head + md)
-        (args.out / "table2.csv").write_text(table_csv)
-        written += ["table2.md", "table2.csv"]
         print(md)
-    try:
-        if want_f2:
-            from .experiments.plots import figure2
-
-            rows = figure2(records, args.domains, {d: hz[d]["figure2"] for d in args.domains},
-                           args.out / "figure2.png")
-            _write_csv(args.out / "figure2.csv", rows)
-            written += ["figure2.png", "figure2.csv"]
-        if want_f3:
-            from .experiments.plots import figure3
-
-            rows = figure3(records, args.domains, rhos, {d: hz[d]["figure3"] for d in args.domains},
-                           args.out / "figure3.png")
-            _write_csv(args.out / "figure3.csv", rows)
-            written += ["figure3.png", "figure3.csv"]
-    except ImportError as e:
-        print(f"ktdfb: figures skipped: {e}", file=sys.stderr)
+    if skipped:
+        print(f"ktdfb: figures skipped: {skipped}", file=sys.stderr)
     print(f"wrote {', '.join(written)} to {args.out} ({wall:.0f} s)")
     return 0
 
@@ -489,7 +464,7 @@ def cmd_report(args) -> int:
     at least as long as the horizon (Table 2: 2000 steps, Figure 3: 2000, Figure 2: 5000
     or the longest stored)."""
     from .experiments.analysis import horizons, longest_trials
-    from .experiments.results import table2_cells, table2_markdown
+    from .experiments.report import write_report
     from .experiments.store import StoreError, read_records
 
     for path in args.store:
@@ -526,32 +501,19 @@ def cmd_report(args) -> int:
                     and r["config"]["rho_tp"] == 1.0 == r["config"]["rho_tn"]), default=0)
 
     f2 = {d: min(hz[d]["figure2"], longest(d)) for d in domains}
-    t2_recs = [r for r in records if r["config"]["steps"] >= hz[r["config"]["domain"]]["table2"]]
-    f3_recs = [r for r in t2_recs if r["config"]["agent"] == "ktd-fb"
-               and r["config"]["rho_tp"] == r["config"]["rho_tn"]]
+    f3_recs = [r for r in records if r["config"]["steps"] >= hz[r["config"]["domain"]]["table2"]
+               and r["config"]["agent"] == "ktd-fb" and r["config"]["rho_tp"] == r["config"]["rho_tn"]]
     rhos = sorted({r["config"]["rho_tp"] for r in f3_recs})
-    args.out.mkdir(parents=True, exist_ok=True)
-    md, table_csv = table2_markdown(table2_cells(t2_recs, (), domains), domains)
     head = (f"# Table 2 (from a store)\n\n`ktdfb report --store {stores} --out {args.out}`: "
             f"{n_stored} stored trials of {', '.join(domains)} (code {', '.join(versions)}), {len(records)} after "
             "keeping the longest of each (agent, rho, seed); the trials column says how many each cell has. "
             f"The kept trials' own run times sum to {sum(r['wall_s'] for r in records):.0f} s (one core each).{note}\n\n")
-    (args.out / "table2.md").write_text(head + md)
-    (args.out / "table2.csv").write_text(table_csv)
-    written = ["table2.md", "table2.csv"]
+    md, written, skipped = write_report(records, domains, args.out, head=head,
+                                        figure2_steps=f2 if any(f2.values()) else None,
+                                        figure3=(f3_recs, rhos) if len(rhos) > 1 else None)
     print(md)
-    try:
-        from .experiments.plots import figure2, figure3
-
-        if any(f2.values()):
-            _write_csv(args.out / "figure2.csv", figure2(records, domains, f2, args.out / "figure2.png"))
-            written += ["figure2.png", "figure2.csv"]
-        if len(rhos) > 1:
-            _write_csv(args.out / "figure3.csv", figure3(f3_recs, domains, rhos, {d: hz[d]["figure3"] for d in domains},
-                                                         args.out / "figure3.png"))
-            written += ["figure3.png", "figure3.csv"]
-    except ImportError as e:
-        print(f"ktdfb: figures skipped: {e}", file=sys.stderr)
+    if skipped:
+        print(f"ktdfb: figures skipped: {skipped}", file=sys.stderr)
     print(f"wrote {', '.join(written)} to {args.out} (Figure 2 horizon: "
           + ", ".join(f"{d} {f2[d]}" for d in domains) + ")")
     return 0
