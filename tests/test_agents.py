@@ -666,3 +666,33 @@ def test_grid_prune_is_checked():
     for bad in (-0.1, 1.0, float("nan"), True):
         with pytest.raises(ValueError, match="grid_prune"):
             AgentConfig(grid_prune=bad).validate()
+
+
+def test_a_collapsed_grid_point_of_negligible_weight_leaves_the_grid(monkeypatch):
+    # a grid point whose feedback step fails (S indefinite beyond the jitter ladder) leaves
+    # the grid when its weight is below 2**-53 of the largest, and the step is redone
+    # without it; with a weight that could matter the failure is an error
+    feats = TableFeatures(3, 2)
+    real = ag.fused_feedback_grid
+    for gap, survives in ((40.0, True), (30.0, False)):
+        agent = ag.UnknownRhoKTDFBAgent(feats, seed=0, rho_grid=(0.5, 0.8, 1.0))
+        lw = np.log(np.full(9, 1 / 9))
+        lw[4] -= gap
+        agent.log_weights = lw - np.logaddexp.reduce(lw)
+        calls = []
+
+        def failing_once(*args):
+            calls.append(args[0].shape[0])
+            if len(calls) == 1:
+                return 1, 4
+            return real(*args)
+
+        monkeypatch.setattr(ag, "fused_feedback_grid", failing_once)
+        if survives:
+            agent.observe(np.zeros(2), 0, 0.0, np.zeros(2), 1, False, feedback=True)
+            assert calls == [9, 8] and list(agent.alive) == [0, 1, 2, 3, 5, 6, 7, 8]
+            assert abs(agent.weights.sum() - 1) < 1e-12 and agent.rho_posterior().ravel()[4] == 0
+        else:
+            with pytest.raises(ValueError, match="lost positive definiteness"):
+                agent.observe(np.zeros(2), 0, 0.0, np.zeros(2), 1, False, feedback=True)
+            assert calls == [9] and agent.alive.size == 9

@@ -420,6 +420,9 @@ def _prob_optimal(q_mean, q_cov, rng, rtol=tmvn.DEFAULT_QMC_RTOL, max_points=tmv
 
 # exp(-x) is exactly 0.0 in double precision from x = 745.14 on (below the smallest subnormal)
 _UNDERFLOW_GAP = 745.2
+# exp(-x) < 2**-53 from x = 36.74 on: a weight that cannot change the sum of the weights (the
+# largest is 1 before normalisation) by one rounding unit
+_NEGLIGIBLE_GAP = 36.8
 
 
 class UnknownRhoKTDFBAgent(KTDAgent):
@@ -460,16 +463,21 @@ class UnknownRhoKTDFBAgent(KTDAgent):
         ``_UNDERFLOW_GAP``): it then adds exactly nothing to any mixture, and its posterior,
         truncated again and again by labels it deems impossible (rho_tp or rho_tn = 1
         against a trainer who errs), would go on to overflow or lose positive definiteness.
+        A point whose update fails that way earlier goes too if its weight is below 2**-53 of
+        the largest (``_NEGLIGIBLE_GAP``; :meth:`_update`): it cannot change the mixture.
         """
         eps = self.config.grid_prune
         lw = self.log_weights
         gap = -math.log(eps) if eps > 0.0 else _UNDERFLOW_GAP
         keep = np.flatnonzero(lw >= lw.max() - gap)
-        if keep.size == lw.size:
-            return
+        if keep.size < lw.size:
+            self._keep(keep)
+
+    def _keep(self, keep):
+        """Keep only the grid points ``keep`` (indices into the current grid), renormalised."""
         self.alive, self.rho_tp_grid, self.rho_tn_grid = self.alive[keep], self.rho_tp_grid[keep], \
             self.rho_tn_grid[keep]
-        lw = lw[keep]
+        lw = self.log_weights[keep]
         self.log_weights = lw - np.logaddexp.reduce(lw)
         self._grid.keep(keep)
 
@@ -535,22 +543,32 @@ class UnknownRhoKTDFBAgent(KTDAgent):
         # the compiled Alg. 2 step for every grid point in one call
         # (_feedback_kernels.fused_feedback_grid), one QMC point set for all; nothing is written
         # until every grid point has succeeded
-        n, d, k = g.mus.shape[0], self.dim, self.n_actions - 1
+        d, k = self.dim, self.n_actions - 1
         sob_v, sob_s = tmvn.qmc_points(k, self.rng)
-        w_in = np.where(feedback, self.rho_tp_grid, 1.0 - self.rho_tp_grid)
-        w_out = np.where(feedback, 1.0 - self.rho_tn_grid, self.rho_tn_grid)
-        WT, UT, ZT = (np.empty((n, k + 1, d)) for _ in range(3))
-        mu2, logZ, has_z = np.empty((n, d)), np.empty(n), np.zeros(n, dtype=bool)
         g.apply_all()   # a no-op after act(); the kernel may read the diagonals
-        st, i = fused_feedback_grid(CT, Phi, action, h, Ph, s, mu1, beta, diag_add, g.Ls, w_in, w_out,
-                                     sob_v, sob_s, tmvn.DEFAULT_QMC_RTOL, tmvn.DEFAULT_QMC_MAX_POINTS, S_JITTER,
-                                     WT, UT, ZT, mu2, logZ, has_z)
-        if st == 1:
-            raise ValueError("the posterior covariance has lost positive definiteness beyond rounding")
-        if st == 2:
-            raise ValueError("the label has zero probability under rho_tp, rho_tn "
-                             f"(good={bool(feedback)}, rho_tp={self.rho_tp_grid[i]}, "
-                             f"rho_tn={self.rho_tn_grid[i]})")
+        while True:
+            n = g.mus.shape[0]
+            w_in = np.where(feedback, self.rho_tp_grid, 1.0 - self.rho_tp_grid)
+            w_out = np.where(feedback, 1.0 - self.rho_tn_grid, self.rho_tn_grid)
+            WT, UT, ZT = (np.empty((n, k + 1, d)) for _ in range(3))
+            mu2, logZ, has_z = np.empty((n, d)), np.empty(n), np.zeros(n, dtype=bool)
+            st, i = fused_feedback_grid(CT, Phi, action, h, Ph, s, mu1, beta, diag_add, g.Ls, w_in, w_out,
+                                         sob_v, sob_s, tmvn.DEFAULT_QMC_RTOL, tmvn.DEFAULT_QMC_MAX_POINTS,
+                                         S_JITTER, WT, UT, ZT, mu2, logZ, has_z)
+            if st == 0:
+                break
+            if self.log_weights.max() - self.log_weights[i] <= _NEGLIGIBLE_GAP:
+                if st == 1:
+                    raise ValueError("the posterior covariance has lost positive definiteness beyond rounding")
+                raise ValueError("the label has zero probability under rho_tp, rho_tn "
+                                 f"(good={bool(feedback)}, rho_tp={self.rho_tp_grid[i]}, "
+                                 f"rho_tn={self.rho_tn_grid[i]})")
+            # a grid point whose weight cannot change the mixture (below 2**-53 of the largest)
+            # and whose posterior has collapsed under labels it deems (nearly) impossible
+            # leaves the grid, as an underflowed one does; the step is redone without it
+            keep = np.delete(np.arange(n), i)
+            self._keep(keep)
+            CT, Ph, s, mu1 = CT[keep], Ph[keep], s[keep], mu1[keep]
         g.mus = mu2
         g.update(beta, UT, WT, ZT, has_z, diag_add)
         lw = self.log_weights + logZ
