@@ -78,8 +78,11 @@ def _alive(pid: int) -> bool:
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGKILL], ids=lambda s: s.name)
 def test_killing_a_sweep_leaves_no_process_of_it(tmp_path, sig):
     store = tmp_path / "k.sqlite"
+    # the driver starts with SIGINT's default disposition: a suite run in the background of a
+    # non-interactive shell inherits SIGINT ignored, which a child would inherit too
     proc = subprocess.Popen(CLI + ["run", "pendulum", "ktd-fb", "--steps", "200000", "--trials", "6", "--jobs", "2",
-                                   "--store", str(store), "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                                   "--store", str(store), "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         t0 = time.time()
         kids = set()
