@@ -125,6 +125,8 @@ def test_report_summaries_arguments_are_checked(tmp_path, capsys):
 
 _PERIOD = r"\b(sess" + r"ion|sitt" + r"ing|work peri" + r"od)s? ?#?[0-9]{1,3}\b"
 _MACHINE = r"(/wo" + r"rk/|/ho" + r"me/[a-z]|/Us" + r"ers/[A-Za-z]|/ro" + r"ot/|[A-Z]:\\\\Us" + r"ers)"
+# the id of one particular live session (``ktdfb live``'s YYYYMMDD-HHMMSS-hex6): the docs show SESSION_ID
+_SESSION_ID = r"\b[0-9]{8}-[0-9]{6}-[0-9a-f]{6}" + r"\b"
 
 
 def _tracked():
@@ -134,10 +136,10 @@ def _tracked():
     return [ROOT / p for p in out.decode().split("\0") if p]
 
 
-def test_no_tracked_file_names_a_work_period_or_a_machine_path():
+def test_no_tracked_file_names_a_work_period_a_machine_path_or_a_recorded_session():
     import re
 
-    period, machine = re.compile(_PERIOD, re.I), re.compile(_MACHINE)
+    period, machine, session = re.compile(_PERIOD, re.I), re.compile(_MACHINE), re.compile(_SESSION_ID)
     found = []
     for path in _tracked():
         try:
@@ -145,7 +147,7 @@ def test_no_tracked_file_names_a_work_period_or_a_machine_path():
         except (UnicodeDecodeError, FileNotFoundError, IsADirectoryError):
             continue
         for n, line in enumerate(text.splitlines(), 1):
-            if period.search(line) or machine.search(line):
+            if period.search(line) or machine.search(line) or session.search(line):
                 found.append(f"{path.relative_to(ROOT)}:{n}: {line.strip()[:100]}")
     assert not found, "\n".join(found)
 

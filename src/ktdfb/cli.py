@@ -116,12 +116,12 @@ _EXAMPLES = {
   ktdfb export --store runs.sqlite --out trials.csv
   ktdfb export --store runs.sqlite --out trials.parquet""",
     "replay": """examples:
-  ktdfb replay 20261217-101500-a1b2c3 --store ktdfb-live.sqlite""",
+  ktdfb replay SESSION_ID --store ktdfb-live.sqlite""",
     "watch": """examples:
-  ktdfb watch 20261217-101500-a1b2c3 --store ktdfb-live.sqlite --gif session.gif
+  ktdfb watch SESSION_ID --store ktdfb-live.sqlite --gif session.gif
   ktdfb watch agents/pendulum_ktd-fb_rho1.0-1.0_seed0_2000.npz --gif pendulum.gif --steps 500""",
     "evaluate": """examples:
-  ktdfb evaluate 20261217-101500-a1b2c3 --store ktdfb-live.sqlite --episodes 20
+  ktdfb evaluate SESSION_ID --store ktdfb-live.sqlite --episodes 20
   ktdfb evaluate agents/pendulum_ktd-fb_rho1.0-1.0_seed0_2000.npz --episodes 50 --json""",
 }
 
