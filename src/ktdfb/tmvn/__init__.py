@@ -94,7 +94,7 @@ def _as_generator(rng) -> np.random.Generator:
 
 def _check(mean, cov, lower, *, rng, qmc_rtol, qmc_max_points):
     """Coerce and check shapes at the public boundary (values are checked by
-    :func:`_validate`, compiled, before anything is computed)."""
+    :func:`ktdfb.tmvn._items.validate`, compiled, before anything is computed)."""
     mean = np.asarray(mean, dtype=np.float64)
     cov = np.asarray(cov, dtype=np.float64)
     lower = np.asarray(lower, dtype=np.float64)

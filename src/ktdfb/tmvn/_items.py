@@ -39,11 +39,7 @@ def psd_repair(C):
         if w[i] < floor:
             w[i] = floor
     C[:, :] = (V * w) @ V.T
-    for a in range(k):
-        for b in range(a):
-            v = 0.5 * (C[a, b] + C[b, a])
-            C[a, b] = v
-            C[b, a] = v
+    symmetrize(C)
 
 @jit
 def core_moments(h, R, ez, cz, sob_v, sob_s, rtol, nmax, prob_only=False):
