@@ -72,8 +72,8 @@ def test_a_claim_fails_in_the_domain_where_it_fails():
     verdict, evidence = results._beats(cells, "bql-ps")    # the pendulum counts failures: more is worse
     assert verdict == "not held" and "(not held)" in evidence
     same = results.Cell(1.0, 0.5, 10)
-    assert results._exact({}, cells, lambda d: ((same, "a"), (results.Cell(1.0, 0.5, 10), "b")))[0] == "held exactly"
-    assert results._exact({}, cells, lambda d: ((same, "a"), (results.Cell(1.0, 0.51, 10), "b")))[0] == "not held"
+    assert results._exact(lambda d: ((same, "a"), (results.Cell(1.0, 0.5, 10), "b")))[0] == "held exactly"
+    assert results._exact(lambda d: ((same, "a"), (results.Cell(1.0, 0.51, 10), "b")))[0] == "not held"
 
 
 def test_an_unknown_page_block_is_an_error():

@@ -538,13 +538,9 @@ def _report_results(args, records, differing) -> int:
         records = longest_trials(records, differing)
     except ValueError as e:
         raise SystemExit(f"ktdfb: error: {e}") from None
-    try:
-        import matplotlib  # noqa: F401
-        figures = True
-    except ImportError:
-        print("ktdfb: figures skipped: figures need matplotlib: pip install 'ktdfb[plot]'", file=sys.stderr)
-        figures = False
-    written = write_results(records, summaries, args.out, args.page, figures=figures)
+    written, skipped = write_results(records, summaries, args.out, args.page)
+    if skipped:
+        print(f"ktdfb: figures skipped: {skipped}", file=sys.stderr)
     print(f"wrote {', '.join(written)} ({len(records)} trials from records, {len(summaries)} summary rows)")
     return 0
 

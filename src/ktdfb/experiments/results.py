@@ -252,7 +252,7 @@ def _same(a: Cell, b: Cell) -> bool:
     return a.trials == b.trials and a.mean == b.mean and (a.se == b.se or (math.isnan(a.se) and math.isnan(b.se)))
 
 
-def _exact(points, cells, pairs) -> tuple[str, str]:
+def _exact(pairs) -> tuple[str, str]:
     """Exact equalities between Figure 3 points (or a Table 2 cell): ``pairs`` gives, per
     domain, the two (Cell, label) to compare."""
     held, evidence = [], []
@@ -305,8 +305,8 @@ def claims(cells, points) -> list[tuple[str, str, str]]:
         ("KTD+FB beats BQL+PS in every domain (Table 2)", *_beats(cells, "bql-ps")),
         ("KTD+FB beats KTD in every domain (Table 2)", *_beats(cells, "ktd")),
         ("unknown accuracy is close to known (Table 2; here: within 20%)", *_unknown_close(cells)),
-        ("rho = 0.5 reduces KTD+FB to KTD (Fig. 3)", *_exact(points, cells, half_vs_ktd)),
-        ("an adversarial trainer (rho = 0) teaches as much as a perfect one (Fig. 3)", *_exact(points, cells, zero_vs_one)),
+        ("rho = 0.5 reduces KTD+FB to KTD (Fig. 3)", *_exact(half_vs_ktd)),
+        ("an adversarial trainer (rho = 0) teaches as much as a perfect one (Fig. 3)", *_exact(zero_vs_one)),
         ("learning improves with the trainer's accuracy (Fig. 3, rho 0.5 to 1; no significant fall)", *_improves(points)),
     ]
 
@@ -405,10 +405,13 @@ def _cost(records) -> str:
     return "\n".join(lines) + "\n"
 
 
-def render(records, summaries, *, _parts=None) -> dict[str, str]:
+def render(records, summaries) -> dict[str, str]:
     """Every text output, by name: ``table2.md``/``.csv``, ``figure2.csv``,
-    ``figure3.csv``, ``deviations.md``/``.csv`` ``claims.md`` and ``cost.md`` (the page's blocks)."""
-    cells, curves, points = _parts or _compute(records, summaries)
+    ``figure3.csv``, ``deviations.md``/``.csv``, ``claims.md`` and ``cost.md`` (the page's blocks)."""
+    return _render(records, summaries, *_compute(records, summaries))
+
+
+def _render(records, summaries, cells, curves, points) -> dict[str, str]:
     t2_md, t2_csv = table2_markdown(cells)
     dev_md, dev_csv = _deviations(deviations(summaries))
     return {"table2.md": t2_md, "table2.csv": t2_csv, "figure2.csv": _figure2_csv(curves),
@@ -469,22 +472,26 @@ def fill_page(text: str, outputs: dict[str, str]) -> str:
     return _BLOCK.sub(lambda m: m.group(1) + outputs[m.group("name")] + m.group(4), text)
 
 
-def write_results(records, summaries, out, page=None, *, figures: bool = True) -> list[str]:
+def write_results(records, summaries, out, page=None) -> tuple[list[str], str | None]:
     """Write :func:`render`'s files (all but ``claims.md`` and ``cost.md``, which only the page shows)
-    and the figures into ``out``, and refill ``page``'s blocks; returns the names written."""
+    and the figures into ``out``, and refill ``page``'s blocks; returns (the names written,
+    why the figures were skipped or None), as :func:`ktdfb.experiments.report.write_report`."""
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
     parts = _compute(records, summaries)
-    outputs = render(records, summaries, _parts=parts)
+    outputs = _render(records, summaries, *parts)
     written = []
     for name, text in outputs.items():
         if name not in ("claims.md", "cost.md"):
             (out / name).write_text(text, encoding="utf-8")
             written.append(name)
-    if figures:
+    skipped = None
+    try:
         written += _figures(parts[1], parts[2], out)
+    except ImportError as e:
+        skipped = str(e)
     if page is not None:
         page = pathlib.Path(page)
         page.write_text(fill_page(page.read_text(encoding="utf-8"), outputs), encoding="utf-8")
         written.append(str(page))
-    return written
+    return written, skipped
