@@ -5,9 +5,7 @@ Run:  .venv/bin/python benchmarks/agents.py [--quick]
 A step is act(s') + observe(s, a, r, s', a', terminal=False, feedback).  Prints the
 median step time of each agent divided by the median time of one np.copyto of Sigma
 (d x d), at d = 768 (acrobot: 3 actions x 256 features, k = 2) and d = 2656 (octopus:
-8 actions x 332 features, k = 7), with the issue's targets beside; first, the
-unknown-accuracy agent's two update paths at d = 75 (3 actions x 25 features, the
-pendulum's) and d = 256.  KTD, KTD+FB, the
+8 actions x 332 features, k = 7), with the issue's targets beside.  KTD, KTD+FB, the
 unknown-accuracy agent and the copy are measured in alternating blocks, so that a drift
 of the machine's speed reaches every ratio alike.  BLAS runs on one
 thread, as in every trial (`ktdfb.experiments.runner`).
@@ -98,37 +96,11 @@ def time_side_by_side(names, feats, rounds, block, d):
     return {n: median(v) for n, v in ts.items()}
 
 
-def time_unknown_paths(feats, rounds, block):
-    """Median step time of the unknown-accuracy agent on its batched numpy path
-    (``STACK_MAX_DIM`` >= d) and on the compiled grid path (``STACK_MAX_DIM = 0``),
-    measured in alternating blocks as :func:`time_side_by_side` does."""
-    cls = ag.UnknownRhoKTDFBAgent
-    default = cls.STACK_MAX_DIM
-    steppers = {}
-    for name, limit in (("stacked", max(default, feats.dim)), ("grid", 0)):
-        cls.STACK_MAX_DIM = limit
-        try:
-            steppers[name] = Stepper("ktd-fb-unknown", feats)
-        finally:
-            cls.STACK_MAX_DIM = default
-    ts = {n: [] for n in steppers}
-    for _ in range(rounds):
-        for n, st in steppers.items():
-            b = [st.step() for _ in range(block)]
-            ts[n] += b[block // 4:]
-    return {n: median(v) for n, v in ts.items()}
-
-
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="fewer steps (a rough check)")
     args = p.parse_args()
     n = 30 if args.quick else 120
-    print("unknown-accuracy agent: compiled grid path / batched numpy path (median step; target <= 1.10)")
-    for M, nf in [(3, 25), (2, 128)]:   # the pendulum's shape (d = 75), and d = 256
-        res = time_unknown_paths(RandomBlockFeatures(M, nf), 3 if args.quick else 8, 16)
-        print(f"  d = {M * nf:4d}: stacked {res['stacked'] * 1e3:7.3f} ms, grid {res['grid'] * 1e3:7.3f} ms, "
-              f"grid / stacked = {res['grid'] / res['stacked']:5.2f}")
     print("agent step / one np.copyto of Sigma (median over steps; this machine)")
     for M, nf, targets in [(3, 256, {"ktd": 3, "ktd-fb": 4}), (8, 332, {"ktd": 3})]:
         d = M * nf
