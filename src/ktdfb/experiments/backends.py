@@ -59,13 +59,9 @@ def _watch_parent(parent_pid: int) -> None:
     threading.Thread(target=watch, name="ktdfb-parent-watch", daemon=True).start()
 
 
-def _terminate_workers(ex: cf.ProcessPoolExecutor, started_before=frozenset()) -> None:
-    """Stop a pool's workers now (an interrupted sweep: their trials are discarded): those
-    the pool lists, and any other child process started since ``started_before`` (a worker
-    the interrupt caught while it was being started is not listed yet, and would otherwise
-    keep the driver waiting for it at exit)."""
+def _terminate_workers(ex: cf.ProcessPoolExecutor) -> None:
+    """Stop a pool's workers now (an interrupted sweep: their trials are discarded)."""
     procs = list((getattr(ex, "_processes", None) or {}).values())
-    procs += [p for p in mp.active_children() if p not in started_before and p not in procs]
     ex.shutdown(wait=False, cancel_futures=True)
     for p in procs:
         if p.is_alive():
@@ -266,7 +262,6 @@ def _dispatch(todo, absorb, progress, *, jobs, address, save_dir):
     os.environ.update({k: "1" for k in saved})
     ctx = mp.get_context("spawn")
     queue = ctx.Queue()
-    started_before = frozenset(mp.active_children())
     ex = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_worker,
                                 initargs=(os.getpid(), queue))
     try:
@@ -280,7 +275,7 @@ def _dispatch(todo, absorb, progress, *, jobs, address, save_dir):
                 progress.trial_done(futs[fut])
         ex.shutdown(wait=True)
     except BaseException:   # an interrupt, or a failed trial: stop every worker before returning
-        _terminate_workers(ex, started_before)
+        _terminate_workers(ex)
         raise
     finally:
         queue.close()
