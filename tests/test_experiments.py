@@ -21,14 +21,14 @@ SMALL = dict(steps=60)
 @pytest.mark.parametrize("domain", ["pendulum", "mountain-car", "acrobot"])
 @pytest.mark.parametrize("agent", ["ktd", "ktd-fb", "ktd-fb-unknown", "bql-ps"])
 def test_smoke_each_domain_and_agent(domain, agent):
-    rec = run_trial(TrialConfig(domain, agent, 0.9, 0.8, seed=1, steps=40))
+    rec = run_trial(TrialConfig.of(domain, agent, 0.9, 0.8, seed=1, steps=40))
     assert rec["finished"] == len(rec["episode_ends"]) and all(1 <= e <= 40 for e in rec["episode_ends"])
 
 
 def test_trials_are_deterministic_and_seed_dependent():
-    a = run_trial(TrialConfig("pendulum", "ktd-fb", seed=3, steps=300))
-    b = run_trial(TrialConfig("pendulum", "ktd-fb", seed=3, steps=300))
-    c = run_trial(TrialConfig("pendulum", "ktd-fb", seed=4, steps=300))
+    a = run_trial(TrialConfig.of("pendulum", "ktd-fb", seed=3, steps=300))
+    b = run_trial(TrialConfig.of("pendulum", "ktd-fb", seed=3, steps=300))
+    c = run_trial(TrialConfig.of("pendulum", "ktd-fb", seed=4, steps=300))
     assert a["episode_ends"] == b["episode_ends"] and a["key"] == b["key"]
     assert a["episode_ends"] != c["episode_ends"]
     # each record says the platform whose bits it has: this machine's, and not in the key
@@ -39,7 +39,7 @@ def test_trials_are_deterministic_and_seed_dependent():
 
 
 def test_store_roundtrip_and_export(tmp_path):
-    rec = run_trial(TrialConfig("pendulum", "ktd", seed=0, steps=200))
+    rec = run_trial(TrialConfig.of("pendulum", "ktd", seed=0, steps=200))
     with Store(tmp_path / "s.sqlite") as st:
         st.put(rec)
         got = st.get(rec["key"])
@@ -81,6 +81,51 @@ def test_store_keeps_forced_restarts_and_opens_an_older_store(tmp_path):
         assert st.get("a")["platform"] == "" and st.get("k")["restarts"] == [1540, 3000]
         st.put({**rec, "key": "k2", "platform": "q"})
         assert st.get("k2")["platform"] == "q"
+    # a store from before the variant and overflow columns (code 0.6.0): its trials are the
+    # default settings' and ran to their end
+    con = sqlite3.connect(old)
+    con.execute("ALTER TABLE trials DROP COLUMN variant")
+    con.execute("ALTER TABLE trials DROP COLUMN overflow")
+    con.commit()
+    con.close()
+    with Store(old) as st:
+        got = st.get("a")
+        assert got["config"]["variant"] == "" and got["overflow"] == 0 and got["episode_ends"] == [3, 9]
+        st.put({**rec, "key": "k3", "config": {**rec["config"], "variant": "start at rest"}, "overflow": 2000})
+        assert st.get("k3")["config"]["variant"] == "start at rest" and st.get("k3")["overflow"] == 2000
+
+
+def test_variant_and_overflow_survive_the_store_and_its_export(tmp_path):
+    from ktdfb.experiments.store import read_csv_export
+
+    recs = [run_trial(TrialConfig.of("pendulum", "ktd", seed=0, steps=100, variant=v)) for v in ("", "UCB c = 8")]
+    recs.append({**recs[1], "key": recs[1]["key"].replace('"seed": 0', '"seed": 5'),
+                 "config": {**recs[1]["config"], "seed": 5}, "overflow": 100,
+                 "finished": 0, "episode_ends": []})
+    with Store(tmp_path / "s.sqlite") as st:
+        for r in recs:
+            st.put(r)
+        got = {r["key"]: r for r in st.records()}
+        assert st.export_csv(tmp_path / "s.csv") == 3
+    assert [got[r["key"]] for r in recs] == recs
+    assert sorted(read_csv_export(tmp_path / "s.csv"), key=lambda r: r["key"]) == sorted(recs, key=lambda r: r["key"])
+    # an export row whose overflow comes before an episode it says ended is refused
+    import csv
+
+    with open(tmp_path / "s.csv", newline="") as f:
+        reader = csv.DictReader(f)
+        fields, rows = reader.fieldnames, list(reader)
+    assert recs[1]["episode_ends"], "the check needs a trial that ended an episode"
+    for row in rows:
+        if row["variant"] and row["seed"] == "0":
+            row["overflow"] = str(recs[1]["episode_ends"][0])
+    bad = tmp_path / "bad.csv"
+    with open(bad, "w", newline="") as f:
+        w = csv.DictWriter(f, fields)
+        w.writeheader()
+        w.writerows(rows)
+    with pytest.raises(Exception, match="overflow must be 0 or a step"):
+        read_csv_export(bad)
 
 
 def test_analysis_helpers():
@@ -91,7 +136,7 @@ def test_analysis_helpers():
 
 
 def test_local_parallel_equals_serial(tmp_path):
-    cfgs = [TrialConfig("pendulum", a, seed=s, **SMALL) for a in ("ktd", "ktd-fb") for s in range(2)]
+    cfgs = [TrialConfig.of("pendulum", a, seed=s, **SMALL) for a in ("ktd", "ktd-fb") for s in range(2)]
     serial = run_sweep(cfgs, jobs=1, quiet=True)
     par = run_sweep(cfgs, jobs=2, quiet=True)
     assert {k: v["episode_ends"] for k, v in serial.items()} == {k: v["episode_ends"] for k, v in par.items()}
@@ -130,7 +175,7 @@ def test_killed_and_resumed_sweep_equals_uninterrupted(tmp_path):
 
 def test_dask_path_equals_local():
     distributed = pytest.importorskip("distributed")
-    cfgs = [TrialConfig("mountain-car", "ktd-fb", seed=s, **SMALL) for s in range(3)]
+    cfgs = [TrialConfig.of("mountain-car", "ktd-fb", seed=s, **SMALL) for s in range(3)]
     local = run_sweep(cfgs, jobs=1, quiet=True)
     with distributed.Client(processes=False, n_workers=1, threads_per_worker=2, dashboard_address=None) as client:
         remote = run_sweep(cfgs, address=client, quiet=True)
@@ -194,47 +239,86 @@ def test_octopus_deviation_variants_change_their_guess_only():
     import numpy as np
 
     from ktdfb.envs.octopus import OctopusArmEnv, octopus_heuristic, octopus_inputs
-    from ktdfb.experiments import deviations
+    from ktdfb.experiments.variants import find_variant, octopus_inputs_constant
 
     obs, _ = OctopusArmEnv().reset(seed=0)
     obs = obs + 0.3 * np.random.default_rng(0).normal(size=obs.shape)   # bent, away from the target
-    x, y = octopus_inputs(obs), deviations.octopus_inputs_constant(obs)
+    x, y = octopus_inputs(obs), octopus_inputs_constant(obs)
     assert y[-1] == 0.0 != x[-1] and np.array_equal(x[:-1], y[:-1])
-    names = [v[1] for v in deviations.VARIANTS]
     for th in (3.0, 10.0):
-        ref = deviations.variant_reference(names.index(f"reference: heuristic, bend threshold {th:g}"))
+        ref = find_variant("octopus", f"reference: heuristic, bend threshold {th:g}").trainer_policy()
         assert ref.keywords == {"threshold": th} and ref.func is octopus_heuristic
-    assert deviations.variant_reference(names.index("default (no process noise)")) is octopus_heuristic
+    assert find_variant("octopus", "").trainer_policy() is octopus_heuristic
+    assert find_variant("octopus", "default (no process noise)") is find_variant("octopus", "")
 
 
 def test_deviation_variants_are_valid_and_change_only_their_setting():
-    import dataclasses
-
-    from ktdfb.experiments import deviations
-    from ktdfb.presets import PRESETS
+    from ktdfb.experiments.variants import VARIANTS
     from ktdfb.session import Session, SessionConfig
 
-    for i, (domain, _, preset_changes, agent_changes, *_) in enumerate(deviations.VARIANTS):
-        preset = dataclasses.replace(PRESETS[domain], **preset_changes)
-        sess = Session(SessionConfig(domain, "ktd"), preset=preset, agent_overrides=agent_changes)
-        for k, v in agent_changes.items():
-            assert getattr(sess.agent.config, k) == v
+    names = [(v.domain, v.name) for v in VARIANTS]
+    assert len(set(names)) == len(names) and all(v.name for v in VARIANTS)
+    assert sorted(v.domain for v in VARIANTS if v.default) == sorted({v.domain for v in VARIANTS})
+    for v in VARIANTS:
+        preset = v.preset()
+        sess = Session(SessionConfig(v.domain, "ktd"), preset=preset, agent_overrides=v.agent_changes)
+        for k, val in v.agent_changes.items():
+            assert getattr(sess.agent.config, k) == val
         assert sess.agent.config.gamma == preset.gamma and sess.env.unwrapped.spec is not None
-        ref = deviations.VARIANTS[i][4] if len(deviations.VARIANTS[i]) > 4 else None
-        if ref is not None and "train" in ref and ref["train"]["steps"] > 5000:
+        if v.reference is not None and "train" in v.reference and v.reference["train"]["steps"] > 5000:
             continue   # trains a reference for longer: the 5000-step one stands for it
-        assert deviations.run_variant((i, "ktd-fb", 0, 30)) >= 0
-    # a variant's run differs from the default only through its setting
-    default = deviations.run_variant((0, "ktd", 1, 400))
-    again = deviations.run_variant((0, "ktd", 1, 400))
-    assert default == again
+        rec = run_trial(TrialConfig.of(v.domain, "ktd-fb", seed=0, steps=30, variant=v.key_name))
+        assert rec["finished"] >= 0 and rec["overflow"] == 0
+
+
+def test_a_variant_trial_is_the_session_its_variant_describes_and_names_it_in_its_key():
+    """Independent construction: the variant's preset and agent settings and its trainer,
+    stepped by hand, give the runner's record; the default settings' key is the one stored
+    trials have always had (no variant field)."""
+    from ktdfb.experiments.variants import find_variant
+    from ktdfb.session import Session, SessionConfig
+    from ktdfb.trainers import SimulatedTrainer
+
+    v = find_variant("acrobot", "reference: the first (103.4 steps)")
+    rec = run_trial(TrialConfig.of("acrobot", "ktd-fb", seed=2, steps=600, variant=v.name))
+    sess = Session(SessionConfig("acrobot", "ktd-fb", seed=2), preset=v.preset(), agent_overrides=v.agent_changes)
+    trainer = SimulatedTrainer(v.trainer_policy(), 1.0, 1.0, seed=sess.trainer_seed)
+    for _ in range(600):
+        sess.step(trainer)
+    assert rec["episode_ends"] == sess.episode_ends and rec["config"]["variant"] == v.name
+    default = run_trial(TrialConfig.of("acrobot", "ktd-fb", seed=2, steps=600))
+    assert json.loads(rec["key"])["variant"] == v.name and "variant" not in json.loads(default["key"])
+    assert default["config"]["variant"] == "" and default["episode_ends"] != rec["episode_ends"]
+    with pytest.raises(ValueError, match="variant must be one of .*book Euler integrator"):
+        TrialConfig.of("acrobot", "ktd", variant="no such setting").validate()
+    with pytest.raises(ValueError, match="window 0"):
+        TrialConfig(SessionConfig("acrobot", "ktd", window=2)).validate()
+
+
+def test_a_trial_whose_posterior_overflows_is_recorded_up_to_the_failing_step(monkeypatch):
+    from ktdfb.session import Session
+
+    step = Session.step
+    calls = {"n": 0}
+
+    def failing(self, trainer=None):
+        calls["n"] += 1
+        if calls["n"] == 150:
+            raise FloatingPointError("the posterior overflowed")
+        return step(self, trainer)
+
+    full = run_trial(TrialConfig.of("pendulum", "ktd", seed=0, steps=300))
+    monkeypatch.setattr(Session, "step", failing)
+    rec = run_trial(TrialConfig.of("pendulum", "ktd", seed=0, steps=300))
+    assert rec["overflow"] == 150 and full["overflow"] == 0
+    assert rec["episode_ends"] == [e for e in full["episode_ends"] if e < 150]
 
 
 def test_store_key_changes_with_the_shipped_references(tmp_path, monkeypatch):
     from ktdfb import __version__
     from ktdfb.experiments import runner
 
-    cfg = TrialConfig("pendulum", "ktd", seed=1, steps=10)
+    cfg = TrialConfig.of("pendulum", "ktd", seed=1, steps=10)
     assert json.loads(cfg.key)["code"].startswith(__version__ + "+")
     (tmp_path / "reference_x.npz").write_bytes(b"one")
     monkeypatch.setattr(runner, "_data_dir", lambda: tmp_path)
@@ -249,10 +333,10 @@ def test_store_key_changes_with_the_shipped_references(tmp_path, monkeypatch):
 def test_report_reads_a_part_finished_store_and_counts_each_cell(tmp_path, capsys):
     pytest.importorskip("matplotlib")
     store = tmp_path / "part.sqlite"
-    cfgs = ([TrialConfig("pendulum", a, 1.0, 1.0, s, 2000) for a in ("ktd", "ktd-fb") for s in range(2)]
-            + [TrialConfig("pendulum", "ktd-fb", r, r, 0, 2000) for r in (0.0, 0.5)]
-            + [TrialConfig("pendulum", "ktd", 1.0, 1.0, 9, 300)]      # too short for Table 2: left out
-            + [TrialConfig("pendulum", "ktd-fb", 1.0, 1.0, 0, 2300)])  # seed 0 again, longer: counts once
+    cfgs = ([TrialConfig.of("pendulum", a, 1.0, 1.0, s, 2000) for a in ("ktd", "ktd-fb") for s in range(2)]
+            + [TrialConfig.of("pendulum", "ktd-fb", r, r, 0, 2000) for r in (0.0, 0.5)]
+            + [TrialConfig.of("pendulum", "ktd", 1.0, 1.0, 9, 300)]      # too short for Table 2: left out
+            + [TrialConfig.of("pendulum", "ktd-fb", 1.0, 1.0, 0, 2300)])  # seed 0 again, longer: counts once
     with Store(store) as st:
         recs = run_sweep(cfgs, store=st, jobs=1, quiet=True)
     before = store.read_bytes()
@@ -280,7 +364,7 @@ def test_report_reads_a_part_finished_store_and_counts_each_cell(tmp_path, capsy
 
 def test_report_reads_several_stores_counting_each_trial_once(tmp_path):
     pytest.importorskip("matplotlib")
-    cfgs = [TrialConfig("pendulum", "ktd", 1.0, 1.0, s, 2000) for s in range(3)]
+    cfgs = [TrialConfig.of("pendulum", "ktd", 1.0, 1.0, s, 2000) for s in range(3)]
     a, b = tmp_path / "a.sqlite", tmp_path / "b.sqlite"
     with Store(a) as st:
         recs = run_sweep(cfgs[:2], store=st, jobs=1, quiet=True)
@@ -324,7 +408,7 @@ def test_a_shorter_trial_must_be_the_longer_one_cut_at_its_length(tmp_path, caps
     a store where not.  Runs on two platforms may differ: the longest is kept, and said."""
     from ktdfb.experiments.analysis import longest_trials
 
-    short, long = (run_trial(TrialConfig("pendulum", "ktd", 1.0, 1.0, 0, n)) for n in (300, 900))
+    short, long = (run_trial(TrialConfig.of("pendulum", "ktd", 1.0, 1.0, 0, n)) for n in (300, 900))
     assert short["episode_ends"] and short["episode_ends"] == [e for e in long["episode_ends"] if e <= 300]
     assert longest_trials([short, long]) == [long] == longest_trials([long, short])
     bad = {**short, "episode_ends": short["episode_ends"][:-1]}
@@ -376,8 +460,8 @@ def test_export_gives_back_every_record_and_report_reads_it(tmp_path, capsys):
     pytest.importorskip("matplotlib")
     from ktdfb.experiments.store import StoreError, read_csv_export
 
-    cfgs = [TrialConfig("pendulum", "ktd", 1.0, 1.0, s, 2000) for s in range(2)]
-    cfgs += [TrialConfig("pendulum", "ktd-fb", r, r, 0, 2000) for r in (0.3, 1.0)]
+    cfgs = [TrialConfig.of("pendulum", "ktd", 1.0, 1.0, s, 2000) for s in range(2)]
+    cfgs += [TrialConfig.of("pendulum", "ktd-fb", r, r, 0, 2000) for r in (0.3, 1.0)]
     store, csv_path = tmp_path / "s.sqlite", tmp_path / "s.csv"
     with Store(store) as st:
         run_sweep(cfgs, store=st, jobs=1, quiet=True)
@@ -460,7 +544,7 @@ def test_pooled_summaries_equal_the_trials_themselves():
 
 
 def test_export_parquet_holds_every_field_or_says_what_to_install(tmp_path, monkeypatch):
-    cfgs = [TrialConfig("pendulum", "ktd", 1.0, 1.0, s, 200) for s in range(2)]
+    cfgs = [TrialConfig.of("pendulum", "ktd", 1.0, 1.0, s, 200) for s in range(2)]
     store = tmp_path / "s.sqlite"
     with Store(store) as st:
         run_sweep(cfgs, store=st, jobs=1, quiet=True)
@@ -476,3 +560,36 @@ def test_export_parquet_holds_every_field_or_says_what_to_install(tmp_path, monk
     got = pq.read_table(out).to_pylist()
     assert [(g["key"], g["seed"], g["episode_ends"], g["restarts"], g["wall_s"], g["platform"]) for g in got] == \
         [(r["key"], r["config"]["seed"], r["episode_ends"], r["restarts"], r["wall_s"], r["platform"]) for r in want]
+
+
+def test_the_deviation_runs_go_through_the_sweep_and_its_store(tmp_path, capsys):
+    from ktdfb.experiments import deviations
+
+    store = tmp_path / "dev.sqlite"
+    argv = ["--store", str(store), "--trials", "2", "--jobs", "1", "--agents", "ktd", "--match", "pendulum UCB c = 8",
+            "--quiet"]
+    assert deviations.main(argv) == 0
+    out = capsys.readouterr().out
+    with Store(store) as st:
+        recs = st.records()
+    assert sorted(r["config"]["seed"] for r in recs) == [0, 1]
+    assert {r["config"]["variant"] for r in recs} == {"UCB c = 8"} and {r["config"]["steps"] for r in recs} == {2000}
+    m = sum(r["finished"] for r in recs) / 2
+    assert f"| pendulum | UCB c = 8 | 2000 | - | {m:.2f} +- " in out
+    before = store.read_bytes()
+    assert deviations.main(argv) == 0                      # resumed: nothing left to run
+    assert store.read_bytes() == before and capsys.readouterr().out == out
+    with pytest.raises(SystemExit):
+        deviations.main(["--store", str(store), "--match", "no such variant"])
+
+
+def test_run_takes_a_variant_and_refuses_an_unknown_one(capsys):
+    assert main(["run", "pendulum", "ktd", "--variant", "UCB c = 8", "--steps", "60", "--trials", "2", "--jobs", "1",
+                 "--quiet", "--json"]) == 0
+    got = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    want = [run_trial(TrialConfig.of("pendulum", "ktd", seed=s, steps=60, variant="UCB c = 8"))["finished"]
+            for s in range(2)]
+    assert got["variant"] == "UCB c = 8" and got["per_trial"] == want and got["overflowed"] == []
+    with pytest.raises(SystemExit) as e:
+        main(["run", "pendulum", "ktd", "--variant", "UCB c = 9", "--steps", "60", "--trials", "1", "--quiet"])
+    assert e.value.code == 2 and "variant must be one of" in capsys.readouterr().err

@@ -138,7 +138,7 @@ def test_bad_values_are_one_line_errors_that_create_no_store(tmp_path, capsys, a
 
 def test_a_seed_beyond_64_bits_is_refused_before_the_trial_runs():
     with pytest.raises(ValueError, match=r"seed must be an integer in \[0, 2\*\*63 - 1\]"):
-        TrialConfig("pendulum", "ktd", seed=2**63).validate()
+        TrialConfig.of("pendulum", "ktd", seed=2**63).validate()
 
 
 def test_an_address_where_nothing_listens_fails_fast_in_one_line(tmp_path, capsys, monkeypatch):
@@ -205,7 +205,7 @@ def test_read_only_commands_change_and_create_nothing(tmp_path, capsys):
     pytest.importorskip("matplotlib")
     data = tmp_path / "data"
     data.mkdir()
-    path = _stored(data, [TrialConfig("pendulum", "ktd", seed=s, steps=2000) for s in range(2)])
+    path = _stored(data, [TrialConfig.of("pendulum", "ktd", seed=s, steps=2000) for s in range(2)])
     before = _listing(data)
     assert main(["report", "--store", str(path), "--out", str(tmp_path / "rep")]) == 0
     assert main(["export", "--store", str(path), "--out", str(tmp_path / "t.csv")]) == 0
@@ -226,7 +226,7 @@ def test_read_only_commands_change_and_create_nothing(tmp_path, capsys):
 
 
 def test_a_store_is_read_while_a_writer_has_it_open(tmp_path):
-    path = _stored(tmp_path, [TrialConfig("pendulum", "ktd", seed=0, steps=50)])
+    path = _stored(tmp_path, [TrialConfig.of("pendulum", "ktd", seed=0, steps=50)])
     with Store(path) as writer:                   # its -wal exists: read through the shared mode
         with Store(path, readonly=True) as reader:
             assert len(reader.records()) == 1
@@ -245,7 +245,7 @@ def test_read_only_commands_work_on_a_read_only_file_system(tmp_path):
         pytest.skip("needs Linux mount namespaces (unshare -m) to mount a read-only folder")
     data = tmp_path / "ro"
     data.mkdir()
-    path = _stored(data, [TrialConfig("pendulum", "ktd", seed=0, steps=2000)])
+    path = _stored(data, [TrialConfig.of("pendulum", "ktd", seed=0, steps=2000)])
     cmd = " && ".join([f"mount --bind {data} {data}", f"mount -o remount,bind,ro {data}",
                        f"! touch {data}/probe 2>/dev/null",
                        " ".join(CLI + ["report", "--store", str(path), "--out", str(tmp_path / "rep")]),
@@ -256,7 +256,7 @@ def test_read_only_commands_work_on_a_read_only_file_system(tmp_path):
 
 
 def test_export_refuses_to_write_over_its_own_store(tmp_path, capsys):
-    path = _stored(tmp_path, [TrialConfig("pendulum", "ktd", seed=0, steps=50)], name="runs.csv")
+    path = _stored(tmp_path, [TrialConfig.of("pendulum", "ktd", seed=0, steps=50)], name="runs.csv")
     before = path.read_bytes()
     with pytest.raises(SystemExit) as e:
         main(["export", "--store", str(path), "--out", str(path)])
@@ -268,7 +268,7 @@ def test_export_refuses_to_write_over_its_own_store(tmp_path, capsys):
 
 @pytest.mark.parametrize("damage", ["garbage", "truncated"])
 def test_a_damaged_store_is_refused_in_one_line_and_left_as_it_was(tmp_path, capsys, damage):
-    path = _stored(tmp_path, [TrialConfig("pendulum", "ktd", seed=s, steps=50) for s in range(40)])   # ~6 pages
+    path = _stored(tmp_path, [TrialConfig.of("pendulum", "ktd", seed=s, steps=50) for s in range(40)])   # ~6 pages
     data = path.read_bytes()
     path.write_bytes(os.urandom(8192) if damage == "garbage" else data[:len(data) // 2])
     before = _listing(tmp_path)
@@ -293,7 +293,7 @@ def test_two_runs_on_one_store_lose_and_duplicate_nothing(tmp_path):
     assert sorted(r["config"]["seed"] for r in recs) == list(range(9))
     serial = tmp_path / "serial.sqlite"
     with Store(serial) as st:
-        run_sweep([TrialConfig("pendulum", "ktd", seed=s, steps=300) for s in range(9)], store=st, jobs=1, quiet=True)
+        run_sweep([TrialConfig.of("pendulum", "ktd", seed=s, steps=300) for s in range(9)], store=st, jobs=1, quiet=True)
         want = st.records()
     assert [(r["key"], r["episode_ends"]) for r in recs] == [(r["key"], r["episode_ends"]) for r in want]
 
@@ -302,7 +302,7 @@ def test_two_runs_on_one_store_lose_and_duplicate_nothing(tmp_path):
 
 
 def _export_rows(tmp_path):
-    path = _stored(tmp_path, [TrialConfig("pendulum", "ktd", seed=0, steps=2000)])
+    path = _stored(tmp_path, [TrialConfig.of("pendulum", "ktd", seed=0, steps=2000)])
     out = tmp_path / "good.csv"
     with Store(path, readonly=True) as st:
         st.export_csv(out)
@@ -364,7 +364,7 @@ def test_report_refuses_a_csv_that_is_not_utf8_and_reads_long_fields(tmp_path, c
 
 
 def _cfgs():
-    return [TrialConfig("pendulum", "ktd", seed=s, steps=60) for s in range(3)]
+    return [TrialConfig.of("pendulum", "ktd", seed=s, steps=60) for s in range(3)]
 
 
 def test_a_store_locked_past_its_timeout_loses_no_trial(tmp_path):

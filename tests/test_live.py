@@ -71,7 +71,7 @@ def test_labels_reach_their_own_step_within_the_window_and_are_refused_after():
 def test_a_trial_is_a_session_with_the_simulated_trainer():
     from ktdfb.experiments.runner import TrialConfig, run_trial
 
-    rec = run_trial(TrialConfig("pendulum", "ktd-fb", 1.0, 1.0, seed=4, steps=300))
+    rec = run_trial(TrialConfig.of("pendulum", "ktd-fb", 1.0, 1.0, seed=4, steps=300))
     sess = Session(SessionConfig("pendulum", "ktd-fb", seed=4))
     trainer = SimulatedTrainer(pendulum_heuristic, 1.0, 1.0, seed=sess.trainer_seed)
     for _ in range(300):

@@ -1,6 +1,7 @@
 """The committed results (docs/results, docs/reproduction.md) are what ``make results``
 writes from the committed records, and its pooling counts each seed once."""
 
+import json
 import math
 import pathlib
 import shutil
@@ -40,6 +41,33 @@ def test_a_summary_pools_with_records_of_other_seeds_and_each_seed_counts_once()
     cell = results._combine({1: 99.0, 3: 7.0, 4: 1.0}, s)  # seed 1 is counted in the summary
     assert cell.stats == pytest.approx((*mean_se(list(whole.values())), 5))
     assert pooled([s.stats]) == pytest.approx(s.stats)
+
+
+def _trial(domain, agent, seed, ends, *, steps=2000, variant="", overflow=0):
+    return {"config": {"domain": domain, "agent": agent, "rho_tp": 1.0, "rho_tn": 1.0, "seed": seed, "steps": steps,
+                       "variant": variant}, "episode_ends": ends, "finished": len(ends), "overflow": overflow}
+
+
+def test_deviation_rows_come_from_the_variants_trials_and_the_default_row_from_the_default_trials():
+    """Counted by hand: a variant's records pool with its summary (each seed once), a
+    trial that overflowed before the horizon is left out and said, and the default row
+    holds the default trials of the agents the domain's variants ran."""
+    name = "start at rest"
+    recs = [_trial("acrobot", "ktd", 5, [10, 20, 30], variant=name),
+            _trial("acrobot", "ktd", 6, [10], variant=name),
+            _trial("acrobot", "ktd", 7, [10, 20], variant=name, overflow=1500),      # left out
+            _trial("acrobot", "ktd", 8, [10, 20], variant=name, overflow=2500),      # valid to 2000
+            _trial("acrobot", "ktd", 0, [1, 2, 3, 4]), _trial("acrobot", "ktd", 1, [1, 2]),
+            _trial("acrobot", "bql-ps", 0, [1])]     # no variant of BQL+PS ran: not in the default row
+    summary = results.Summary("deviation", "acrobot", "ktd", name, (1.0, 1.0), 2000, 2.0, 0.5, 5,
+                              frozenset(range(5)), "", "abc1234", "")
+    rows = {(d, v): by for d, v, t, by in results.deviations(recs, [summary])}
+    cell, note = rows["acrobot", name]["ktd"]
+    assert cell.stats == pytest.approx(pooled([(2.0, 0.5, 5), (*mean_se([3, 1, 2]), 3)]))
+    assert note == "1 of 9 overflowed" and cell.sources == ["summary abc1234 0-4", "records 5-6 8"]
+    default = rows["acrobot", "default (RK4, Gymnasium start)"]
+    assert set(default) == {"ktd"} and default["ktd"][0].stats == pytest.approx((*mean_se([4, 2]), 2))
+    assert ("pendulum", "UCB c = 8") not in rows     # nothing ran
 
 
 def test_seed_ranges_read_back():
@@ -205,7 +233,10 @@ def test_committed_records_of_this_platform_rerun_bit_for_bit():
     n = 200
     for group in sample.values():
         for r in group:
-            cfg = TrialConfig(**{f.name: r["config"][f.name] for f in dataclasses.fields(TrialConfig)})
+            cfg = TrialConfig.from_record(r["config"])
+            # the key a record was stored under is the one its configuration gives (code aside)
+            assert ({k: v for k, v in json.loads(cfg.key).items() if k != "code"}
+                    == {k: v for k, v in json.loads(r["key"]).items() if k != "code"}), r["key"]
             again = run_trial(dataclasses.replace(cfg, steps=min(n, cfg.steps)))
             assert again["episode_ends"] == [e for e in r["episode_ends"] if e <= n], r["key"]
 

@@ -73,7 +73,7 @@ class _Tty(io.StringIO):
 
 
 def test_progress_is_a_bar_on_a_terminal_and_plain_lines_elsewhere(monkeypatch):
-    todo = [TrialConfig("pendulum", "ktd", seed=s, steps=100) for s in range(2)]
+    todo = [TrialConfig.of("pendulum", "ktd", seed=s, steps=100) for s in range(2)]
     plain = io.StringIO()
     pr = Progress(todo, file=plain)
     pr.advance(todo[0].key, 50)             # inside a trial: no line before a minute has passed
@@ -94,14 +94,14 @@ def test_progress_is_a_bar_on_a_terminal_and_plain_lines_elsewhere(monkeypatch):
 
 
 def test_a_trial_reports_its_steps_and_the_record_is_unchanged():
-    cfg = TrialConfig("pendulum", "ktd-fb", seed=1, steps=250)
+    cfg = TrialConfig.of("pendulum", "ktd-fb", seed=1, steps=250)
     seen = []
     rec = run_trial(cfg, progress=seen.append)
     assert seen == list(range(2, 251, 2)) and rec["episode_ends"] == run_trial(cfg)["episode_ends"]
 
 
 def test_a_pool_sweep_reports_steps_from_inside_its_trials(monkeypatch):
-    todo = [TrialConfig("pendulum", "ktd", seed=s, steps=400) for s in range(2)]
+    todo = [TrialConfig.of("pendulum", "ktd", seed=s, steps=400) for s in range(2)]
     calls = []
     monkeypatch.setattr(Progress, "advance", lambda self, key, n: calls.append((key, n)))
     out = run_sweep(todo, jobs=2, quiet=True)
@@ -181,8 +181,8 @@ def test_a_live_session_stores_its_agent_for_watch_and_evaluate(tmp_path, capsys
 def test_a_users_gymnasium_task_runs_through_the_api_run_and_live(tmp_path, capsys):
     preset = resolve_preset(CARTPOLE)
     assert preset.env_id == "CartPole-v1" and CARTPOLE not in PRESETS
-    rec_fb = run_trial(TrialConfig(CARTPOLE, "ktd-fb", seed=0, steps=1500))
-    rec_ktd = run_trial(TrialConfig(CARTPOLE, "ktd", seed=0, steps=1500))
+    rec_fb = run_trial(TrialConfig.of(CARTPOLE, "ktd-fb", seed=0, steps=1500))
+    rec_ktd = run_trial(TrialConfig.of(CARTPOLE, "ktd", seed=0, steps=1500))
     # the trainer's lean rule teaches KTD+FB to balance; the time limit restarts, uncounted
     assert rec_fb["finished"] < rec_ktd["finished"] and rec_fb["restarts"][:2] == [500, 1000]
     assert main(["run", CARTPOLE, "ktd-fb", "--steps", "200", "--trials", "2", "--jobs", "2", "--quiet",

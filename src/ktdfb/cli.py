@@ -164,6 +164,9 @@ def _sweep_commands(command):
     r.add_argument("--rho-tp", type=_rho, default=1.0, help="trainer true-positive rate in [0, 1] (default 1)")
     r.add_argument("--rho-tn", type=_rho, default=1.0, help="trainer true-negative rate in [0, 1] (default 1)")
     r.add_argument("--seed", type=_seed, default=0, help="first trial seed (default 0)")
+    r.add_argument("--variant", default="", metavar="NAME",
+                   help="a deviation variant of the domain's settings (ktdfb.experiments.variants; an unknown "
+                        "name lists the domain's; default: the default settings)")
     r.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     q = command("reproduce", "Table 2, Figure 2, Figure 3 with the paper's beside", [common])
     q.add_argument("what", choices=("table2", "figure2", "figure3", "all"), metavar="WHAT",
@@ -361,33 +364,42 @@ def cmd_run(args) -> int:
         raise _bad_argument(f"--seed {args.seed} with --trials {args.trials}: the last seed would "
                          f"pass 2**63 - 1")
     _check_store_path(args.store)
-    cfgs = [TrialConfig(args.domain, args.agent, args.rho_tp, args.rho_tn, args.seed + i, args.steps)
-            for i in range(args.trials)]
+    cfgs = [TrialConfig.of(args.domain, args.agent, args.rho_tp, args.rho_tn, args.seed + i, args.steps,
+                           variant=args.variant) for i in range(args.trials)]
     t0 = time.time()
     res = _sweep(cfgs, args)
-    per = [res[c.key]["finished"] for c in cfgs]
-    m = sum(per) / len(per)
+    overflowed = [c.seed for c in cfgs if res[c.key].get("overflow")]
+    per = [res[c.key]["finished"] for c in cfgs if not res[c.key].get("overflow")]
+    m = sum(per) / len(per) if per else float("nan")
     se = (math.sqrt(sum((x - m) ** 2 for x in per) / (len(per) - 1) / len(per)) if len(per) > 1 else float("nan"))
     what = "failures" if args.domain == "pendulum" else "successes"
-    print(f"{args.domain} {args.agent} rho=({args.rho_tp}, {args.rho_tn}): finished episodes ({what}) "
-          f"in {args.steps} steps: {m:.2f} +- {se:.2f} (s.e., {len(per)} trials)")
+    variant = f" variant {args.variant!r}" if args.variant else ""
+    print(f"{args.domain} {args.agent}{variant} rho=({args.rho_tp}, {args.rho_tn}): finished episodes ({what}) "
+          f"in {args.steps} steps: {m:.2f} +- {se:.2f} (s.e., {len(per)} trials)"
+          + (f"; the posterior overflowed in {len(overflowed)} trial(s), left out (seeds "
+             f"{', '.join(map(str, overflowed))})" if overflowed else ""))
     if args.json:   # strict JSON: one trial has no s.e., written null (NaN is not JSON)
         print(json.dumps({"domain": args.domain, "agent": args.agent, "steps": args.steps, "trials": args.trials,
-                          "rho_tp": args.rho_tp, "rho_tn": args.rho_tn, "seed": args.seed, "finished_mean": m,
-                          "finished_se": None if math.isnan(se) else se, "per_trial": per,
+                          "rho_tp": args.rho_tp, "rho_tn": args.rho_tn, "seed": args.seed,
+                          "finished_mean": None if math.isnan(m) else m, "variant": args.variant,
+                          "finished_se": None if math.isnan(se) else se, "per_trial": per, "overflowed": overflowed,
                           "wall_s": round(time.time() - t0, 3)}, allow_nan=False))
     return 0
 
 
 def cmd_reproduce(args) -> int:
+    from .experiments.analysis import default_settings
     from .experiments.report import write_report
 
     _check_writable_dir(args.out)
     _check_store_path(args.store)
     cfgs, hz, trials, rhos = reproduce_plan(args.what, args.domains, args.trials, args.quick)
     t0 = time.time()
-    records = list(_sweep(cfgs, args).values())
+    records, overflowed = default_settings(_sweep(cfgs, args).values())
     wall = time.time() - t0
+    if overflowed:
+        print(f"ktdfb: note: the posterior overflowed in {len(overflowed)} trial(s); they are left out",
+              file=sys.stderr)
     per = ", ".join(f"{d} {trials[d]}" for d in args.domains)
     head = (f"# Table 2 (reproduced)\n\n`ktdfb reproduce {args.what}"
             f"{f' --trials {args.trials}' if args.trials else ''}{' --quick' if args.quick else ''}"
@@ -463,7 +475,7 @@ def cmd_report(args) -> int:
     truncation; of equal length, the newest code's), and a trial counts only where it is
     at least as long as the horizon (Table 2: 2000 steps, Figure 3: 2000, Figure 2: 5000
     or the longest stored)."""
-    from .experiments.analysis import horizons, longest_trials
+    from .experiments.analysis import default_settings, horizons, longest_trials
     from .experiments.report import write_report
     from .experiments.store import StoreError, read_records
 
@@ -479,6 +491,10 @@ def cmd_report(args) -> int:
     stores = " ".join(str(p) for p in args.store)
     if args.summaries is not None or args.page is not None:
         return _report_results(args, records, differing)
+    records, aside = default_settings(records)
+    if aside:   # Table 2 and the figures are of the default settings: variants go to the results page
+        print(f"ktdfb: note: {len(aside)} stored trial(s) of a deviation variant or whose posterior overflowed "
+              "are left out", file=sys.stderr)
     domains = args.domains or [d for d in DOMAIN_NAMES if any(r["config"]["domain"] == d for r in records)]
     records = [r for r in records if r["config"]["domain"] in domains]
     if not records:

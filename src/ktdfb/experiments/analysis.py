@@ -10,8 +10,8 @@ from collections import defaultdict
 import numpy as np
 from scipy import stats
 
-__all__ = ["PAPER_TABLE2", "PAPER_HORIZONS", "horizons", "finished_at", "curves", "group", "longest_trials", "mean_se", "pooled",
-           "same_platform", "welch", "welch_from_stats"]
+__all__ = ["PAPER_TABLE2", "PAPER_HORIZONS", "horizons", "finished_at", "curves", "default_settings", "group",
+           "longest_trials", "mean_se", "pooled", "same_platform", "welch", "welch_from_stats"]
 
 # Table 2 of the paper: finished episodes after 2000 steps (octopus: 4000), perfect trainer
 PAPER_TABLE2 = {
@@ -44,6 +44,16 @@ def curves(records, steps: int) -> np.ndarray:
         ends = np.asarray([e for e in r["episode_ends"] if e <= steps], int)
         np.add.at(out[i], ends - 1, 1)
     return np.cumsum(out, axis=1)
+
+
+def default_settings(records) -> tuple[list, list]:
+    """(the trials at the default settings that ran to their end, the others): Table 2 and
+    the figures are of the first; deviation variants and trials whose posterior overflowed
+    go to the results page's deviations table."""
+    kept, aside = [], []
+    for r in records:
+        (aside if r["config"].get("variant") or r.get("overflow") else kept).append(r)
+    return kept, aside
 
 
 def group(records, *, rho=None):
@@ -110,7 +120,7 @@ def longest_trials(records, differing: list | None = None) -> list[dict]:
     by_trial = defaultdict(list)
     for r in records:
         c = r["config"]
-        by_trial[c["domain"], c["agent"], c["rho_tp"], c["rho_tn"], c["seed"]].append(r)
+        by_trial[c["domain"], c["agent"], c["rho_tp"], c["rho_tn"], c["seed"], c.get("variant", "")].append(r)
     out = []
     for rs in by_trial.values():
         same_code = defaultdict(list)   # the runs of one configuration and code, any length

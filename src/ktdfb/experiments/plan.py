@@ -33,10 +33,10 @@ def reproduce_plan(what: str, domains, n_trials=None, quick=False):
     steps = {d: hz[d]["figure2"] if want_f2 else hz[d]["table2"] for d in domains}
     cfgs = []
     if want_t2 or want_f2:
-        cfgs += [TrialConfig(d, a, 1.0, 1.0, s, steps[d]) for d in domains for a in AGENTS
+        cfgs += [TrialConfig.of(d, a, 1.0, 1.0, s, steps[d]) for d in domains for a in AGENTS
                  for s in range(trials[d])]
     if want_f3:
-        cfgs += [TrialConfig(d, "ktd-fb", r, r, s, hz[d]["figure3"]) for d in domains for r in rhos
+        cfgs += [TrialConfig.of(d, "ktd-fb", r, r, s, hz[d]["figure3"]) for d in domains for r in rhos
                  for s in range(trials[d])
                  if not (r == 1.0 and steps[d] >= hz[d]["figure3"] and (want_t2 or want_f2))]
     return cfgs, hz, trials, rhos

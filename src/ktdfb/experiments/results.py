@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 from .analysis import PAPER_TABLE2, finished_at, horizons, mean_se, pooled, welch_from_stats
 
-__all__ = ["AGENTS", "DOMAINS", "Cell", "Summary", "claims", "deviations", "figure2_curves", "figure3_points",
+__all__ = ["AGENTS", "DOMAINS", "Cell", "Summary", "claims", "deviations", "deviations_markdown", "figure2_curves", "figure3_points",
            "fill_page", "read_summaries", "render", "seeds_text", "table2_cells", "table2_markdown",
            "write_results"]
 
@@ -135,11 +135,25 @@ def _combine(values: dict, summary: Summary | None) -> Cell:
     return cell
 
 
-def _perfect(records, domain, agent, steps, rho=(1.0, 1.0)):
-    """The records of one cell that are at least ``steps`` long, by seed."""
+def _valid_to(r, steps) -> bool:
+    """The record holds its trial's first ``steps`` steps: it is that long and its
+    posterior did not overflow before (a record's ``overflow``: the step that failed)."""
+    return r["config"]["steps"] >= steps and not 0 < r.get("overflow", 0) <= steps
+
+
+def _perfect(records, domain, agent, steps, rho=(1.0, 1.0), variant=""):
+    """The records of one cell (default settings unless ``variant``) that hold its first
+    ``steps`` steps, by seed."""
     return {r["config"]["seed"]: r for r in records
-            if (r["config"]["domain"], r["config"]["agent"]) == (domain, agent)
-            and (r["config"]["rho_tp"], r["config"]["rho_tn"]) == rho and r["config"]["steps"] >= steps}
+            if (r["config"]["domain"], r["config"]["agent"], r["config"].get("variant", "")) == (domain, agent, variant)
+            and (r["config"]["rho_tp"], r["config"]["rho_tn"]) == rho and _valid_to(r, steps)}
+
+
+def _overflowed(records, domain, agent, steps, variant) -> int:
+    """Trials of a cell whose posterior overflowed within its first ``steps`` steps."""
+    return sum(1 for r in records if (r["config"]["domain"], r["config"]["agent"], r["config"].get("variant", ""))
+               == (domain, agent, variant) and (r["config"]["rho_tp"], r["config"]["rho_tn"]) == (1.0, 1.0)
+               and 0 < r.get("overflow", 0) <= steps)
 
 
 def _summary(summaries, figure, domain, agent, step, rho=(1.0, 1.0), variant=""):
@@ -187,7 +201,7 @@ def figure3_points(records, summaries) -> dict:
         h = horizons(d)["figure3"]
         rhos = {r["config"]["rho_tp"] for r in records if r["config"]["domain"] == d
                 and r["config"]["agent"] == "ktd-fb" and r["config"]["rho_tp"] == r["config"]["rho_tn"]
-                and r["config"]["steps"] >= h}
+                and not r["config"].get("variant") and _valid_to(r, h)}
         rhos |= {s.rho[0] for s in summaries if s.figure == "figure3" and s.domain == d}
         if len(rhos) < 2:
             continue
@@ -197,13 +211,34 @@ def figure3_points(records, summaries) -> dict:
     return out
 
 
-def deviations(summaries) -> list[tuple[str, str, int, dict]]:
-    """The deviation runs: [(domain, variant, steps, {agent: Summary})] in file order."""
-    rows: dict = {}
-    for s in summaries:
-        if s.figure == "deviation":
-            rows.setdefault((s.domain, s.variant, s.step), {})[s.agent] = s
-    return [(d, v, t, by_agent) for (d, v, t), by_agent in rows.items()]
+def deviations(records, summaries) -> list[tuple[str, str, int, dict]]:
+    """The deviation runs: [(domain, variant, steps, {agent: (Cell, note)})], in the order
+    of :data:`ktdfb.experiments.variants.VARIANTS`, at Table 2's horizon, with a perfect
+    trainer.  A variant's cell pools its records (trials with that variant in their key)
+    with its summary, each seed once; a domain's default variant is its default trials,
+    for the agents its other variants ran.  ``note`` says how many trials overflowed before
+    the horizon (they are left out)."""
+    from .variants import VARIANTS
+
+    rows, ran = [], {}
+    for v in sorted((v for v in VARIANTS if v.domain in DOMAINS), key=lambda v: v.default):
+        h = horizons(v.domain)["table2"]
+        by_agent = {}
+        for a in (ran.get(v.domain, ()) if v.default else AGENTS):
+            values = {s: finished_at(r, h) for s, r in _perfect(records, v.domain, a, h, variant=v.key_name).items()}
+            summary = _summary(summaries, "deviation", v.domain, a, h, variant=v.name)
+            bad = _overflowed(records, v.domain, a, h, v.key_name)
+            if values or summary is not None or bad:
+                cell = _combine(values, summary)
+                notes = [summary.note] if summary is not None and summary.note and "summary" in cell.sources[0] else []
+                if bad:
+                    notes.append(f"{bad} of {cell.trials + bad} overflowed")
+                by_agent[a] = (cell, "; ".join(notes))
+        if by_agent:
+            rows.append((v, h, by_agent))
+            ran.setdefault(v.domain, set()).update(by_agent)
+    order = {(v.domain, v.name): i for i, v in enumerate(VARIANTS)}
+    return [(v.domain, v.name, h, by) for v, h, by in sorted(rows, key=lambda row: order[row[0].domain, row[0].name])]
 
 
 # ---------------------------------------------------------------- the claims of Sec. 5
@@ -367,20 +402,23 @@ def _figure3_csv(points) -> str:
                 + [[d, repr(rho), repr(c.mean), repr(c.se), c.trials] for (d, rho), c in points.items()])
 
 
-def _deviations(devs) -> tuple[str, str]:
-    lines = ["| domain | variant | steps | KTD+FB | KTD | unknown rho | BQL+PS | trials | commit |",
+def deviations_markdown(devs) -> tuple[str, str]:
+    """The deviations table (:func:`deviations`'s rows) as Markdown and as CSV."""
+    lines = ["| domain | variant | steps | KTD+FB | KTD | unknown rho | BQL+PS | trials | trials from |",
              "|---|---|---|---|---|---|---|---|---|"]
-    rows = [list(SUMMARY_COLUMNS[1:4]) + ["steps", "mean", "se", "trials", "commit", "note"]]
+    rows = [list(SUMMARY_COLUMNS[1:4]) + ["steps", "mean", "se", "trials", "sources", "note"]]
     for d, v, t, by in devs:
         cols = []
         for a in ("ktd-fb", "ktd", "ktd-fb-unknown", "bql-ps"):
-            s = by.get(a)
-            cols.append("-" if s is None else _fmt(Cell(s.mean, s.se, s.trials)) + (f" ({s.note})" if s.note else ""))
-            if s is not None:
-                rows.append([d, a, v, t, repr(s.mean), repr(s.se), s.trials, s.commit, s.note])
-        n = sorted({s.trials for s in by.values()})
-        commits = sorted({s.commit for s in by.values()})
-        lines.append(f"| {d} | {v} | {t} | " + " | ".join(cols) + f" | {'/'.join(map(str, n))} | {', '.join(commits)} |")
+            if a not in by:
+                cols.append("-")
+                continue
+            c, note = by[a]
+            cols.append(_fmt(c) + (f" ({note})" if note else ""))
+            rows.append([d, a, v, t, repr(c.mean), repr(c.se), c.trials, "; ".join(c.sources), note])
+        n = sorted({c.trials for c, _ in by.values()})
+        sources = sorted({src for c, _ in by.values() for src in c.sources})
+        lines.append(f"| {d} | {v} | {t} | " + " | ".join(cols) + f" | {'/'.join(map(str, n))} | {'; '.join(sources)} |")
     return "\n".join(lines) + "\n", _csv(rows)
 
 
@@ -396,6 +434,8 @@ def _cost(records) -> str:
     groups: dict = {}
     for r in records:
         c = r["config"]
+        if c.get("variant"):
+            continue   # the deviation runs: not part of the reproduction's cost
         groups.setdefault((DOMAINS.index(c["domain"]), AGENTS.index(c["agent"]), c["steps"]), []).append(r["wall_s"])
     lines = ["| domain | agent | steps | trials recorded | s per trial (median) | hours in all |", "|---|---|---|---|---|---|"]
     for (d, a, steps), w in sorted(groups.items()):
@@ -413,7 +453,7 @@ def render(records, summaries) -> dict[str, str]:
 
 def _render(records, summaries, cells, curves, points) -> dict[str, str]:
     t2_md, t2_csv = table2_markdown(cells)
-    dev_md, dev_csv = _deviations(deviations(summaries))
+    dev_md, dev_csv = deviations_markdown(deviations(records, summaries))
     return {"table2.md": t2_md, "table2.csv": t2_csv, "figure2.csv": _figure2_csv(curves),
             "figure3.csv": _figure3_csv(points), "deviations.md": dev_md, "deviations.csv": dev_csv,
             "claims.md": _claims(claims(cells, points)), "cost.md": _cost(records)}

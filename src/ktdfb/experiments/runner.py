@@ -25,7 +25,7 @@ import importlib.resources
 import json
 import platform
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 from threadpoolctl import threadpool_info, threadpool_limits
 
@@ -34,6 +34,7 @@ from ..presets import PRESETS
 from ..references import reference_policy
 from ..session import Session, SessionConfig
 from ..trainers import SimulatedTrainer
+from .variants import find_variant
 
 __all__ = ["TrialConfig", "run_trial", "DOMAINS", "code_fingerprint", "numerics_platform"]
 
@@ -42,37 +43,63 @@ DOMAINS = tuple(PRESETS)
 
 @dataclass(frozen=True)
 class TrialConfig:
-    """What defines a trial (its key in the store)."""
+    """What defines a trial (its key in the store): a session, its length and the
+    variant of the domain's settings it runs under.  ``TrialConfig.of(domain, agent, ...)``
+    builds one from the session's fields."""
 
-    domain: str
-    """'pendulum', 'mountain-car', 'acrobot' or 'octopus'"""
-    agent: str
-    """'ktd', 'ktd-fb', 'ktd-fb-unknown' or 'bql-ps'"""
-    rho_tp: float = 1.0
-    """trainer true-positive rate (the known-rho agents are told it)"""
-    rho_tn: float = 1.0
-    """trainer true-negative rate"""
-    seed: int = 0
-    """trial seed"""
+    session: SessionConfig
+    """the session the trial runs (window 0: the simulated trainer answers at once)"""
     steps: int = 2000
     """length of the continuous run"""
+    variant: str = ""
+    """the name of a :data:`ktdfb.experiments.variants.VARIANTS` entry of the domain;
+    ``""``: the default settings"""
+
+    @classmethod
+    def of(cls, domain: str, agent: str, rho_tp: float = 1.0, rho_tn: float = 1.0, seed: int = 0,
+           steps: int = 2000, *, variant: str = "") -> "TrialConfig":
+        return cls(SessionConfig(domain, agent, rho_tp, rho_tn, seed), steps, variant)
+
+    @classmethod
+    def from_record(cls, config: dict) -> "TrialConfig":
+        """The configuration of a record's ``config`` (:meth:`fields`)."""
+        return cls.of(config["domain"], config["agent"], config["rho_tp"], config["rho_tn"], config["seed"],
+                      config["steps"], variant=config.get("variant", ""))
+
+    domain = property(lambda self: self.session.domain)
+    agent = property(lambda self: self.session.agent)
+    rho_tp = property(lambda self: self.session.rho_tp)
+    rho_tn = property(lambda self: self.session.rho_tn)
+    seed = property(lambda self: self.session.seed)
 
     def validate(self) -> "TrialConfig":
-        self.session_config().validate()          # domain, agent, rho, seed
+        if not isinstance(self.session, SessionConfig):
+            raise ValueError(f"session must be a SessionConfig, got {self.session!r}")
+        self.session.validate()          # domain, agent, rho, seed
+        if self.session.window != 0:
+            raise ValueError(f"a trial's session has window 0 (its trainer answers at once), got {self.session.window!r}")
         if not (isinstance(self.steps, int) and not isinstance(self.steps, bool) and self.steps > 0):
             raise ValueError(f"steps must be a positive integer, got {self.steps!r}")
+        if not isinstance(self.variant, str):
+            raise ValueError(f"variant must be a string, got {self.variant!r}")
+        find_variant(self.domain, self.variant)   # ValueError naming the choices
         return self
 
-    def session_config(self) -> SessionConfig:
-        """The session a trial runs (window 0: the simulated trainer answers at once)."""
-        return SessionConfig(self.domain, self.agent, self.rho_tp, self.rho_tn, self.seed, window=0)
+    def fields(self) -> dict:
+        """The flat configuration a record holds (and its key names, with the code):
+        domain, agent, rho_tp, rho_tn, seed, steps and variant."""
+        return {"domain": self.domain, "agent": self.agent, "rho_tp": self.rho_tp, "rho_tn": self.rho_tn,
+                "seed": self.seed, "steps": self.steps, "variant": self.variant}
 
     @property
     def key(self) -> str:
         """The store key: the configuration and the code/data fingerprint, so a store
         written by another version or with other shipped reference policies is not
-        reused as if it were current."""
-        return json.dumps({**asdict(self), "code": code_fingerprint()}, sort_keys=True)
+        reused as if it were current.  A trial at the default settings names no variant."""
+        key = self.fields()
+        if not self.variant:
+            del key["variant"]
+        return json.dumps({**key, "code": code_fingerprint()}, sort_keys=True)
 
 
 def _data_dir():
@@ -115,25 +142,41 @@ def run_trial(cfg: TrialConfig, *, progress=None, save_agent=None) -> dict:
     """Run one trial; returns its record (JSON-serialisable).
 
     A trial is a :class:`ktdfb.session.Session` (window 0) whose labels come from the
-    simulated trainer: the same code as a person's live session.  ``progress``: called
-    with the number of steps taken, about every 1% of the trial (it only reads; the record
-    is the same with or without it).  ``save_agent``: a path where the final agent is
-    written (:func:`ktdfb.evaluation.save_trained`).
+    simulated trainer: the same code as a person's live session, under the settings of
+    ``cfg.variant``.  A trial whose posterior overflows (``FloatingPointError``, as
+    forgetting can) ends there: its record's ``overflow`` is the step that failed (0: none)
+    and holds the episodes finished before it.  ``progress``: called with the number of
+    steps taken, about every 1% of the trial (it only reads; the record is the same with
+    or without it).  ``save_agent``: a path where the final agent is written
+    (:func:`ktdfb.evaluation.save_trained`).
     """
-    sess = Session(cfg.validate().session_config())
-    trainer = (SimulatedTrainer(reference_policy(cfg.domain), cfg.rho_tp, cfg.rho_tn, seed=sess.trainer_seed)
-               if sess.agent.uses_feedback else None)
+    cfg.validate()
+    if cfg.variant:
+        v = find_variant(cfg.domain, cfg.variant)
+        sess = Session(cfg.session, preset=v.preset(), agent_overrides=v.agent_changes)
+        policy = v.trainer_policy() if sess.agent.uses_feedback else None
+    else:
+        sess = Session(cfg.session)
+        policy = reference_policy(cfg.domain) if sess.agent.uses_feedback else None
+    trainer = None if policy is None else SimulatedTrainer(policy, cfg.rho_tp, cfg.rho_tn, seed=sess.trainer_seed)
     every = max(1, cfg.steps // 100)
+    overflow = 0
     t0 = time.perf_counter()
     # one BLAS thread whatever the backend: the same rounding (so the same record) in a
     # local pool, in-process or on a Dask worker; small BLAS calls gain nothing from threads
     with threadpool_limits(limits=1, user_api="blas"):
         for i in range(1, cfg.steps + 1):
-            sess.step(trainer)
+            try:
+                sess.step(trainer)
+            except FloatingPointError:
+                overflow = i
+                break
             if progress is not None and (i % every == 0 or i == cfg.steps):
                 progress(i)
-    if save_agent is not None:
+    if progress is not None and overflow:
+        progress(cfg.steps)
+    if save_agent is not None and not overflow:
         sess.agent.save(save_agent, domain=cfg.domain)
-    return {"key": cfg.key, "config": asdict(cfg), "finished": sess.finished, "episode_ends": sess.episode_ends,
+    return {"key": cfg.key, "config": cfg.fields(), "finished": sess.finished, "episode_ends": sess.episode_ends,
             "restarts": sess.restarts, "wall_s": time.perf_counter() - t0, "counts": sess.preset.counts,
-            "version": __version__, "platform": numerics_platform()}
+            "version": __version__, "platform": numerics_platform(), "overflow": overflow}

@@ -31,7 +31,8 @@ CREATE TABLE IF NOT EXISTS trials (
     seed INTEGER NOT NULL, steps INTEGER NOT NULL,
     finished INTEGER NOT NULL, episode_ends TEXT NOT NULL, wall_s REAL NOT NULL,
     counts TEXT NOT NULL, version TEXT NOT NULL, restarts TEXT NOT NULL DEFAULT '[]',
-    platform TEXT NOT NULL DEFAULT ''
+    platform TEXT NOT NULL DEFAULT '',
+    variant TEXT NOT NULL DEFAULT '', overflow INTEGER NOT NULL DEFAULT 0
 )
 """
 _SESSION_SCHEMA = (
@@ -43,14 +44,18 @@ _SESSION_SCHEMA = (
         label INTEGER NOT NULL, label_wall REAL NOT NULL, closed_wall REAL,
         PRIMARY KEY (session, step))""",
 )
-# explicit column order (a store migrated by ALTER TABLE has restarts and platform last as well)
+# explicit column order (a store migrated by ALTER TABLE has the later columns last as well)
 _SELECT = ("key, domain, agent, rho_tp, rho_tn, seed, steps, finished, episode_ends, wall_s, counts, version, "
-           "restarts, platform")
+           "restarts, platform, variant, overflow")
 _COLUMNS = ("domain", "agent", "rho_tp", "rho_tn", "seed", "steps", "finished", "wall_s", "counts", "version")
 # an export holds every field of a record, so read_csv_export gives back what the store held
-_EXPORT_COLUMNS = _COLUMNS + ("episode_ends", "restarts", "key", "platform")
-# absent from 0.4.0 exports written before records said their platform: read as ''
-_OPTIONAL_COLUMNS = ("platform",)
+_EXPORT_COLUMNS = _COLUMNS + ("episode_ends", "restarts", "key", "platform", "variant", "overflow")
+# absent from exports written before records said them (platform: 0.4.0; variant and
+# overflow: 0.6.0): read as '', '' (the default settings) and 0 (no overflow)
+_OPTIONAL_COLUMNS = ("platform", "variant", "overflow")
+# columns added to the trials table after its first release, with their definitions
+_ADDED_COLUMNS = (("restarts", "TEXT NOT NULL DEFAULT '[]'"), ("platform", "TEXT NOT NULL DEFAULT ''"),
+                  ("variant", "TEXT NOT NULL DEFAULT ''"), ("overflow", "INTEGER NOT NULL DEFAULT 0"))
 
 
 class StoreError(ValueError):
@@ -110,10 +115,9 @@ class Store:
             self.conn.execute("PRAGMA journal_mode=WAL")
             self.conn.execute(_SCHEMA)
             cols = {row[1] for row in self.conn.execute("PRAGMA table_info(trials)")}
-            if "restarts" not in cols:   # a store written before forced restarts were recorded
-                self.conn.execute("ALTER TABLE trials ADD COLUMN restarts TEXT NOT NULL DEFAULT '[]'")
-            if "platform" not in cols:   # a store written before records said their platform
-                self.conn.execute("ALTER TABLE trials ADD COLUMN platform TEXT NOT NULL DEFAULT ''")
+            for name, definition in _ADDED_COLUMNS:   # a store written before the column existed
+                if name not in cols:
+                    self.conn.execute(f"ALTER TABLE trials ADD COLUMN {name} {definition}")
             for stmt in _SESSION_SCHEMA:
                 self.conn.execute(stmt)
             if "agent" not in {row[1] for row in self.conn.execute("PRAGMA table_info(sessions)")}:
@@ -185,10 +189,11 @@ class Store:
         c = record["config"]
         with self.conn:
             self.conn.execute(
-                f"INSERT OR REPLACE INTO trials ({_SELECT}) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                f"INSERT OR REPLACE INTO trials ({_SELECT}) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
                 (record["key"], c["domain"], c["agent"], c["rho_tp"], c["rho_tn"], c["seed"], c["steps"],
                  record["finished"], json.dumps(record["episode_ends"]), record["wall_s"], record["counts"],
-                 record["version"], json.dumps(record.get("restarts", [])), record.get("platform", "")))
+                 record["version"], json.dumps(record.get("restarts", [])), record.get("platform", ""),
+                 c.get("variant", ""), record.get("overflow", 0)))
 
     def get(self, key: str) -> dict | None:
         rows = self._query(f"SELECT {self._select} FROM trials WHERE key = ?", (key,))
@@ -199,11 +204,13 @@ class Store:
 
     @staticmethod
     def _record(row) -> dict:
-        key, domain, agent, rho_tp, rho_tn, seed, steps, finished, ends, wall_s, counts, version, restarts, plat = row
-        config = {"domain": domain, "agent": agent, "rho_tp": rho_tp, "rho_tn": rho_tn, "seed": seed, "steps": steps}
+        (key, domain, agent, rho_tp, rho_tn, seed, steps, finished, ends, wall_s, counts, version, restarts, plat,
+         variant, overflow) = row
+        config = {"domain": domain, "agent": agent, "rho_tp": rho_tp, "rho_tn": rho_tn, "seed": seed, "steps": steps,
+                  "variant": variant}
         return {"key": key, "config": config, "finished": finished, "episode_ends": json.loads(ends),
                 "restarts": json.loads(restarts), "wall_s": wall_s, "counts": counts, "version": version,
-                "platform": plat}
+                "platform": plat, "overflow": overflow}
 
     # ------------------------------------------------------------ sessions
     def put_session(self, session_id: str, config: dict, version: str) -> None:
@@ -292,6 +299,8 @@ class Store:
         cols["restarts"] = [r.get("restarts", []) for r in rows]
         cols["key"] = [r["key"] for r in rows]
         cols["platform"] = [r.get("platform", "") for r in rows]
+        cols["variant"] = [r["config"].get("variant", "") for r in rows]
+        cols["overflow"] = [r.get("overflow", 0) for r in rows]
         pq.write_table(pa.table(cols), path)
         return len(rows)
 
@@ -300,7 +309,8 @@ def _csv_row(r: dict) -> list:
     c = r["config"]
     return [c["domain"], c["agent"], repr(c["rho_tp"]), repr(c["rho_tn"]), c["seed"], c["steps"], r["finished"],
             repr(r["wall_s"]), r["counts"], r["version"], json.dumps(r["episode_ends"]),
-            json.dumps(r.get("restarts", [])), r["key"], r.get("platform", "")]
+            json.dumps(r.get("restarts", [])), r["key"], r.get("platform", ""), c.get("variant", ""),
+            r.get("overflow", 0)]
 
 
 def append_csv_export(path, records) -> None:
@@ -332,6 +342,7 @@ def _check_record(rec: dict) -> None:
     from ..agents import AGENTS
     from ..session import SEED_MAX
     from .runner import DOMAINS
+    from .variants import find_variant
 
     c = rec["config"]
     agents = sorted(AGENTS)
@@ -352,13 +363,18 @@ def _check_record(rec: dict) -> None:
             raise ValueError(f"{name} must be increasing steps in [1, {c['steps']}]")
     if rec["finished"] != len(rec["episode_ends"]):
         raise ValueError(f"finished = {rec['finished']} but {len(rec['episode_ends'])} episode ends")
+    if not 0 <= rec["overflow"] <= c["steps"] or (rec["overflow"] and rec["episode_ends"]
+                                                   and rec["episode_ends"][-1] >= rec["overflow"]):
+        raise ValueError(f"overflow must be 0 or a step in [1, {c['steps']}] after the last episode end, "
+                         f"got {rec['overflow']}")
+    find_variant(c["domain"], c["variant"])     # ValueError naming the domain's variants
     if not (math.isfinite(rec["wall_s"]) and rec["wall_s"] >= 0):
         raise ValueError(f"wall_s must be a finite number >= 0, got {rec['wall_s']!r}")
     try:
         key = json.loads(rec["key"])
     except ValueError:
         raise ValueError("key is not the JSON of a trial configuration") from None
-    if not isinstance(key, dict) or any(key.get(k) != v for k, v in c.items()):
+    if not isinstance(key, dict) or any(key.get(k, "" if k == "variant" else None) != v for k, v in c.items()):
         raise ValueError("key does not name this row's configuration")
 
 
@@ -394,12 +410,13 @@ def read_csv_export(path) -> list[dict]:
                     if any("\x00" in v for v in row.values()):
                         raise ValueError("a field holds a NUL byte")
                     config = {"domain": row["domain"], "agent": row["agent"], "rho_tp": float(row["rho_tp"]),
-                              "rho_tn": float(row["rho_tn"]), "seed": int(row["seed"]), "steps": int(row["steps"])}
+                              "rho_tn": float(row["rho_tn"]), "seed": int(row["seed"]), "steps": int(row["steps"]),
+                              "variant": row.get("variant") or ""}
                     rec = {"key": row["key"], "config": config, "finished": int(row["finished"]),
                            "episode_ends": _int_list(row["episode_ends"], "episode_ends"),
                            "restarts": _int_list(row["restarts"], "restarts"),
                            "wall_s": float(row["wall_s"]), "counts": row["counts"], "version": row["version"],
-                           "platform": row.get("platform") or ""}
+                           "platform": row.get("platform") or "", "overflow": int(row.get("overflow") or 0)}
                 except (TypeError, ValueError, RecursionError) as e:   # json.JSONDecodeError is a ValueError
                     raise StoreError(f"{path} line {line}: not a trial record ({e})") from None
                 try:
