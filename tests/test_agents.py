@@ -321,19 +321,19 @@ def test_unknown_rho_learns_the_trainers_accuracy():
     assert np.unravel_index(post.argmax(), post.shape) == (1, 1)
 
 
-def test_sigma_stays_symmetric_psd_over_1e5_random_updates():
+@pytest.mark.parametrize("n", [20_000, pytest.param(100_000, marks=pytest.mark.slow)])
+def test_sigma_stays_symmetric_psd_over_many_random_updates(n):
     feats = TableFeatures(3, 2, seed=3)
     agent = ag.KTDFBAgent(feats, seed=0, rho_tp=0.9, rho_tn=0.8, gamma=0.95)
     rng = np.random.default_rng(6)
-    S_in = rng.normal(size=(100_000, 2)) * 2
-    A = rng.integers(3, size=100_000)
-    R = rng.normal(size=100_000)
-    F = rng.integers(3, size=100_000)
-    for t in range(100_000):
+    S_in = rng.normal(size=(n, 2)) * 2
+    A = rng.integers(3, size=n)
+    R = rng.normal(size=n)
+    F = rng.integers(3, size=n)
+    for t in range(n):
         f = None if F[t] == 2 else bool(F[t])
-        agent.observe(S_in[t], int(A[t]), float(R[t]), S_in[(t + 1) % 100_000], int(A[(t + 1) % 100_000]),
-                      False, f)
-        if t % 20_000 == 0 or t == 99_999:
+        agent.observe(S_in[t], int(A[t]), float(R[t]), S_in[(t + 1) % n], int(A[(t + 1) % n]), False, f)
+        if t % 5_000 == 0 or t == n - 1:
             S = agent.Sigma
             assert np.array_equal(S, S.T) and np.isfinite(S).all()
             ev = np.linalg.eigvalsh(S)

@@ -101,9 +101,10 @@ def test_pressure_pushes_towards_the_rest_area():
         assert force[n] @ (centre - xy) > 0
 
 
-def test_ten_to_the_five_random_steps_stay_finite_and_bounded():
+@pytest.mark.parametrize("n", [20_000, pytest.param(100_000, marks=pytest.mark.slow)])
+def test_random_steps_stay_finite_and_bounded(n):
     rng = np.random.default_rng(0)
-    actions = rng.integers(8, size=100_000)
+    actions = rng.integers(8, size=n)
     env = OctopusArmEnv()
     s, _ = env.reset()
     worst_v = worst_r = 0.0

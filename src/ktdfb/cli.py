@@ -475,8 +475,8 @@ def cmd_report(args) -> int:
     truncation; of equal length, the newest code's), and a trial counts only where it is
     at least as long as the horizon (Table 2: 2000 steps, Figure 3: 2000, Figure 2: 5000
     or the longest stored)."""
-    from .experiments.analysis import default_settings, horizons, longest_trials
-    from .experiments.report import write_report
+    from .experiments.analysis import default_settings
+    from .experiments.report import report_stored
     from .experiments.store import StoreError, read_records
 
     for path in args.store:
@@ -499,34 +499,13 @@ def cmd_report(args) -> int:
     records = [r for r in records if r["config"]["domain"] in domains]
     if not records:
         raise SystemExit(f"ktdfb: error: --store {stores} holds no trials of {', '.join(domains) or 'any domain'}")
-    versions = sorted({r.get("version", "?") for r in records})
     try:
-        n_stored, records = len(records), longest_trials(records, differing)
+        md, written, skipped, f2, note = report_stored(records, domains, args.out, differing,
+                                                       command=f"ktdfb report --store {stores} --out {args.out}")
     except ValueError as e:
         raise SystemExit(f"ktdfb: error: --store {stores}: {e}") from None
-    note = ""
-    if differing:
-        seeds = ", ".join(f"{a['config']['agent']} seed {a['config']['seed']}" for a, _ in differing)
-        note = (f" {len(differing)} stored trial(s) differ from another run of the same seed and code on another "
-                f"platform, or one that does not say its platform ({seeds}): the longest (first) is kept.")
+    if note:
         print(f"ktdfb: note:{note}", file=sys.stderr)
-    hz = {d: horizons(d) for d in domains}
-
-    def longest(d):   # the longest perfect-trainer trial of domain d
-        return max((r["config"]["steps"] for r in records if r["config"]["domain"] == d
-                    and r["config"]["rho_tp"] == 1.0 == r["config"]["rho_tn"]), default=0)
-
-    f2 = {d: min(hz[d]["figure2"], longest(d)) for d in domains}
-    f3_recs = [r for r in records if r["config"]["steps"] >= hz[r["config"]["domain"]]["table2"]
-               and r["config"]["agent"] == "ktd-fb" and r["config"]["rho_tp"] == r["config"]["rho_tn"]]
-    rhos = sorted({r["config"]["rho_tp"] for r in f3_recs})
-    head = (f"# Table 2 (from a store)\n\n`ktdfb report --store {stores} --out {args.out}`: "
-            f"{n_stored} stored trials of {', '.join(domains)} (code {', '.join(versions)}), {len(records)} after "
-            "keeping the longest of each (agent, rho, seed); the trials column says how many each cell has. "
-            f"The kept trials' own run times sum to {sum(r['wall_s'] for r in records):.0f} s (one core each).{note}\n\n")
-    md, written, skipped = write_report(records, domains, args.out, head=head,
-                                        figure2_steps=f2 if any(f2.values()) else None,
-                                        figure3=(f3_recs, rhos) if len(rhos) > 1 else None)
     print(md)
     if skipped:
         print(f"ktdfb: figures skipped: {skipped}", file=sys.stderr)

@@ -8,10 +8,10 @@ from __future__ import annotations
 import csv
 import pathlib
 
-from .analysis import horizons
+from .analysis import horizons, longest_trials
 from .results import table2_cells, table2_markdown
 
-__all__ = ["write_report"]
+__all__ = ["report_stored", "write_report"]
 
 
 def _write_csv(path, rows) -> None:
@@ -49,3 +49,35 @@ def write_report(records, domains, out, *, head: str, table=True, figure2_steps=
     except ImportError as e:
         return md, written, str(e)
     return md, written, None
+
+
+def report_stored(records, domains, out, differing: list, *, command: str):
+    """``ktdfb report``'s files from stored trials of the default settings (``records``, of
+    ``domains``): a seed counts once per (agent, rho), its longest trial
+    (:func:`~ktdfb.experiments.analysis.longest_trials`, which appends to ``differing`` the
+    pairs that differ across platforms and raises ValueError for those that differ on one);
+    Figure 2 at its horizon or the longest stored perfect-trainer trial, Figure 3 where
+    two or more rhos have Table 2-long KTD+FB trials.  Returns (the table's Markdown, the
+    names written, why figures were skipped or None, Figure 2's horizon per domain, a note
+    on the differing trials or '')."""
+    versions = sorted({r.get("version", "?") for r in records})
+    n_stored, records = len(records), longest_trials(records, differing)
+    seeds = ", ".join(f"{a['config']['agent']} seed {a['config']['seed']}" for a, _ in differing)
+    note = (f" {len(differing)} stored trial(s) differ from another run of the same seed and code on another "
+            f"platform, or one that does not say its platform ({seeds}): the longest (first) is kept."
+            if differing else "")
+    hz = {d: horizons(d) for d in domains}
+    longest = {d: max((r["config"]["steps"] for r in records if r["config"]["domain"] == d
+                       and r["config"]["rho_tp"] == 1.0 == r["config"]["rho_tn"]), default=0) for d in domains}
+    f2 = {d: min(hz[d]["figure2"], longest[d]) for d in domains}
+    f3_recs = [r for r in records if r["config"]["steps"] >= hz[r["config"]["domain"]]["table2"]
+               and r["config"]["agent"] == "ktd-fb" and r["config"]["rho_tp"] == r["config"]["rho_tn"]]
+    rhos = sorted({r["config"]["rho_tp"] for r in f3_recs})
+    head = (f"# Table 2 (from a store)\n\n`{command}`: "
+            f"{n_stored} stored trials of {', '.join(domains)} (code {', '.join(versions)}), {len(records)} after "
+            "keeping the longest of each (agent, rho, seed); the trials column says how many each cell has. "
+            f"The kept trials' own run times sum to {sum(r['wall_s'] for r in records):.0f} s (one core each).{note}\n\n")
+    md, written, skipped = write_report(records, domains, out, head=head,
+                                        figure2_steps=f2 if any(f2.values()) else None,
+                                        figure3=(f3_recs, rhos) if len(rhos) > 1 else None)
+    return md, written, skipped, f2, note
