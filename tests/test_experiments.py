@@ -581,6 +581,9 @@ def test_the_deviation_runs_go_through_the_sweep_and_its_store(tmp_path, capsys)
     assert store.read_bytes() == before and capsys.readouterr().out == out
     with pytest.raises(SystemExit):
         deviations.main(["--store", str(store), "--match", "no such variant"])
+    with pytest.raises(SystemExit) as e:
+        deviations.main(["--store", str(tmp_path / "no" / "dir.sqlite"), "--match", "pendulum UCB c = 8"])
+    assert e.value.code == 2 and "does not exist" in capsys.readouterr().err and not (tmp_path / "no").exists()
 
 
 def test_run_takes_a_variant_and_refuses_an_unknown_one(capsys):

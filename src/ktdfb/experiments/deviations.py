@@ -27,7 +27,7 @@ from .analysis import horizons
 from .backends import run_sweep
 from .results import AGENTS, deviations, deviations_markdown
 from .runner import TrialConfig
-from .store import Store
+from .store import Store, StoreError
 from .variants import VARIANTS, Variant
 
 __all__ = ["variant_trials", "main"]
@@ -77,7 +77,11 @@ def main(argv=None) -> int:
     if not chosen:
         p.error(f"--match {a.match!r}: no variant matches")
     cfgs = variant_trials(chosen, a.agents, a.trials)
-    with Store(a.store) as store:
+    try:
+        store = Store(a.store)
+    except StoreError as e:
+        p.error(f"--store {a.store}: {e}")
+    with store:
         records = list(run_sweep(cfgs, store=store, jobs=a.jobs, address=a.address, quiet=a.quiet).values())
     names = {(v.domain, v.name) for v in chosen}
     rows = [row for row in deviations(records, ()) if (row[0], row[1]) in names]
