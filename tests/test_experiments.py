@@ -88,6 +88,9 @@ def test_store_keeps_forced_restarts_and_opens_an_older_store(tmp_path):
     con.execute("ALTER TABLE trials DROP COLUMN overflow")
     con.commit()
     con.close()
+    with Store(old, readonly=True) as st:      # read as it is (export, report): nothing migrated
+        got = st.get("a")
+        assert got["config"]["variant"] == "" and got["overflow"] == 0 and got["restarts"] == []
     with Store(old) as st:
         got = st.get("a")
         assert got["config"]["variant"] == "" and got["overflow"] == 0 and got["episode_ends"] == [3, 9]

@@ -148,9 +148,9 @@ class Store:
         self._has_sessions = "sessions" in tables
         self._session_agent = self._has_sessions and "agent" in {
             row[1] for row in self.conn.execute("PRAGMA table_info(sessions)")}
-        # a store written before forced restarts / platforms were recorded: their defaults
-        self._select = (_SELECT.replace("restarts", "restarts" if "restarts" in cols else "'[]'")
-                        .replace("platform", "platform" if "platform" in cols else "''"))
+        # a store written before a column was added: the column's default in its place
+        defaults = {name: definition.rsplit("DEFAULT ", 1)[1] for name, definition in _ADDED_COLUMNS}
+        self._select = ", ".join(c if c in cols or c not in defaults else defaults[c] for c in _SELECT.split(", "))
 
     def _query(self, sql: str, params=()) -> list:
         """Rows of a read; a read-only store read as immutable is read again through the
