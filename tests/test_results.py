@@ -207,14 +207,15 @@ def test_no_module_imports_another_modules_private_names():
     assert not found, "\n".join(found)
 
 
-def test_committed_records_of_this_platform_rerun_bit_for_bit():
-    """A sample of the committed records (3 per domain and agent) that name this machine's
-    platform, rerun here: a trial is a pure function of its configuration and code, so its
-    first 200 steps must end the same episodes at the same steps (the truncation property
-    the store relies on).  The records folder holds only records the current code
-    reproduces (a version that changes results removes the ones it invalidates:
-    CHANGELOG.md), whatever version wrote them.  Records of other platforms cannot be
-    checked here."""
+@pytest.mark.parametrize("per_cell", [1, pytest.param(3, marks=pytest.mark.slow)])
+def test_committed_records_of_this_platform_rerun_bit_for_bit(per_cell):
+    """A sample of the committed records (``per_cell`` per domain and agent: 1 in the
+    default run, 3 under -m slow) that name this machine's platform, rerun here: a trial
+    is a pure function of its configuration and code, so its first 200 steps must end the
+    same episodes at the same steps (the truncation property the store relies on).  The
+    records folder holds only records the current code reproduces (a version that changes
+    results removes the ones it invalidates: CHANGELOG.md), whatever version wrote them.
+    Records of other platforms cannot be checked here."""
     import dataclasses
 
     from ktdfb.experiments.runner import TrialConfig, numerics_platform, run_trial
@@ -228,7 +229,7 @@ def test_committed_records_of_this_platform_rerun_bit_for_bit():
     for r in sorted(mine, key=lambda r: r["config"]["seed"]):
         c = r["config"]
         sample.setdefault((c["domain"], c["agent"]), [])
-        if len(sample[c["domain"], c["agent"]]) < 3:
+        if len(sample[c["domain"], c["agent"]]) < per_cell:
             sample[c["domain"], c["agent"]].append(r)
     n = 200
     for group in sample.values():
