@@ -211,8 +211,10 @@ def test_no_module_imports_another_modules_private_names():
 def test_committed_records_of_this_platform_rerun_bit_for_bit(per_cell):
     """A sample of the committed records (``per_cell`` per domain and agent: 1 in the
     default run, 3 under -m slow) that name this machine's platform, rerun here: a trial
-    is a pure function of its configuration and code, so its first 200 steps must end the
-    same episodes at the same steps (the truncation property the store relies on).  The
+    is a pure function of its configuration and code, so its first 200 steps (or up to its
+    first episode end, where that comes later: a check that sees no episode end checks
+    nothing) must end the same episodes at the same steps (the truncation property the
+    store relies on).  The
     records folder holds only records the current code reproduces (a version that changes
     results removes the ones it invalidates: CHANGELOG.md), whatever version wrote them.
     Records of other platforms cannot be checked here."""
@@ -222,7 +224,7 @@ def test_committed_records_of_this_platform_rerun_bit_for_bit(per_cell):
 
     here = numerics_platform()
     recs = [r for p in sorted((RESULTS / "records").glob("*.csv")) for r in read_csv_export(p)]
-    mine = [r for r in recs if r.get("platform") == here]
+    mine = [r for r in recs if r.get("platform") == here and r["episode_ends"]]
     if not mine:
         pytest.skip("no committed record names this machine's platform")
     sample = {}
@@ -231,9 +233,9 @@ def test_committed_records_of_this_platform_rerun_bit_for_bit(per_cell):
         sample.setdefault((c["domain"], c["agent"]), [])
         if len(sample[c["domain"], c["agent"]]) < per_cell:
             sample[c["domain"], c["agent"]].append(r)
-    n = 200
     for group in sample.values():
         for r in group:
+            n = max(200, r["episode_ends"][0])
             cfg = TrialConfig.from_record(r["config"])
             # the key a record was stored under is the one its configuration gives (code aside)
             assert ({k: v for k, v in json.loads(cfg.key).items() if k != "code"}
