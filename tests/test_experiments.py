@@ -599,3 +599,21 @@ def test_run_takes_a_variant_and_refuses_an_unknown_one(capsys):
     with pytest.raises(SystemExit) as e:
         main(["run", "pendulum", "ktd", "--variant", "UCB c = 9", "--steps", "60", "--trials", "1", "--quiet"])
     assert e.value.code == 2 and "variant must be one of" in capsys.readouterr().err
+
+
+def test_a_sweep_starts_its_trials_round_by_round_so_a_cut_short_one_is_balanced():
+    """Counted by hand: each round takes every cell's next seed (its stored trials count
+    as rounds done), the costlier cell first within a round."""
+    from ktdfb.experiments.backends import _order
+
+    cheap = [TrialConfig.of("pendulum", "ktd", seed=s, steps=100) for s in range(3)]
+    dear = [TrialConfig.of("pendulum", "ktd-fb-unknown", seed=s, steps=100) for s in range(3)]
+    configs = cheap + dear
+    order = _order(configs, configs, {})
+    assert [(c.agent, c.seed) for c in order] == [(a, s) for s in range(3) for a in ("ktd-fb-unknown", "ktd")]
+    # two KTD trials stored: the unknown-accuracy cell catches up before KTD's last seed
+    done = {c.key: {} for c in cheap[:2]}
+    todo = [c for c in configs if c.key not in done]
+    order = _order(todo, configs, done)
+    assert [(c.agent, c.seed) for c in order] == [("ktd-fb-unknown", 0), ("ktd-fb-unknown", 1),
+                                                 ("ktd-fb-unknown", 2), ("ktd", 2)]

@@ -22,6 +22,7 @@ import sqlite3
 import sys
 import threading
 import time
+from collections import Counter, defaultdict
 
 from .runner import TrialConfig, run_trial
 from .store import StoreError, append_csv_export
@@ -169,6 +170,24 @@ def _cost(cfg: TrialConfig) -> float:
     return cfg.steps * _AGENT_COST.get(cfg.agent, 1.0) * (dim / 75.0) ** 0.7
 
 
+def _order(todo, configs, done) -> list:
+    """The order trials start in: round by round, each cell's next seed (a cell: the
+    configuration but its seed; a trial's round counts the cell's trials in ``done``
+    before it), so that a sweep cut short leaves its cells filled evenly; within a round
+    the longest first (a rough per-step cost model), so the last trial to start is a
+    short one."""
+    def cell(c):
+        return c.domain, c.agent, c.rho_tp, c.rho_tn, c.steps, c.variant
+
+    stored = Counter(cell(c) for c in configs if c.key in done)
+    by_cell = defaultdict(list)
+    for c in todo:
+        by_cell[cell(c)].append(c)
+    rounds = {c.key: stored[k] + i for k, group in by_cell.items()
+              for i, c in enumerate(sorted(group, key=lambda c: c.seed))}
+    return sorted(todo, key=lambda c: (rounds[c.key], -_cost(c)))
+
+
 def run_sweep(configs, *, store=None, jobs=None, address=None, quiet=False, save_agents=None) -> dict:
     """Run every config not already in ``store``; returns {key: record} for all configs.
 
@@ -186,8 +205,7 @@ def run_sweep(configs, *, store=None, jobs=None, address=None, quiet=False, save
         for c in configs:
             if c.key in have:
                 results[c.key] = store.get(c.key)
-    # longest first (a rough per-step cost model), so the last trial to start is a short one
-    todo = sorted((c for c in configs if c.key not in results), key=_cost, reverse=True)
+    todo = _order([c for c in configs if c.key not in results], configs, results)
     unsaved = {"count": 0, "in_side": 0, "error": None}
     side = unsaved_path(store.path) if store is not None else None
 
