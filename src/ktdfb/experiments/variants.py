@@ -2,8 +2,9 @@
 
 A trial with a variant (:attr:`ktdfb.experiments.runner.TrialConfig.variant`, its name)
 runs through the same runner and store as every other trial; its name is part of the
-trial's key.  The default settings are the variant named ``""``: each domain's first
-entry below names them for the deviations table and runs the default trials themselves.
+trial's key.  The default settings are the variant named ``""``: each domain's entry
+marked ``default`` gives them their row's name in the deviations table, and its trials are
+the default trials themselves.
 
 The exploration constant (c = 2) and the reward noise (sigma_r) are given by the paper;
 their variants are sensitivities, not candidates.  The trainer's reference is the shipped
