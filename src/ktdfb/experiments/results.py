@@ -118,10 +118,16 @@ def read_summaries(path) -> list[Summary]:
     return out
 
 
+def _summary_counts(values: dict, summary: Summary | None) -> bool:
+    """Whether a cell's summary is part of it: it exists and its records do not hold every
+    one of its seeds (module docstring)."""
+    return summary is not None and not summary.seeds <= set(values)
+
+
 def _combine(values: dict, summary: Summary | None) -> Cell:
     """One cell from its records' values {seed: finished episodes} and the summary of the
     same cell, if any, each seed once (module docstring)."""
-    if summary is None or summary.seeds <= set(values):
+    if not _summary_counts(values, summary):
         cell = Cell(*mean_se(list(values.values())), len(values))
         if values:
             cell.sources.append(f"records {seeds_text(values)}")
@@ -141,19 +147,22 @@ def _valid_to(r, steps) -> bool:
     return r["config"]["steps"] >= steps and not 0 < r.get("overflow", 0) <= steps
 
 
+def _of_cell(records, domain, agent, rho, variant):
+    """The records of one cell: (domain, agent, rho) at the settings of ``variant``."""
+    return (r for r in records
+            if (r["config"]["domain"], r["config"]["agent"], r["config"].get("variant", "")) == (domain, agent, variant)
+            and (r["config"]["rho_tp"], r["config"]["rho_tn"]) == rho)
+
+
 def _perfect(records, domain, agent, steps, rho=(1.0, 1.0), variant=""):
     """The records of one cell (default settings unless ``variant``) that hold its first
     ``steps`` steps, by seed."""
-    return {r["config"]["seed"]: r for r in records
-            if (r["config"]["domain"], r["config"]["agent"], r["config"].get("variant", "")) == (domain, agent, variant)
-            and (r["config"]["rho_tp"], r["config"]["rho_tn"]) == rho and _valid_to(r, steps)}
+    return {r["config"]["seed"]: r for r in _of_cell(records, domain, agent, rho, variant) if _valid_to(r, steps)}
 
 
 def _overflowed(records, domain, agent, steps, variant) -> int:
-    """Trials of a cell whose posterior overflowed within its first ``steps`` steps."""
-    return sum(1 for r in records if (r["config"]["domain"], r["config"]["agent"], r["config"].get("variant", ""))
-               == (domain, agent, variant) and (r["config"]["rho_tp"], r["config"]["rho_tn"]) == (1.0, 1.0)
-               and 0 < r.get("overflow", 0) <= steps)
+    """Trials of a cell (perfect trainer) whose posterior overflowed within its first ``steps`` steps."""
+    return sum(1 for r in _of_cell(records, domain, agent, (1.0, 1.0), variant) if 0 < r.get("overflow", 0) <= steps)
 
 
 def _summary(summaries, figure, domain, agent, step, rho=(1.0, 1.0), variant=""):
@@ -221,7 +230,8 @@ def deviations(records, summaries) -> list[tuple[str, str, int, dict]]:
     from .variants import VARIANTS
 
     rows, ran = [], {}
-    for v in sorted((v for v in VARIANTS if v.domain in DOMAINS), key=lambda v: v.default):
+    # the default rows last, once the agents each domain's variants ran are known
+    for i, v in sorted(((i, v) for i, v in enumerate(VARIANTS) if v.domain in DOMAINS), key=lambda iv: iv[1].default):
         h = horizons(v.domain)["table2"]
         by_agent = {}
         for a in (ran.get(v.domain, ()) if v.default else AGENTS):
@@ -230,15 +240,14 @@ def deviations(records, summaries) -> list[tuple[str, str, int, dict]]:
             bad = _overflowed(records, v.domain, a, h, v.key_name)
             if values or summary is not None or bad:
                 cell = _combine(values, summary)
-                notes = [summary.note] if summary is not None and summary.note and "summary" in cell.sources[0] else []
+                notes = [summary.note] if _summary_counts(values, summary) and summary.note else []
                 if bad:
                     notes.append(f"{bad} of {cell.trials + bad} overflowed")
                 by_agent[a] = (cell, "; ".join(notes))
         if by_agent:
-            rows.append((v, h, by_agent))
+            rows.append((i, (v.domain, v.name, h, by_agent)))
             ran.setdefault(v.domain, set()).update(by_agent)
-    order = {(v.domain, v.name): i for i, v in enumerate(VARIANTS)}
-    return [(v.domain, v.name, h, by) for v, h, by in sorted(rows, key=lambda row: order[row[0].domain, row[0].name])]
+    return [row for _, row in sorted(rows, key=lambda r: r[0])]
 
 
 # ---------------------------------------------------------------- the claims of Sec. 5
