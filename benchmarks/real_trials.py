@@ -22,6 +22,8 @@ probability alpha, the share of labels by the route their feedback moments took
 tolerance, or the direct QMC run) and the median QMC points per label (all 8 shifts;
 each run's count is the smallest ``qmc_max_points`` at which the public engine does not
 warn, found again outside the timed region).
+``--grid-prune EPS`` sets the unknown-accuracy agent's ``grid_prune`` (0, the exact
+filter, by default); its rows also print the mean number of grid points in the mixture over the window's steps.
 ``--neighbour`` runs a second copy of the same command beside it, as experiments run.
 BLAS runs on one thread, as in every trial.
 """
@@ -205,12 +207,14 @@ def _copy_time(d, reps=15):
     return float(np.median(ts))
 
 
-def run(domain, agent, rho, windows, seed):
-    warm = Session(SessionConfig(domain, agent, *rho, seed=seed + 1))   # compiled kernels loaded first
+def run(domain, agent, rho, windows, seed, grid_prune=0.0):
+    overrides = {"grid_prune": grid_prune} if agent == "ktd-fb-unknown" else None
+    warm = Session(SessionConfig(domain, agent, *rho, seed=seed + 1), agent_overrides=overrides)   # kernels loaded
+
     warm_trainer = SimulatedTrainer(reference_policy(domain), *rho, seed=warm.trainer_seed)
     for _ in range(20):
         warm.step(warm_trainer)
-    sess = Session(SessionConfig(domain, agent, *rho, seed=seed))
+    sess = Session(SessionConfig(domain, agent, *rho, seed=seed), agent_overrides=overrides)
     trainer = SimulatedTrainer(reference_policy(domain), *rho, seed=sess.trainer_seed)
     clock, labels = Clock(), []
     _instrument(clock, sess, labels)
@@ -230,13 +234,18 @@ def _windows(sess, trainer, clock, labels, windows):
         clock.total = dict.fromkeys(PIECES, 0.0)
         clock.overhead = 0.0
         labels.clear()
+        alive = getattr(sess.agent, "alive", None)
+        points = 0
         t0 = time.process_time()
         for _ in range(hi - lo):
             sess.step(trainer)
+            if alive is not None:
+                points += sess.agent.alive.size
         step = (time.process_time() - t0 - clock.overhead) / (hi - lo)
         copy = 0.5 * (copy + _copy_time(d))
         pieces = {p: v / (hi - lo) / copy for p, v in clock.total.items()}
-        rows.append((lo, hi, step * 1e3, step / copy, pieces, _label_stats(list(labels), tmvn.DEFAULT_QMC_RTOL)))
+        grid = points / (hi - lo) if alive is not None else float("nan")
+        rows.append((lo, hi, step * 1e3, step / copy, pieces, _label_stats(list(labels), tmvn.DEFAULT_QMC_RTOL), grid))
     return rows
 
 
@@ -247,6 +256,8 @@ def main():
     ap.add_argument("--rhos", nargs="+", default=["1,1", "0.8,0.7"])
     ap.add_argument("--windows", nargs="+", default=["0:100", "450:550", "1950:2050"])
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--grid-prune", type=float, default=0.0,
+                    help="the unknown-accuracy agent's grid_prune (AgentConfig; 0: the exact filter)")
     ap.add_argument("--neighbour", action="store_true", help="run a second copy of this command beside it")
     args = ap.parse_args()
     neighbour = None
@@ -255,7 +266,7 @@ def main():
         neighbour = subprocess.Popen([sys.executable, __file__, *argv], stdout=subprocess.DEVNULL)
     windows = [tuple(int(x) for x in w.split(":")) for w in args.windows]
     print(f"{'domain':8s} {'agent':15s} {'rho':8s} {'steps':>10s} {'ms':>7s} {'copies':>6s} "
-          + " ".join(f"{p:>8s}" for p in PIECES) + f" {'alpha':>7s} {'bound/light/direct %':>20s} {'points':>7s}")
+          + " ".join(f"{p:>8s}" for p in PIECES) + f" {'alpha':>7s} {'bound/light/direct %':>20s} {'points':>7s} {'grid':>5s}")
     try:
         with threadpool_limits(1):
             for domain in args.domains:
@@ -264,11 +275,11 @@ def main():
                         if agent == "ktd" and rho_text != args.rhos[0]:
                             continue   # KTD ignores the labels
                         rho = tuple(float(x) for x in rho_text.split(","))
-                        d, rows = run(domain, agent, rho, windows, args.seed)
-                        for lo, hi, ms, copies, pieces, (alpha, routes, points) in rows:
+                        d, rows = run(domain, agent, rho, windows, args.seed, args.grid_prune)
+                        for lo, hi, ms, copies, pieces, (alpha, routes, points), grid in rows:
                             print(f"{domain:8s} {agent:15s} {rho_text:8s} {lo:>5d}-{hi:<4d} {ms:7.2f} {copies:6.2f} "
                                   + " ".join(f"{pieces[p]:8.2f}" for p in PIECES)
-                                  + f" {alpha:7.4f} {routes:>20s} {points:7.0f}", flush=True)
+                                  + f" {alpha:7.4f} {routes:>20s} {points:7.0f} {grid:5.1f}", flush=True)
     finally:
         if neighbour is not None:
             neighbour.terminate()
