@@ -589,6 +589,17 @@ def test_the_deviation_runs_go_through_the_sweep_and_its_store(tmp_path, capsys)
     assert e.value.code == 2 and "does not exist" in capsys.readouterr().err and not (tmp_path / "no").exists()
 
 
+def test_a_reference_variant_runs_only_the_agents_that_read_labels():
+    from ktdfb.experiments.deviations import variant_trials
+    from ktdfb.experiments.variants import find_variant
+
+    ref = find_variant("octopus", "reference: heuristic, bend threshold 10")
+    env = find_variant("octopus", "control step of 2 RK4 sub-steps (2009 release: 25)")
+    agents = ("ktd-fb", "ktd", "bql-ps", "ktd-fb-unknown")
+    got = {(c.variant, c.agent) for c in variant_trials([ref, env], agents, trials=2)}
+    assert got == {(ref.key_name, a) for a in agents if a != "ktd"} | {(env.key_name, a) for a in agents}
+
+
 def test_run_takes_a_variant_and_refuses_an_unknown_one(capsys):
     assert main(["run", "pendulum", "ktd", "--variant", "UCB c = 8", "--steps", "60", "--trials", "2", "--jobs", "1",
                  "--quiet", "--json"]) == 0
