@@ -216,6 +216,17 @@ def test_render_shows_arm_target_and_water():
     assert (220, 30, 30) in colours and (30, 90, 200) in colours and (150, 60, 40) in colours
 
 
+def test_the_presets_set_the_agents_refit_schedule_and_overrides_win():
+    from ktdfb.session import Session, SessionConfig
+
+    assert {name: p.bqlps_refit_labels for name, p in PRESETS.items()} == \
+        {"pendulum": 0, "mountain-car": 0, "acrobot": 0, "octopus": 500}
+    assert Session(SessionConfig("octopus", "bql-ps")).agent.config.bqlps_refit_labels == 500
+    assert Session(SessionConfig("acrobot", "bql-ps")).agent.config.bqlps_refit_labels == 0
+    sess = Session(SessionConfig("octopus", "bql-ps"), agent_overrides={"bqlps_refit_labels": 0, "gamma": 0.9})
+    assert (sess.agent.config.bqlps_refit_labels, sess.agent.config.gamma) == (0, 0.9)
+
+
 def test_features_332_per_action_normalised_and_periodic():
     p = PRESETS["octopus"]
     f = p.features()

@@ -44,6 +44,11 @@ class DomainPreset:
     """reward noise standard deviation (Table 1: 0.5, octopus sqrt(10))"""
     gamma: float = AgentConfig.gamma
     """discount: the paper gives 0.95 for the pendulum only; the same is used everywhere"""
+    bqlps_refit_labels: int = AgentConfig.bqlps_refit_labels
+    """BQL+PS's refit schedule (:attr:`ktdfb.agents.AgentConfig.bqlps_refit_labels`): 0, a
+    refit after every label, except on the octopus: 500, where a 12000-step trial's
+    history reaches 12000 labels and a refit after every label would cost 29 x its cost
+    at 500 labels per label (docs/performance.md, "BQL+PS")"""
     counts: str = "successes"
     """what Table 2 counts: 'failures' (pendulum) or 'successes' (goal reached); run lengths
     (Table 2: 2000 steps, Fig. 2: 5000, Fig. 3: 2000) and the paper's values live in
@@ -59,6 +64,11 @@ class DomainPreset:
     """the policy whose verdicts a simulated trainer gives, ``state -> action`` (a label
     says whether the agent's action is this policy's); None for the built-in domains,
     whose reference policies live in :mod:`ktdfb.references`"""
+
+    def agent_settings(self) -> dict:
+        """The :class:`~ktdfb.agents.AgentConfig` fields this preset sets."""
+        return {"gamma": self.gamma, "sigma_r": self.sigma_r, "prior_mean": self.prior_mean,
+                "prior_var": self.prior_var, "bqlps_refit_labels": self.bqlps_refit_labels}
 
     @property
     def better(self) -> str:
@@ -99,7 +109,7 @@ PRESETS = {
         env_id="ktdfb/OctopusArm-v0", env_kwargs={}, n_actions=8,
         rbf_low=tuple(OCTOPUS_INPUT_LOW), rbf_high=tuple(OCTOPUS_INPUT_HIGH), rbf_centres=(4,),
         periodic=(True,) + (False,) * 82, prior_var=1.0, prior_mean=-20.0, sigma_r=math.sqrt(10.0),
-        rbf_inputs=octopus_inputs, episode_limit=1500),
+        rbf_inputs=octopus_inputs, episode_limit=1500, bqlps_refit_labels=500),
 }
 
 

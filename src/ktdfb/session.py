@@ -112,10 +112,9 @@ class Session:
         env_seed, agent_seed, self.trainer_seed = (
             int(x) for x in np.random.SeedSequence(config.seed).generate_state(3))
         self.env = gym.make(self.preset.env_id, render_mode=render_mode, **self.preset.env_kwargs)
-        self.agent = make_agent(config.agent, self.preset.features(), gamma=self.preset.gamma,
-                                sigma_r=self.preset.sigma_r, prior_mean=self.preset.prior_mean,
-                                prior_var=self.preset.prior_var, rho_tp=config.rho_tp, rho_tn=config.rho_tn,
-                                seed=agent_seed, **(agent_overrides or {}))
+        settings = {**self.preset.agent_settings(), "rho_tp": config.rho_tp, "rho_tn": config.rho_tn,
+                    "seed": agent_seed, **(agent_overrides or {})}
+        self.agent = make_agent(config.agent, self.preset.features(), **settings)
         self.on_close = on_close
         self.t = 0
         self.episode_ends: list[int] = []
