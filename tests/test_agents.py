@@ -626,13 +626,13 @@ def test_grid_pruning_drops_light_points_and_leaves_the_survivors_exact(domain):
     assert lowest[dropped].max() < 1e-3      # a point leaves when it falls below eps, for good
     assert b.rho_posterior().shape == (6, 6) and abs(b.rho_posterior().sum() - 1) < 1e-12
     assert (b.rho_posterior().ravel()[dropped] == 0).all()
-    # the exact filter (grid_prune = 0) is today's agent: no point dropped, nothing new saved
+    # the exact filter (grid_prune = 0) drops no point here and saves no list of survivors
     assert "alive" not in a._arrays() and "alive" in b._arrays()
 
 
 def test_the_exact_filter_drops_only_points_whose_weight_underflows():
     feats = TableFeatures(3, 2)
-    agent = ag.UnknownRhoKTDFBAgent(feats, seed=0, rho_grid=(0.5, 0.8, 1.0))
+    agent = ag.UnknownRhoKTDFBAgent(feats, seed=0, rho_grid=(0.5, 0.8, 1.0), grid_prune=0.0)
     lw = np.log(np.full(9, 1 / 9))
     lw[[2, 5]] -= [700.0, 745.3]        # exp(-700) > 0; exp(-745.3) == 0.0 (below the smallest subnormal)
     assert np.exp(lw[2] - lw.max()) > 0 and np.exp(lw[5] - lw.max()) == 0
@@ -652,7 +652,7 @@ def test_a_perfect_accuracy_grid_point_under_an_erring_trainer_does_not_break_th
     from ktdfb.session import Session, SessionConfig
     from ktdfb.trainers import SimulatedTrainer
 
-    sess = Session(SessionConfig("pendulum", "ktd-fb-unknown", 0.8, 0.7, seed=1))
+    sess = Session(SessionConfig("pendulum", "ktd-fb-unknown", 0.8, 0.7, seed=1), agent_overrides={"grid_prune": 0.0})
     trainer = SimulatedTrainer(reference_policy("pendulum"), 0.8, 0.7, seed=sess.trainer_seed)
     for _ in range(1700):
         sess.step(trainer)

@@ -80,11 +80,13 @@ class AgentConfig:
     """trainer true-negative rate (known-rho agents)"""
     rho_grid: tuple = (0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
     """grid of each of rho_tp, rho_tn for the unknown-accuracy agent (Sec. 4)"""
-    grid_prune: float = 0.0
+    grid_prune: float = 1e-30
     """unknown-accuracy agent: a grid point whose weight falls below grid_prune times the
     largest weight is dropped for good (no more moments, no more passes over its Sigma);
     0 is the paper's exact filter, where a point leaves only when its weight underflows
-    to 0 in double precision (docs/agents.md: what pruning can change)"""
+    to 0 in double precision.  The default, 1e-30, gave the exact filter's episode ends
+    in every trial measured (docs/performance.md, "Lazy accuracy grid"; docs/agents.md:
+    what pruning can change)"""
     bqlps_lambda: float = 1e-3
     """L2 penalty lambda ||v||^2 of the BQL+PS feedback policy"""
     bqlps_maxiter: int = 20
