@@ -254,3 +254,15 @@ def test_no_function_is_longer_than_80_lines():
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.end_lineno - node.lineno >= 80:
                 long.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name}: {node.end_lineno - node.lineno + 1} lines")
     assert not long, "\n".join(long)
+
+
+def test_the_accuracy_claim_waits_for_both_ends_of_its_range():
+    """'Learning improves from rho 0.5 to 1' is not judged on a panel that lacks rho = 0.5
+    (a partial Figure 3 panel of 0.9 and 1 would otherwise be read as 0.5 against 1)."""
+    cell = results.Cell
+    partial = {("octopus", 0.9): cell(244.75, 3.28, 4), ("octopus", 1.0): cell(242.9, 3.5, 10)}
+    verdict, evidence = results._improves(partial)
+    assert "octopus: not yet measured" in evidence and verdict != "not held"
+    full = {**partial, ("octopus", 0.5): cell(20.0, 2.0, 10)}
+    verdict, evidence = results._improves(full)
+    assert "octopus 20.00 -> 244.75 -> 242.90" in evidence

@@ -320,7 +320,7 @@ def _improves(points) -> tuple[str, str]:
     held, evidence = [], []
     for d in DOMAINS:
         up = sorted((rho, c) for (dd, rho), c in points.items() if dd == d and rho >= 0.5)
-        if len(up) < 2:
+        if len(up) < 2 or up[0][0] != 0.5 or up[-1][0] != 1.0:   # the claim spans rho 0.5 to 1
             evidence.append(f"{d}: not yet measured")
             continue
         first, last = up[0][1], up[-1][1]
