@@ -22,8 +22,9 @@ probability alpha, the share of labels by the route their feedback moments took
 tolerance, or the direct QMC run) and the median QMC points per label (all 8 shifts;
 each run's count is the smallest ``qmc_max_points`` at which the public engine does not
 warn, found again outside the timed region).
-``--grid-prune EPS`` sets the unknown-accuracy agent's ``grid_prune`` (0, the exact
-filter, by default); its rows also print the mean number of grid points in the mixture over the window's steps.
+``--grid-prune EPS`` sets the unknown-accuracy agent's ``grid_prune`` (default: the
+``AgentConfig`` default; 0 is the exact filter); its rows also print the mean number of grid points in the mixture
+over the window's steps.
 ``--neighbour`` runs a second copy of the same command beside it, as experiments run.
 BLAS runs on one thread, as in every trial.
 """
@@ -207,10 +208,9 @@ def _copy_time(d, reps=15):
     return float(np.median(ts))
 
 
-def run(domain, agent, rho, windows, seed, grid_prune=0.0):
-    overrides = {"grid_prune": grid_prune} if agent == "ktd-fb-unknown" else None
+def run(domain, agent, rho, windows, seed, grid_prune=None):
+    overrides = {"grid_prune": grid_prune} if agent == "ktd-fb-unknown" and grid_prune is not None else None
     warm = Session(SessionConfig(domain, agent, *rho, seed=seed + 1), agent_overrides=overrides)   # kernels loaded
-
     warm_trainer = SimulatedTrainer(reference_policy(domain), *rho, seed=warm.trainer_seed)
     for _ in range(20):
         warm.step(warm_trainer)
@@ -256,8 +256,8 @@ def main():
     ap.add_argument("--rhos", nargs="+", default=["1,1", "0.8,0.7"])
     ap.add_argument("--windows", nargs="+", default=["0:100", "450:550", "1950:2050"])
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--grid-prune", type=float, default=0.0,
-                    help="the unknown-accuracy agent's grid_prune (AgentConfig; 0: the exact filter)")
+    ap.add_argument("--grid-prune", type=float, default=None,
+                    help="the unknown-accuracy agent's grid_prune (default: AgentConfig's; 0: the exact filter)")
     ap.add_argument("--neighbour", action="store_true", help="run a second copy of this command beside it")
     args = ap.parse_args()
     neighbour = None
