@@ -266,3 +266,25 @@ def test_the_accuracy_claim_waits_for_both_ends_of_its_range():
     full = {**partial, ("octopus", 0.5): cell(20.0, 2.0, 10)}
     verdict, evidence = results._improves(full)
     assert "octopus 20.00 -> 244.75 -> 242.90" in evidence
+    one = {**partial, ("octopus", 0.5): cell(62.0, math.nan, 1)}   # no Welch test on one trial
+    verdict, evidence = results._improves(one)
+    assert "octopus: not yet measured (1 trial(s) at rho 0.5, 10 at 1)" in evidence and verdict != "not held"
+
+
+def test_rho_half_is_set_beside_ktd_at_figure_3s_horizon_on_the_same_seeds():
+    """Figure 3's octopus point is at 12000 steps and Table 2's KTD cell at 4000: the claim
+    'rho = 0.5 reduces KTD+FB to KTD' compares KTD's records at 12000 steps over the seeds
+    of the rho = 0.5 point (a label that carries no information leaves KTD's posterior)."""
+    recs = longest_trials([r for p in sorted((RESULTS / "records").glob("*.csv")) for r in read_csv_export(p)])
+    summaries = results.read_summaries(SUMMARIES)
+    cells = results.table2_cells(recs, summaries)
+    points = results.figure3_points(recs, summaries)
+    if ("octopus", 0.5) not in points:
+        pytest.skip("no octopus record at rho = 0.5")
+    ktd3 = results.figure3_ktd(recs, cells, points)
+    assert ktd3["octopus"].trials == points["octopus", 0.5].trials
+    assert ktd3["pendulum"] is cells["pendulum", "ktd"]          # Table 2's horizon is Figure 3's there
+    verdict, evidence = dict((c, (v, e)) for c, v, e in results.claims(cells, points, ktd3))[
+        "rho = 0.5 reduces KTD+FB to KTD (Fig. 3)"]
+    octopus = [e for e in evidence.split("; ") if e.startswith("octopus")][0]
+    assert " = KTD " in octopus, octopus

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 from .analysis import PAPER_TABLE2, finished_at, horizons, mean_se, pooled, welch_from_stats
 
-__all__ = ["AGENTS", "DOMAINS", "Cell", "Summary", "claims", "deviations", "deviations_markdown", "figure2_curves", "figure3_points",
+__all__ = ["AGENTS", "DOMAINS", "Cell", "Summary", "claims", "deviations", "deviations_markdown", "figure2_curves", "figure3_ktd", "figure3_points",
            "fill_page", "read_summaries", "render", "seeds_text", "table2_cells", "table2_markdown",
            "write_results"]
 
@@ -323,6 +323,10 @@ def _improves(points) -> tuple[str, str]:
         if len(up) < 2 or up[0][0] != 0.5 or up[-1][0] != 1.0:   # the claim spans rho 0.5 to 1
             evidence.append(f"{d}: not yet measured")
             continue
+        if min(up[0][1].trials, up[-1][1].trials) < 2:            # no test on one trial
+            evidence.append(f"{d}: not yet measured ({up[0][1].trials} trial(s) at rho 0.5, "
+                            f"{up[-1][1].trials} at 1)")
+            continue
         first, last = up[0][1], up[-1][1]
         p_all = welch_from_stats(first.stats, last.stats)
         falls = [(ra, rb) for (ra, a), (rb, b) in zip(up, up[1:])
@@ -335,11 +339,32 @@ def _improves(points) -> tuple[str, str]:
     return verdict, "; ".join(evidence)
 
 
-def claims(cells, points) -> list[tuple[str, str, str]]:
-    """The claims of the paper's Sec. 5: [(claim, verdict, evidence)]."""
+def figure3_ktd(records, cells, points) -> dict:
+    """{domain: Cell} of KTD at Figure 3's horizon, to set beside KTD+FB at rho = 0.5: the
+    Table 2 cell where the two horizons agree (the classic domains), else KTD's records over
+    the seeds of the rho = 0.5 point (the octopus: 12000 steps against Table 2's 4000)."""
+    out = {}
+    for d in DOMAINS:
+        if (d, 0.5) not in points:
+            continue
+        h = horizons(d)["figure3"]
+        if h == horizons(d)["table2"]:
+            out[d] = cells[d, "ktd"]
+            continue
+        seeds = _perfect(records, d, "ktd-fb", h, (0.5, 0.5)).keys()
+        ktd = _perfect(records, d, "ktd", h)
+        out[d] = _combine({s: finished_at(ktd[s], h) for s in seeds if s in ktd}, None)
+    return out
+
+
+def claims(cells, points, ktd_at_figure3=None) -> list[tuple[str, str, str]]:
+    """The claims of the paper's Sec. 5: [(claim, verdict, evidence)]; ``ktd_at_figure3``:
+    :func:`figure3_ktd` (default: the Table 2 cells, right where the horizons agree)."""
+    ktd3 = ktd_at_figure3 if ktd_at_figure3 is not None else {d: cells[d, "ktd"] for d in DOMAINS}
 
     def half_vs_ktd(d):
-        return None if (d, 0.5) not in points else ((points[d, 0.5], "rho 0.5"), (cells[d, "ktd"], "KTD"))
+        return None if (d, 0.5) not in points or d not in ktd3 else \
+            ((points[d, 0.5], "rho 0.5"), (ktd3[d], "KTD"))
 
     def zero_vs_one(d):
         return None if (d, 0.0) not in points or (d, 1.0) not in points else \
@@ -465,7 +490,8 @@ def _render(records, summaries, cells, curves, points) -> dict[str, str]:
     dev_md, dev_csv = deviations_markdown(deviations(records, summaries))
     return {"table2.md": t2_md, "table2.csv": t2_csv, "figure2.csv": _figure2_csv(curves),
             "figure3.csv": _figure3_csv(points), "deviations.md": dev_md, "deviations.csv": dev_csv,
-            "claims.md": _claims(claims(cells, points)), "cost.md": _cost(records)}
+            "claims.md": _claims(claims(cells, points, figure3_ktd(records, cells, points))),
+            "cost.md": _cost(records)}
 
 
 def _compute(records, summaries):
