@@ -542,6 +542,33 @@ def test_fused_update_and_product_kernel_against_dense_algebra(same):
                 if m:
                     assert np.abs(out - (new @ XT.T).T).max() < 1e-12 * np.abs(new).max() * np.abs(XT).max() * d
 
+
+@pytest.mark.parametrize("same", [True, False])
+def test_the_fused_kernel_applies_grouped_terms_with_the_rounding_of_one_term_at_a_time(same):
+    # the kernel applies the update's terms four (same) or two at a time while the rows are in
+    # registers; that must round as r calls with one term each (the last one adding diag_add
+    # and taking the product), bit for bit, or stored trials would change
+    from ktdfb._linalg import sym_update_prod_t
+
+    rng = np.random.default_rng(5)
+    for d in (5, 64, 101, 1030):
+        for r in (2, 4, 5, 8, 9):
+            for beta, diag_add in ((1.0, 0.0), (0.98, 0.3)):
+                A = rng.normal(size=(d, d)) / d
+                S = A @ A.T + np.eye(d)
+                F = rng.normal(size=(r, d)) * 0.1
+                G = F if same else rng.normal(size=(r, d)) * 0.1
+                XT = rng.normal(size=(3, d)) * (rng.random((3, d)) < 0.5)
+                L, out = S.copy(), np.empty((3, d))
+                sym_update_prod_t(L, beta, -0.3, F, G, same, diag_add, XT, out)
+                L1, out1, none = S.copy(), np.empty((3, d)), np.empty((0, d))
+                for t in range(r):
+                    last = t == r - 1
+                    sym_update_prod_t(L1, beta if t == 0 else 1.0, -0.3, F[t:t + 1], G[t:t + 1], same,
+                                      diag_add if last else 0.0, XT if last else none, out1 if last else none)
+                assert np.array_equal(L, L1) and np.array_equal(out, out1), (d, r, beta)
+
+
 def test_rank_check_matches_the_gram_eigenvalues():
     # the compiled check equals numpy's eigenvalues of (D_a Phi)(D_a Phi)' and their trace
     from ktdfb._feedback_kernels import difference_gram_min_eig

@@ -32,7 +32,7 @@ from .tmvn import (
     upper_orthant_prob,
 )
 
-__version__ = "0.8.0"
+__version__ = "0.8.1"
 
 _register_envs()
 

@@ -94,19 +94,21 @@ def is_symmetric_finite(S, rtol):
 _jit_reassoc = nb.njit(cache=True, fastmath={"reassoc", "contract"}, error_model="numpy", boundscheck=False)
 
 
+# The update adds the r terms of each entry in order t = 0 .. r-1, each rounded, as r
+# passes over a block's rows would, but four (``same``) or two at a time while the rows are
+# in registers (``_rows_update4``, ``_rows_update2``): the rows are loaded and stored once
+# per group instead of once per term (r = k + 1 = 8 on the octopus).  The rounding is that
+# of one term at a time; tests/test_agents.py checks it against the ungrouped loop.
 @_jit_reassoc
 def sym_update_prod_t(L, beta, c, F, G, same, diag_add, XT, outT):
     """One pass over the lower triangle of the C-ordered L: update, then product.
 
     L <- beta L + c (F' G + G' F) + diag_add I on the lower triangle (F, G (r, d): the
-    update's factors transposed; ``same``: G is F, and c (F' G + G' F) = 2 c F' F is
-    computed as such), and, with the new values of each block of 4 rows while they are
-    in cache, outT <- (Sigma X)' for XT = X' (m, d) (m = 0: the update only).  Sigma is
-    read and written once, and the 4 rows of a block share their loads of F, G, X and
-    their stores of outT; BLAS needs an update pass (dsyr/dsyrk/dsyr2k) and then one
-    dsymv pass per column of X.  Used for the unknown-accuracy agent's grid, whose
-    triangles do not fit in L2 (docs/performance.md).
-    Rounding differs from the BLAS path in the last bits only.
+    factors transposed; ``same``: G is F, computed as 2 c F' F), and, with each block of
+    4 rows' new values in cache, outT <- (Sigma X)' for XT = X' (m, d) (m = 0: the update
+    only).  Sigma is read and written once; BLAS needs an update pass and one dsymv per
+    column of X.  Used by every posterior from d = FUSED_MIN_DIM on and by the whole
+    unknown-accuracy grid (docs/performance.md); rounding differs from BLAS's in the last bits.
     """
     d, r, m = L.shape[0], F.shape[0], XT.shape[0]
     for q in range(m):
@@ -115,8 +117,7 @@ def sym_update_prod_t(L, beta, c, F, G, same, diag_add, XT, outT):
     cf = 2.0 * c if same else c
     i0 = 0
     while i0 + 4 <= d:
-        # rows i0 .. i0 + 3 over the columns j < i0 that all four hold (the rows are
-        # taken from L here, not passed in: LLVM then vectorises these loops)
+        # rows i0 .. i0 + 3, columns j < i0 (taken from L here: LLVM then vectorises the loops)
         R0, R1, R2, R3 = L[i0], L[i0 + 1], L[i0 + 2], L[i0 + 3]
         if beta != 1.0:
             for j in range(i0):
@@ -124,7 +125,16 @@ def sym_update_prod_t(L, beta, c, F, G, same, diag_add, XT, outT):
                 R1[j] *= beta
                 R2[j] *= beta
                 R3[j] *= beta
-        for t in range(r):
+        t0 = 0   # the factors four (same) or two at a time: one load and store of the rows per group
+        if same:
+            while t0 + 4 <= r:
+                _rows_update4(R0, R1, R2, R3, F, t0, i0, cf)
+                t0 += 4
+        else:
+            while t0 + 2 <= r:
+                _rows_update2(R0, R1, R2, R3, F, G, t0, i0, c)
+                t0 += 2
+        for t in range(t0, r):
             Ft, Gt = F[t], G[t]
             f0, f1, f2, f3 = cf * Ft[i0], cf * Ft[i0 + 1], cf * Ft[i0 + 2], cf * Ft[i0 + 3]
             if same:
@@ -170,6 +180,70 @@ def sym_update_prod_t(L, beta, c, F, G, same, diag_add, XT, outT):
         _row_update(L[i], 0, i, beta, cf, c, F, G, same, diag_add)
         for q in range(m):
             _row_prod(L[i], 0, i, XT[q], outT[q])
+
+
+@_jit_reassoc
+def _rows_update4(R0, R1, R2, R3, F, t, i0, cf):
+    """Rows i0 .. i0 + 3, columns j < i0: the terms t .. t + 3 of the ``same`` update, in order."""
+    Fa, Fb, Fc, Fd = F[t], F[t + 1], F[t + 2], F[t + 3]
+    a0, a1, a2, a3 = cf * Fa[i0], cf * Fa[i0 + 1], cf * Fa[i0 + 2], cf * Fa[i0 + 3]
+    b0, b1, b2, b3 = cf * Fb[i0], cf * Fb[i0 + 1], cf * Fb[i0 + 2], cf * Fb[i0 + 3]
+    c0, c1, c2, c3 = cf * Fc[i0], cf * Fc[i0 + 1], cf * Fc[i0 + 2], cf * Fc[i0 + 3]
+    e0, e1, e2, e3 = cf * Fd[i0], cf * Fd[i0 + 1], cf * Fd[i0 + 2], cf * Fd[i0 + 3]
+    for j in range(i0):
+        fa, fb, fc, fd = Fa[j], Fb[j], Fc[j], Fd[j]
+        v = R0[j]
+        v += a0 * fa
+        v += b0 * fb
+        v += c0 * fc
+        v += e0 * fd
+        R0[j] = v
+        v = R1[j]
+        v += a1 * fa
+        v += b1 * fb
+        v += c1 * fc
+        v += e1 * fd
+        R1[j] = v
+        v = R2[j]
+        v += a2 * fa
+        v += b2 * fb
+        v += c2 * fc
+        v += e2 * fd
+        R2[j] = v
+        v = R3[j]
+        v += a3 * fa
+        v += b3 * fb
+        v += c3 * fc
+        v += e3 * fd
+        R3[j] = v
+
+
+@_jit_reassoc
+def _rows_update2(R0, R1, R2, R3, F, G, t, i0, c):
+    """Rows i0 .. i0 + 3, columns j < i0: the terms t, t + 1 of the two-factor update, in order."""
+    Fa, Fb, Ga, Gb = F[t], F[t + 1], G[t], G[t + 1]
+    fa0, fa1, fa2, fa3 = c * Fa[i0], c * Fa[i0 + 1], c * Fa[i0 + 2], c * Fa[i0 + 3]
+    fb0, fb1, fb2, fb3 = c * Fb[i0], c * Fb[i0 + 1], c * Fb[i0 + 2], c * Fb[i0 + 3]
+    ga0, ga1, ga2, ga3 = c * Ga[i0], c * Ga[i0 + 1], c * Ga[i0 + 2], c * Ga[i0 + 3]
+    gb0, gb1, gb2, gb3 = c * Gb[i0], c * Gb[i0 + 1], c * Gb[i0 + 2], c * Gb[i0 + 3]
+    for j in range(i0):
+        f, g, h, k = Fa[j], Ga[j], Fb[j], Gb[j]
+        v = R0[j]
+        v += fa0 * g + ga0 * f
+        v += fb0 * k + gb0 * h
+        R0[j] = v
+        v = R1[j]
+        v += fa1 * g + ga1 * f
+        v += fb1 * k + gb1 * h
+        R1[j] = v
+        v = R2[j]
+        v += fa2 * g + ga2 * f
+        v += fb2 * k + gb2 * h
+        R2[j] = v
+        v = R3[j]
+        v += fa3 * g + ga3 * f
+        v += fb3 * k + gb3 * h
+        R3[j] = v
 
 
 @_jit_reassoc
