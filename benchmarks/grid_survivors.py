@@ -1,21 +1,22 @@
-"""How many grid points each pruning threshold leaves, from one real trial.
+"""How many grid points each pruning threshold would leave, from real trials.
 
 Run:  .venv/bin/python benchmarks/grid_survivors.py --domains octopus --rhos 1,1 --steps 4000 \\
           --window 500:4000 --eps 1e-30 1e-25 1e-20 1e-16 1e-12 1e-9 1e-6
 
 Per domain, trainer accuracy and seed (``--seeds N`` from ``--first-seed``), one trial of
 the unknown-accuracy agent (``ktdfb run``'s trial) with ``grid_prune`` = the smallest
-``--eps``.  Pruning removes points without touching the
-others (each grid posterior is updated on its own, and the relative weights of the
-survivors do not depend on who else is left), so the trial tells every larger threshold's
-grid too: under threshold eps, a point is in the mixture after step t when its weight has
-stayed >= eps x the largest at every step up to t.  For each eps it prints the mean number
-of points over the window (the unknown-accuracy step costs about one known-accuracy step
-per point: ``docs/performance.md``), the points left at the end, and the share of the
-window's steps where the greedy action of eps's mixture (the mixture mean's argmax over the
-survivors, renormalised) equals the greedy action of the run's own mixture, on the run's
-states: the agreement a larger threshold would have along this trajectory, not a trial of
-its own (``benchmarks/grid_prune.py`` runs those).
+``--eps``.  Pruning removes points without touching the others (each grid posterior is
+updated on its own, and the survivors' relative weights do not depend on who else is
+left), so the trial tells every larger threshold's grid too: under threshold eps, a point
+is in the mixture after step t when its weight has stayed >= eps x the largest at every
+step up to t.  For each eps it prints the mean number of points over the window (the
+unknown-accuracy step costs about one known-accuracy step per point:
+``docs/performance.md``), the points left at the end, and the share of the window's steps
+where the greedy action of eps's mixture (the mixture mean's argmax over the survivors,
+renormalised) equals the greedy action of the run's own mixture, on the run's states: the
+agreement a larger threshold would have along this trajectory, not a trial of its own
+(``benchmarks/grid_prune.py`` runs those).  One line per seed as it finishes, then the
+cell's means and its lowest trial.
 """
 
 from __future__ import annotations
