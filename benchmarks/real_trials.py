@@ -23,8 +23,8 @@ tolerance, or the direct QMC run) and the median QMC points per label (all 8 shi
 each run's count is the smallest ``qmc_max_points`` at which the public engine does not
 warn, found again outside the timed region).
 ``--grid-prune EPS`` sets the unknown-accuracy agent's ``grid_prune`` (default: the
-``AgentConfig`` default; 0 is the exact filter); its rows also print the mean number of grid points in the mixture
-over the window's steps.
+``AgentConfig`` default; 0 is the exact filter); its rows also print the mean number of
+grid points in the mixture over the window's steps.
 ``--neighbour`` runs a second copy of the same command beside it, as experiments run.
 BLAS runs on one thread, as in every trial.
 """

@@ -357,10 +357,9 @@ def figure3_ktd(records, cells, points) -> dict:
     return out
 
 
-def claims(cells, points, ktd_at_figure3=None) -> list[tuple[str, str, str]]:
-    """The claims of the paper's Sec. 5: [(claim, verdict, evidence)]; ``ktd_at_figure3``:
-    :func:`figure3_ktd` (default: the Table 2 cells, right where the horizons agree)."""
-    ktd3 = ktd_at_figure3 if ktd_at_figure3 is not None else {d: cells[d, "ktd"] for d in DOMAINS}
+def claims(cells, points, ktd3) -> list[tuple[str, str, str]]:
+    """The claims of the paper's Sec. 5: [(claim, verdict, evidence)]; ``ktd3``: KTD at
+    Figure 3's horizon, :func:`figure3_ktd`."""
 
     def half_vs_ktd(d):
         return None if (d, 0.5) not in points or d not in ktd3 else \
