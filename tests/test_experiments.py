@@ -40,10 +40,13 @@ def test_trials_are_deterministic_and_seed_dependent():
 
 def test_store_roundtrip_and_export(tmp_path):
     rec = run_trial(TrialConfig.of("pendulum", "ktd", seed=0, steps=200))
+    # the trial's own CPU time: positive, and no more than its time on the clock
+    assert 0 < rec["cpu_s"] <= rec["wall_s"] + 1e-3
     with Store(tmp_path / "s.sqlite") as st:
         st.put(rec)
         got = st.get(rec["key"])
         assert got["episode_ends"] == rec["episode_ends"] and got["config"] == rec["config"]
+        assert got["cpu_s"] == rec["cpu_s"] and got["wall_s"] == rec["wall_s"]
         assert st.export_csv(tmp_path / "t.csv") == 1
     assert (tmp_path / "t.csv").read_text().splitlines()[0].startswith("domain,agent")
 
@@ -86,16 +89,20 @@ def test_store_keeps_forced_restarts_and_opens_an_older_store(tmp_path):
     con = sqlite3.connect(old)
     con.execute("ALTER TABLE trials DROP COLUMN variant")
     con.execute("ALTER TABLE trials DROP COLUMN overflow")
+    con.execute("ALTER TABLE trials DROP COLUMN cpu_s")        # and before cpu_s (0.8.2): not measured
     con.commit()
     con.close()
     with Store(old, readonly=True) as st:      # read as it is (export, report): nothing migrated
         got = st.get("a")
         assert got["config"]["variant"] == "" and got["overflow"] == 0 and got["restarts"] == []
+        assert got["cpu_s"] is None
     with Store(old) as st:
         got = st.get("a")
         assert got["config"]["variant"] == "" and got["overflow"] == 0 and got["episode_ends"] == [3, 9]
-        st.put({**rec, "key": "k3", "config": {**rec["config"], "variant": "start at rest"}, "overflow": 2000})
+        st.put({**rec, "key": "k3", "config": {**rec["config"], "variant": "start at rest"}, "overflow": 2000,
+                "cpu_s": 0.75})
         assert st.get("k3")["config"]["variant"] == "start at rest" and st.get("k3")["overflow"] == 2000
+        assert st.get("k3")["cpu_s"] == 0.75 and st.get("a")["cpu_s"] is None
 
 
 def test_variant_and_overflow_survive_the_store_and_its_export(tmp_path):
@@ -513,6 +520,12 @@ def test_export_gives_back_every_record_and_report_reads_it(tmp_path, capsys):
     with open(no_platform, "w", newline="") as f:
         csv.writer(f).writerows([r[:col] + r[col + 1:] for r in rows])
     assert read_csv_export(no_platform) == [{**r, "platform": ""} for r in want] and want[0]["platform"]
+    # and from before cpu_s (0.8.2): read with cpu_s None (not measured)
+    col = rows[0].index("cpu_s")
+    no_cpu = tmp_path / "no_cpu.csv"
+    with open(no_cpu, "w", newline="") as f:
+        csv.writer(f).writerows([r[:col] + r[col + 1:] for r in rows])
+    assert read_csv_export(no_cpu) == [{**r, "cpu_s": None} for r in want] and want[0]["cpu_s"] > 0
     old = tmp_path / "old.csv"
     old.write_text("domain,agent,rho_tp,rho_tn,seed,steps,finished,wall_s,counts,version,episode_ends\n")
     with pytest.raises(SystemExit, match="old.csv is not a trial export of this version .*restarts, key"):
@@ -561,8 +574,9 @@ def test_export_parquet_holds_every_field_or_says_what_to_install(tmp_path, monk
     pq = pytest.importorskip("pyarrow.parquet")
     assert main(["export", "--store", str(store), "--out", str(out)]) == 0
     got = pq.read_table(out).to_pylist()
-    assert [(g["key"], g["seed"], g["episode_ends"], g["restarts"], g["wall_s"], g["platform"]) for g in got] == \
-        [(r["key"], r["config"]["seed"], r["episode_ends"], r["restarts"], r["wall_s"], r["platform"]) for r in want]
+    assert [(g["key"], g["seed"], g["episode_ends"], g["restarts"], g["wall_s"], g["cpu_s"], g["platform"])
+            for g in got] == [(r["key"], r["config"]["seed"], r["episode_ends"], r["restarts"], r["wall_s"],
+                               r["cpu_s"], r["platform"]) for r in want]
 
 
 def test_the_deviation_runs_go_through_the_sweep_and_its_store(tmp_path, capsys):

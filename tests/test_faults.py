@@ -325,6 +325,7 @@ def _edit(rows, column, value):
     ("counts", "fail\x00ures", "NUL byte"),
     ("seed", str(2**63), "seed must be in"),
     ("wall_s", "inf", "wall_s must be a finite number"),
+    ("cpu_s", "-1.0", "cpu_s must be empty or a finite number"),
     ("key", "{}", "key does not name this row's configuration"),
 ])
 def test_report_refuses_a_bad_csv_row_in_one_line(tmp_path, capsys, column, value, match):

@@ -288,3 +288,24 @@ def test_rho_half_is_set_beside_ktd_at_figure_3s_horizon_on_the_same_seeds():
         "rho = 0.5 reduces KTD+FB to KTD (Fig. 3)"]
     octopus = [e for e in evidence.split("; ") if e.startswith("octopus")][0]
     assert " = KTD " in octopus, octopus
+
+
+def test_the_cost_block_projects_the_octopus_reproduction_from_recorded_cpu_times():
+    """The projection is the reproduce plan's trials (40 per agent at rho = 1, and KTD+FB's
+    40 at each of Figure 3's other ten accuracies) times each agent's median CPU time; a
+    trial without cpu_s (recorded before 0.8.2) counts on the clock only."""
+    def rec(agent, seed, wall, cpu):
+        return {"config": {"domain": "octopus", "agent": agent, "rho_tp": 1.0, "rho_tn": 1.0, "seed": seed,
+                           "steps": 12000, "variant": ""}, "wall_s": wall, "cpu_s": cpu, "version": "x"}
+
+    recs = [rec("ktd-fb", 0, 900.0, 300.0), rec("ktd-fb", 1, 700.0, 360.0), rec("ktd-fb", 2, 800.0, 420.0),
+            rec("ktd", 0, 500.0, None), rec("ktd", 1, 450.0, 180.0), rec("bql-ps", 0, 1000.0, 720.0)]
+    text = results._cost(recs)
+    assert "| octopus | KTD+FB | 12000 | 3 | 800 | 360 (3) | 0.67 |" in text
+    assert "| octopus | KTD | 12000 | 2 | 500 | 180 (1) | 0.26 |" in text
+    projection = text.strip().splitlines()[-1]
+    # KTD+FB 440 x 360 s = 44 h; KTD 40 x 180 s = 2 h; BQL+PS 40 x 720 s = 8 h
+    assert "KTD+FB 44.0 h (440 trials of 12000 steps)" in projection
+    assert "KTD 2.0 h (40 trials" in projection and "BQL+PS 8.0 h (40 trials" in projection
+    assert "54.0 CPU hours in all, without KTD+FB (unknown rho)" in projection
+    assert "no CPU hours measured yet" in results._cost([rec("ktd", 0, 500.0, None)])

@@ -461,21 +461,60 @@ def _claims(items) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _median(values):
+    values = sorted(values)
+    return values[len(values) // 2] if values else None
+
+
 def _cost(records) -> str:
-    """The recorded trials' own run times (``wall_s``: one core each; machines differ) by
-    domain, agent and length."""
+    """The recorded trials' own run times by domain, agent and length: ``wall_s`` (one
+    core each, on the machines that ran them, with what else ran there) and ``cpu_s`` (the
+    trial's own CPU time, recorded since 0.8.2), and what the octopus reproduction costs."""
     groups: dict = {}
     for r in records:
         c = r["config"]
         if c.get("variant"):
             continue   # the deviation runs: not part of the reproduction's cost
-        groups.setdefault((DOMAINS.index(c["domain"]), AGENTS.index(c["agent"]), c["steps"]), []).append(r["wall_s"])
-    lines = ["| domain | agent | steps | trials recorded | s per trial (median) | hours in all |", "|---|---|---|---|---|---|"]
-    for (d, a, steps), w in sorted(groups.items()):
-        w = sorted(w)
-        lines.append(f"| {DOMAINS[d]} | {LABELS[AGENTS[a]]} | {steps} | {len(w)} | {w[len(w) // 2]:.0f} | "
-                     f"{sum(w) / 3600:.2f} |")
-    return "\n".join(lines) + "\n"
+        groups.setdefault((DOMAINS.index(c["domain"]), AGENTS.index(c["agent"]), c["steps"]), []).append(r)
+    lines = ["| domain | agent | steps | trials recorded | wall s per trial (median) | CPU s per trial (median, trials) "
+             "| wall hours in all |", "|---|---|---|---|---|---|---|"]
+    cpu = {}
+    for (d, a, steps), runs in sorted(groups.items()):
+        wall = [r["wall_s"] for r in runs]
+        cpus = [r["cpu_s"] for r in runs if r.get("cpu_s") is not None]
+        if cpus:
+            cpu[DOMAINS[d], AGENTS[a], steps] = _median(cpus)
+        cpu_text = f"{_median(cpus):.0f} ({len(cpus)})" if cpus else "-"
+        lines.append(f"| {DOMAINS[d]} | {LABELS[AGENTS[a]]} | {steps} | {len(runs)} | {_median(wall):.0f} | "
+                     f"{cpu_text} | {sum(wall) / 3600:.2f} |")
+    return "\n".join(lines) + "\n\n" + _projected_cost(cpu, "octopus") + "\n"
+
+
+def _projected_cost(cpu: dict, domain: str) -> str:
+    """What ``ktdfb reproduce all --domains DOMAIN`` costs, per agent: its trials
+    (:func:`ktdfb.experiments.plan.reproduce_plan`) times the median CPU time of the
+    recorded trials of the same agent and length (``cpu``: {(domain, agent, steps): s})."""
+    from .plan import reproduce_plan
+    count: dict = {}
+    for c in reproduce_plan("all", [domain])[0]:
+        count[c.agent, c.steps] = count.get((c.agent, c.steps), 0) + 1
+    parts, total, missing = [], 0.0, []
+    for a in AGENTS:
+        runs = {steps: n for (agent, steps), n in count.items() if agent == a}
+        n, steps = sum(runs.values()), "/".join(str(s) for s in sorted(runs))
+        if all((domain, a, s) in cpu for s in runs):
+            h = sum(n_s * cpu[domain, a, s] for s, n_s in runs.items()) / 3600
+            total += h
+            parts.append(f"{LABELS[a]} {h:.1f} h ({n} trials of {steps} steps)")
+        else:
+            missing.append(LABELS[a])
+            parts.append(f"{LABELS[a]}: no trial of {steps} steps with its CPU time recorded ({n} trials)")
+    if len(missing) == len(parts):
+        told = "no CPU hours measured yet"
+    else:
+        told = f"{total:.1f} CPU hours in all" + (f", without {', '.join(missing)}" if missing else "")
+    return (f"`ktdfb reproduce all --domains {domain}`, at the median CPU time of each agent's recorded trials: "
+            + "; ".join(parts) + f"; {told}.")
 
 
 def render(records, summaries) -> dict[str, str]:

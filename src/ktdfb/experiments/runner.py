@@ -145,7 +145,9 @@ def run_trial(cfg: TrialConfig, *, progress=None, save_agent=None) -> dict:
     simulated trainer: the same code as a person's live session, under the settings of
     ``cfg.variant``.  A trial whose posterior overflows (``FloatingPointError``, as
     forgetting can) ends there: its record's ``overflow`` is the step that failed (0: none)
-    and holds the episodes finished before it.  ``progress``: called with the number of
+    and holds the episodes finished before it.  ``wall_s`` and ``cpu_s``: the trial's
+    seconds on the clock and of its thread's CPU time (the trial runs on one thread, so
+    ``cpu_s`` is its cost whatever else the machine runs).  ``progress``: called with the number of
     steps taken, about every 1% of the trial (it only reads; the record is the same with
     or without it).  ``save_agent``: a path where the final agent is written
     (:func:`ktdfb.evaluation.save_trained`).
@@ -161,7 +163,7 @@ def run_trial(cfg: TrialConfig, *, progress=None, save_agent=None) -> dict:
     trainer = None if policy is None else SimulatedTrainer(policy, cfg.rho_tp, cfg.rho_tn, seed=sess.trainer_seed)
     every = max(1, cfg.steps // 100)
     overflow = 0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     # one BLAS thread whatever the backend: the same rounding (so the same record) in a
     # local pool, in-process or on a Dask worker; small BLAS calls gain nothing from threads
     with threadpool_limits(limits=1, user_api="blas"):
@@ -178,5 +180,6 @@ def run_trial(cfg: TrialConfig, *, progress=None, save_agent=None) -> dict:
     if save_agent is not None and not overflow:
         sess.agent.save(save_agent, domain=cfg.domain)
     return {"key": cfg.key, "config": cfg.fields(), "finished": sess.finished, "episode_ends": sess.episode_ends,
-            "restarts": sess.restarts, "wall_s": time.perf_counter() - t0, "counts": sess.preset.counts,
+            "restarts": sess.restarts, "wall_s": time.perf_counter() - t0, "cpu_s": time.thread_time() - c0,
+            "counts": sess.preset.counts,
             "version": __version__, "platform": numerics_platform(), "overflow": overflow}

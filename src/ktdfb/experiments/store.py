@@ -32,7 +32,7 @@ CREATE TABLE IF NOT EXISTS trials (
     finished INTEGER NOT NULL, episode_ends TEXT NOT NULL, wall_s REAL NOT NULL,
     counts TEXT NOT NULL, version TEXT NOT NULL, restarts TEXT NOT NULL DEFAULT '[]',
     platform TEXT NOT NULL DEFAULT '',
-    variant TEXT NOT NULL DEFAULT '', overflow INTEGER NOT NULL DEFAULT 0
+    variant TEXT NOT NULL DEFAULT '', overflow INTEGER NOT NULL DEFAULT 0, cpu_s REAL DEFAULT NULL
 )
 """
 _SESSION_SCHEMA = (
@@ -46,16 +46,18 @@ _SESSION_SCHEMA = (
 )
 # explicit column order (a store migrated by ALTER TABLE has the later columns last as well)
 _SELECT = ("key, domain, agent, rho_tp, rho_tn, seed, steps, finished, episode_ends, wall_s, counts, version, "
-           "restarts, platform, variant, overflow")
+           "restarts, platform, variant, overflow, cpu_s")
 _COLUMNS = ("domain", "agent", "rho_tp", "rho_tn", "seed", "steps", "finished", "wall_s", "counts", "version")
 # an export holds every field of a record, so read_csv_export gives back what the store held
-_EXPORT_COLUMNS = _COLUMNS + ("episode_ends", "restarts", "key", "platform", "variant", "overflow")
+_EXPORT_COLUMNS = _COLUMNS + ("episode_ends", "restarts", "key", "platform", "variant", "overflow", "cpu_s")
 # absent from exports written before records said them (platform: 0.4.0; variant and
-# overflow: 0.6.0): read as '', '' (the default settings) and 0 (no overflow)
-_OPTIONAL_COLUMNS = ("platform", "variant", "overflow")
+# overflow: 0.6.0; cpu_s: 0.8.2): read as '', '' (the default settings), 0 (no overflow)
+# and None (not measured)
+_OPTIONAL_COLUMNS = ("platform", "variant", "overflow", "cpu_s")
 # columns added to the trials table after its first release, with their definitions
 _ADDED_COLUMNS = (("restarts", "TEXT NOT NULL DEFAULT '[]'"), ("platform", "TEXT NOT NULL DEFAULT ''"),
-                  ("variant", "TEXT NOT NULL DEFAULT ''"), ("overflow", "INTEGER NOT NULL DEFAULT 0"))
+                  ("variant", "TEXT NOT NULL DEFAULT ''"), ("overflow", "INTEGER NOT NULL DEFAULT 0"),
+                  ("cpu_s", "REAL DEFAULT NULL"))
 
 
 class StoreError(ValueError):
@@ -189,11 +191,11 @@ class Store:
         c = record["config"]
         with self.conn:
             self.conn.execute(
-                f"INSERT OR REPLACE INTO trials ({_SELECT}) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                f"INSERT OR REPLACE INTO trials ({_SELECT}) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
                 (record["key"], c["domain"], c["agent"], c["rho_tp"], c["rho_tn"], c["seed"], c["steps"],
                  record["finished"], json.dumps(record["episode_ends"]), record["wall_s"], record["counts"],
                  record["version"], json.dumps(record.get("restarts", [])), record.get("platform", ""),
-                 c.get("variant", ""), record.get("overflow", 0)))
+                 c.get("variant", ""), record.get("overflow", 0), record.get("cpu_s")))
 
     def get(self, key: str) -> dict | None:
         rows = self._query(f"SELECT {self._select} FROM trials WHERE key = ?", (key,))
@@ -205,12 +207,12 @@ class Store:
     @staticmethod
     def _record(row) -> dict:
         (key, domain, agent, rho_tp, rho_tn, seed, steps, finished, ends, wall_s, counts, version, restarts, plat,
-         variant, overflow) = row
+         variant, overflow, cpu_s) = row
         config = {"domain": domain, "agent": agent, "rho_tp": rho_tp, "rho_tn": rho_tn, "seed": seed, "steps": steps,
                   "variant": variant}
         return {"key": key, "config": config, "finished": finished, "episode_ends": json.loads(ends),
                 "restarts": json.loads(restarts), "wall_s": wall_s, "counts": counts, "version": version,
-                "platform": plat, "overflow": overflow}
+                "platform": plat, "overflow": overflow, "cpu_s": cpu_s}
 
     # ------------------------------------------------------------ sessions
     def put_session(self, session_id: str, config: dict, version: str) -> None:
@@ -301,6 +303,7 @@ class Store:
         cols["platform"] = [r.get("platform", "") for r in rows]
         cols["variant"] = [r["config"].get("variant", "") for r in rows]
         cols["overflow"] = [r.get("overflow", 0) for r in rows]
+        cols["cpu_s"] = [r.get("cpu_s") for r in rows]
         pq.write_table(pa.table(cols), path)
         return len(rows)
 
@@ -310,7 +313,7 @@ def _csv_row(r: dict) -> list:
     return [c["domain"], c["agent"], repr(c["rho_tp"]), repr(c["rho_tn"]), c["seed"], c["steps"], r["finished"],
             repr(r["wall_s"]), r["counts"], r["version"], json.dumps(r["episode_ends"]),
             json.dumps(r.get("restarts", [])), r["key"], r.get("platform", ""), c.get("variant", ""),
-            r.get("overflow", 0)]
+            r.get("overflow", 0), "" if r.get("cpu_s") is None else repr(r["cpu_s"])]
 
 
 def append_csv_export(path, records) -> None:
@@ -370,6 +373,8 @@ def _check_record(rec: dict) -> None:
     find_variant(c["domain"], c["variant"])     # ValueError naming the domain's variants
     if not (math.isfinite(rec["wall_s"]) and rec["wall_s"] >= 0):
         raise ValueError(f"wall_s must be a finite number >= 0, got {rec['wall_s']!r}")
+    if rec.get("cpu_s") is not None and not (math.isfinite(rec["cpu_s"]) and rec["cpu_s"] >= 0):
+        raise ValueError(f"cpu_s must be empty or a finite number >= 0, got {rec['cpu_s']!r}")
     try:
         key = json.loads(rec["key"])
     except ValueError:
@@ -416,7 +421,8 @@ def read_csv_export(path) -> list[dict]:
                            "episode_ends": _int_list(row["episode_ends"], "episode_ends"),
                            "restarts": _int_list(row["restarts"], "restarts"),
                            "wall_s": float(row["wall_s"]), "counts": row["counts"], "version": row["version"],
-                           "platform": row.get("platform") or "", "overflow": int(row.get("overflow") or 0)}
+                           "platform": row.get("platform") or "", "overflow": int(row.get("overflow") or 0),
+                           "cpu_s": float(row["cpu_s"]) if row.get("cpu_s") else None}
                 except (TypeError, ValueError, RecursionError) as e:   # json.JSONDecodeError is a ValueError
                     raise StoreError(f"{path} line {line}: not a trial record ({e})") from None
                 try:
