@@ -569,6 +569,45 @@ def test_the_fused_kernel_applies_grouped_terms_with_the_rounding_of_one_term_at
                 assert np.array_equal(L, L1) and np.array_equal(out, out1), (d, r, beta)
 
 
+_FRESH_OR_CACHED = """
+import hashlib, numpy as np
+from ktdfb._linalg import sym_update_prod_t
+rng, h = np.random.default_rng(3), hashlib.sha1()
+for d in (5, 6, 7, 75, 130):
+    for r in range(1, 10):
+        for same in (True, False):
+            A = rng.normal(size=(d, d)) / d
+            L = A @ A.T + np.eye(d)
+            F, G = rng.normal(size=(r, d)), rng.normal(size=(r, d))
+            XT, out = rng.normal(size=(3, d)), np.empty((3, d))
+            sym_update_prod_t(L, 0.98, -0.3, F, F if same else G, same, 0.1, XT, out)
+            h.update(np.tril(L).tobytes() + out.tobytes())
+st = sym_update_prod_t.stats
+print(h.hexdigest(), sum(st.cache_hits.values()), sum(st.cache_misses.values()))
+"""
+
+
+def test_a_fresh_compilation_and_the_cache_give_the_same_bits(tmp_path):
+    # a trial must not depend on whether its process compiled the kernels or loaded them
+    # from numba's cache (a clean install compiles; every later run loads).  A call that
+    # LLVM leaves as a call ran different code in the two cases; the fused pass once rounded
+    # its last d % 4 rows differently with reassociation on
+    import os
+    import pathlib
+    import subprocess
+    import sys
+
+    import ktdfb
+
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache"),
+           "PYTHONPATH": str(pathlib.Path(ktdfb.__file__).resolve().parents[1])}
+    runs = [subprocess.run([sys.executable, "-c", _FRESH_OR_CACHED], env=env, capture_output=True, text=True,
+                           check=True, timeout=600).stdout.split() for _ in range(2)]
+    (fresh, hits0, misses0), (cached, hits1, misses1) = runs
+    assert (hits0, misses0) == ("0", "1") and (hits1, misses1) == ("1", "0"), runs   # compiled, then loaded
+    assert fresh == cached
+
+
 def test_rank_check_matches_the_gram_eigenvalues():
     # the compiled check equals numpy's eigenvalues of (D_a Phi)(D_a Phi)' and their trace
     from ktdfb._feedback_kernels import difference_gram_min_eig

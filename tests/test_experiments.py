@@ -642,3 +642,41 @@ def test_a_sweep_starts_its_trials_round_by_round_so_a_cut_short_one_is_balanced
     order = _order(todo, configs, done)
     assert [(c.agent, c.seed) for c in order] == [("ktd-fb-unknown", 0), ("ktd-fb-unknown", 1),
                                                  ("ktd-fb-unknown", 2), ("ktd", 2)]
+
+
+_TRIAL_STATES = """
+import hashlib, numpy as np
+from threadpoolctl import threadpool_limits
+from ktdfb.experiments.runner import TrialConfig
+from ktdfb.references import reference_policy
+from ktdfb.session import Session
+from ktdfb.trainers import SimulatedTrainer
+with threadpool_limits(limits=1, user_api="blas"):
+    for dom, steps in (("pendulum", 300), ("mountain-car", 300), ("acrobot", 300), ("octopus", 30)):
+        for agent in ("ktd-fb", "ktd-fb-unknown", "bql-ps", "ktd"):
+            sess = Session(TrialConfig.of(dom, agent, 0.8, 0.8, 0, steps).session)
+            trainer = SimulatedTrainer(reference_policy(dom), 0.8, 0.8, seed=sess.trainer_seed)
+            for _ in range(steps):
+                sess.step(trainer if sess.agent.uses_feedback else None)
+            h = hashlib.sha1()
+            for _, v in sorted(sess.agent._arrays().items()):
+                h.update(np.ascontiguousarray(np.asarray(v)).tobytes())
+            print(dom, agent, h.hexdigest())
+"""
+
+
+@pytest.mark.slow
+def test_trials_end_in_the_same_state_compiled_or_loaded_from_the_cache(tmp_path):
+    """Every agent on every domain, a short trial under a fallible trainer: the agent's
+    whole state, bit for bit, in a process that compiles every kernel (an empty numba
+    cache) and in one that loads them (about ten minutes: a full compilation)."""
+    import os
+    import pathlib
+
+    import ktdfb
+
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache"),
+           "PYTHONPATH": str(pathlib.Path(ktdfb.__file__).resolve().parents[1])}
+    fresh, cached = [subprocess.run([sys.executable, "-c", _TRIAL_STATES], env=env, capture_output=True, text=True,
+                                    check=True, timeout=3000).stdout for _ in range(2)]
+    assert len(fresh.splitlines()) == 16 and fresh == cached

@@ -177,9 +177,9 @@ def sym_update_prod_t(L, beta, c, F, G, same, diag_add, XT, outT):
                 _row_prod(L[i0 + b], i0, i0 + b, xq, oq)
         i0 += 4
     for i in range(i0, d):   # the last d % 4 rows, one at a time
-        _row_update(L[i], 0, i, beta, cf, c, F, G, same, diag_add)
+        _row_update_inlined(L[i], 0, i, beta, cf, c, F, G, same, diag_add)
         for q in range(m):
-            _row_prod(L[i], 0, i, XT[q], outT[q])
+            _row_prod_inlined(L[i], 0, i, XT[q], outT[q])
 
 
 @_jit_reassoc
@@ -269,3 +269,16 @@ def _row_prod(Ri, j0, i, xq, oq):
         s += Ri[j] * xq[j]
         oq[j] += Ri[j] * xi
     oq[i] += s
+
+
+# The last rows' calls are inlined by numba (in its IR), not left to LLVM.  A call that
+# LLVM keeps as a call runs the callee's own compiled code in the process that compiled it
+# and the copy linked into the caller's cached code in a process that loads the cache:
+# with reassociation the two round differently, so a trial's last bits depended on whether
+# its process compiled the kernels.  Inlined, both run the same code (and round as the
+# callee's own compiled code did).  tests/test_agents.py checks a fresh compilation
+# against the cache, bit for bit.
+_jit_inlined = nb.njit(cache=False, fastmath={"reassoc", "contract"}, error_model="numpy", boundscheck=False,
+                       inline="always")
+_row_update_inlined = _jit_inlined(_row_update.py_func)
+_row_prod_inlined = _jit_inlined(_row_prod.py_func)
