@@ -217,7 +217,9 @@ def test_committed_records_of_this_platform_rerun_bit_for_bit(per_cell):
     store relies on).  The
     records folder holds only records the current code reproduces (a version that changes
     results removes the ones it invalidates: CHANGELOG.md), whatever version wrote them.
-    Records of other platforms cannot be checked here."""
+    Records of other platforms cannot be checked here.  The octopus' unknown-accuracy
+    agent (36 posteriors of d = 2656 before its grid thins: minutes for 200 steps) is
+    rerun under -m slow only."""
     import dataclasses
 
     from ktdfb.experiments.runner import TrialConfig, numerics_platform, run_trial
@@ -230,6 +232,8 @@ def test_committed_records_of_this_platform_rerun_bit_for_bit(per_cell):
     sample = {}
     for r in sorted(mine, key=lambda r: r["config"]["seed"]):
         c = r["config"]
+        if per_cell == 1 and (c["domain"], c["agent"]) == ("octopus", "ktd-fb-unknown"):
+            continue
         sample.setdefault((c["domain"], c["agent"]), [])
         if len(sample[c["domain"], c["agent"]]) < per_cell:
             sample[c["domain"], c["agent"]].append(r)
