@@ -590,8 +590,8 @@ print(h.hexdigest(), sum(st.cache_hits.values()), sum(st.cache_misses.values()))
 def test_a_fresh_compilation_and_the_cache_give_the_same_bits(tmp_path):
     # a trial must not depend on whether its process compiled the kernels or loaded them
     # from numba's cache (a clean install compiles; every later run loads).  A call that
-    # LLVM leaves as a call ran different code in the two cases; the fused pass once rounded
-    # its last d % 4 rows differently with reassociation on
+    # LLVM leaves as a call runs different code in the two cases, which reassociation can
+    # round differently: the fused pass's last d % 4 rows call their helpers inlined by numba
     import os
     import pathlib
     import subprocess

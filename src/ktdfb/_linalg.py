@@ -274,9 +274,9 @@ def _row_prod(Ri, j0, i, xq, oq):
 # The last rows' calls are inlined by numba (in its IR), not left to LLVM.  A call that
 # LLVM keeps as a call runs the callee's own compiled code in the process that compiled it
 # and the copy linked into the caller's cached code in a process that loads the cache:
-# with reassociation the two round differently, so a trial's last bits depended on whether
-# its process compiled the kernels.  Inlined, both run the same code (and round as the
-# callee's own compiled code did).  tests/test_agents.py checks a fresh compilation
+# with reassociation the two can round differently, and a trial's last bits would depend on
+# whether its process compiled the kernels.  Inlined, both run the same code, which rounds
+# as the callee's own compiled code does.  tests/test_agents.py checks a fresh compilation
 # against the cache, bit for bit.
 _jit_inlined = nb.njit(cache=False, fastmath={"reassoc", "contract"}, error_model="numpy", boundscheck=False,
                        inline="always")
