@@ -91,7 +91,8 @@ def is_symmetric_finite(S, rtol):
 
 # reassociation and contraction only (no nnan/ninf): the dot products of the fused pass
 # below are vectorised; NaN and infinity propagate as without the flags
-_jit_reassoc = nb.njit(cache=True, fastmath={"reassoc", "contract"}, error_model="numpy", boundscheck=False)
+_REASSOC = {"fastmath": {"reassoc", "contract"}, "error_model": "numpy", "boundscheck": False}
+_jit_reassoc = nb.njit(cache=True, **_REASSOC)
 
 
 # The update adds the r terms of each entry in order t = 0 .. r-1, each rounded, as r
@@ -278,7 +279,6 @@ def _row_prod(Ri, j0, i, xq, oq):
 # whether its process compiled the kernels.  Inlined, both run the same code, which rounds
 # as the callee's own compiled code does.  tests/test_agents.py checks a fresh compilation
 # against the cache, bit for bit.
-_jit_inlined = nb.njit(cache=False, fastmath={"reassoc", "contract"}, error_model="numpy", boundscheck=False,
-                       inline="always")
+_jit_inlined = nb.njit(cache=False, inline="always", **_REASSOC)   # the same flags as the pass itself
 _row_update_inlined = _jit_inlined(_row_update.py_func)
 _row_prod_inlined = _jit_inlined(_row_prod.py_func)

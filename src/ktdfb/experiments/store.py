@@ -47,6 +47,7 @@ _SESSION_SCHEMA = (
 # explicit column order (a store migrated by ALTER TABLE has the later columns last as well)
 _SELECT = ("key, domain, agent, rho_tp, rho_tn, seed, steps, finished, episode_ends, wall_s, counts, version, "
            "restarts, platform, variant, overflow, cpu_s")
+_PLACEHOLDERS = ",".join("?" for _ in _SELECT.split(", "))
 _COLUMNS = ("domain", "agent", "rho_tp", "rho_tn", "seed", "steps", "finished", "wall_s", "counts", "version")
 # an export holds every field of a record, so read_csv_export gives back what the store held
 _EXPORT_COLUMNS = _COLUMNS + ("episode_ends", "restarts", "key", "platform", "variant", "overflow", "cpu_s")
@@ -191,7 +192,7 @@ class Store:
         c = record["config"]
         with self.conn:
             self.conn.execute(
-                f"INSERT OR REPLACE INTO trials ({_SELECT}) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                f"INSERT OR REPLACE INTO trials ({_SELECT}) VALUES ({_PLACEHOLDERS})",
                 (record["key"], c["domain"], c["agent"], c["rho_tp"], c["rho_tn"], c["seed"], c["steps"],
                  record["finished"], json.dumps(record["episode_ends"]), record["wall_s"], record["counts"],
                  record["version"], json.dumps(record.get("restarts", [])), record.get("platform", ""),
