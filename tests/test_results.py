@@ -209,8 +209,8 @@ def test_no_module_imports_another_modules_private_names():
 
 @pytest.mark.parametrize("per_cell", [1, pytest.param(3, marks=pytest.mark.slow)])
 def test_committed_records_of_this_platform_rerun_bit_for_bit(per_cell):
-    """A sample of the committed records (``per_cell`` per domain and agent: 1 in the
-    default run, 3 under -m slow) that name this machine's platform, rerun here: a trial
+    """A sample of the committed records (``per_cell`` per domain and agent: the one
+    quickest to check in the default run, the 3 lowest seeds under -m slow) that name this machine's platform, rerun here: a trial
     is a pure function of its configuration and code, so its first 200 steps (or up to its
     first episode end, where that comes later: a check that sees no episode end checks
     nothing) must end the same episodes at the same steps (the truncation property the
@@ -229,8 +229,14 @@ def test_committed_records_of_this_platform_rerun_bit_for_bit(per_cell):
     mine = [r for r in recs if r.get("platform") == here and r["episode_ends"]]
     if not mine:
         pytest.skip("no committed record names this machine's platform")
+    def checked_steps(r):
+        return max(200, r["episode_ends"][0])
+
+    # the default run checks each cell's cheapest record (the fewest steps to its first
+    # episode end), -m slow each cell's lowest seeds however long they take
+    order = (lambda r: (checked_steps(r), r["config"]["seed"])) if per_cell == 1 else (lambda r: r["config"]["seed"])
     sample = {}
-    for r in sorted(mine, key=lambda r: r["config"]["seed"]):
+    for r in sorted(mine, key=order):
         c = r["config"]
         if per_cell == 1 and (c["domain"], c["agent"]) == ("octopus", "ktd-fb-unknown"):
             continue
@@ -239,7 +245,7 @@ def test_committed_records_of_this_platform_rerun_bit_for_bit(per_cell):
             sample[c["domain"], c["agent"]].append(r)
     for group in sample.values():
         for r in group:
-            n = max(200, r["episode_ends"][0])
+            n = checked_steps(r)
             cfg = TrialConfig.from_record(r["config"])
             # the key a record was stored under is the one its configuration gives (code aside)
             assert ({k: v for k, v in json.loads(cfg.key).items() if k != "code"}
