@@ -210,13 +210,13 @@ def test_no_module_imports_another_modules_private_names():
 @pytest.mark.parametrize("per_cell", [1, pytest.param(3, marks=pytest.mark.slow)])
 def test_committed_records_of_this_platform_rerun_bit_for_bit(per_cell):
     """A sample of the committed records (``per_cell`` per domain and agent: the one
-    quickest to check in the default run, the 3 lowest seeds under -m slow) that name this machine's platform, rerun here: a trial
-    is a pure function of its configuration and code, so its first 200 steps (or up to its
-    first episode end, where that comes later: a check that sees no episode end checks
-    nothing) must end the same episodes at the same steps (the truncation property the
-    store relies on).  The
-    records folder holds only records the current code reproduces (a version that changes
-    results removes the ones it invalidates: CHANGELOG.md), whatever version wrote them.
+    quickest to check in the default run, the 3 lowest seeds under -m slow) that name
+    this machine's platform, rerun here: a trial is a pure function of its configuration
+    and code, so its first 200 steps (or up to its first episode end, where that comes
+    later: a check that sees no episode end checks nothing) must end the same episodes at
+    the same steps (the truncation property the store relies on).  The records folder
+    holds only records the current code reproduces (a version that changes results
+    removes the ones it invalidates: CHANGELOG.md), whatever version wrote them.
     Records of other platforms cannot be checked here.  The octopus' unknown-accuracy
     agent (36 posteriors of d = 2656 before its grid thins: minutes for 200 steps) is
     rerun under -m slow only."""
@@ -229,11 +229,11 @@ def test_committed_records_of_this_platform_rerun_bit_for_bit(per_cell):
     mine = [r for r in recs if r.get("platform") == here and r["episode_ends"]]
     if not mine:
         pytest.skip("no committed record names this machine's platform")
+
     def checked_steps(r):
         return max(200, r["episode_ends"][0])
 
-    # the default run checks each cell's cheapest record (the fewest steps to its first
-    # episode end), -m slow each cell's lowest seeds however long they take
+    # quickest: the fewest steps to check, the lowest seed among equals
     order = (lambda r: (checked_steps(r), r["config"]["seed"])) if per_cell == 1 else (lambda r: r["config"]["seed"])
     sample = {}
     for r in sorted(mine, key=order):
