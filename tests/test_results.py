@@ -312,7 +312,7 @@ def test_the_cost_block_projects_the_octopus_reproduction_from_recorded_cpu_time
             rec("ktd", 0, 500.0, None), rec("ktd", 1, 450.0, 180.0), rec("bql-ps", 0, 1000.0, 720.0)]
     text = results._cost(recs)
     assert "| octopus | KTD+FB | 12000 | 3 | 800 | 360 (3) | 0.67 |" in text
-    assert "| octopus | KTD | 12000 | 2 | 500 | 180 (1) | 0.26 |" in text
+    assert "| octopus | KTD | 12000 | 2 | 475 | 180 (1) | 0.26 |" in text   # the mean of the middle two
     projection = text.strip().splitlines()[-1]
     # KTD+FB 440 x 360 s = 44 h; KTD 40 x 180 s = 2 h; BQL+PS 40 x 720 s = 8 h
     assert "KTD+FB 44.0 h (440 trials of 12000 steps)" in projection

@@ -22,6 +22,7 @@ import io
 import math
 import pathlib
 import re
+import statistics
 from dataclasses import dataclass, field
 
 from .analysis import PAPER_TABLE2, finished_at, horizons, mean_se, pooled, welch_from_stats
@@ -462,8 +463,8 @@ def _claims(items) -> str:
 
 
 def _median(values):
-    values = sorted(values)
-    return values[len(values) // 2] if values else None
+    """The median (the mean of the middle two for an even count), or None for no values."""
+    return statistics.median(values) if values else None
 
 
 def _cost(records) -> str:
