@@ -462,11 +462,6 @@ def _claims(items) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _median(values):
-    """The median (the mean of the middle two for an even count), or None for no values."""
-    return statistics.median(values) if values else None
-
-
 def _cost(records) -> str:
     """The recorded trials' own run times by domain, agent and length: ``wall_s`` (one
     core each, on the machines that ran them, with what else ran there) and ``cpu_s`` (the
@@ -483,10 +478,11 @@ def _cost(records) -> str:
     for (d, a, steps), runs in sorted(groups.items()):
         wall = [r["wall_s"] for r in runs]
         cpus = [r["cpu_s"] for r in runs if r.get("cpu_s") is not None]
-        if cpus:
-            cpu[DOMAINS[d], AGENTS[a], steps] = _median(cpus)
-        cpu_text = f"{_median(cpus):.0f} ({len(cpus)})" if cpus else "-"
-        lines.append(f"| {DOMAINS[d]} | {LABELS[AGENTS[a]]} | {steps} | {len(runs)} | {_median(wall):.0f} | "
+        cpu_text = "-"
+        if cpus:   # medians: the mean of the middle two for an even count
+            cpu[DOMAINS[d], AGENTS[a], steps] = statistics.median(cpus)
+            cpu_text = f"{cpu[DOMAINS[d], AGENTS[a], steps]:.0f} ({len(cpus)})"
+        lines.append(f"| {DOMAINS[d]} | {LABELS[AGENTS[a]]} | {steps} | {len(runs)} | {statistics.median(wall):.0f} | "
                      f"{cpu_text} | {sum(wall) / 3600:.2f} |")
     return "\n".join(lines) + "\n\n" + _projected_cost(cpu, "octopus") + "\n"
 
