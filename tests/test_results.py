@@ -1,6 +1,8 @@
 """The committed results (docs/results, docs/reproduction.md) are what ``make results``
 writes from the committed records, and its pooling counts each seed once."""
 
+import csv
+import io
 import json
 import math
 import pathlib
@@ -68,6 +70,28 @@ def test_deviation_rows_come_from_the_variants_trials_and_the_default_row_from_t
     default = rows["acrobot", "default (RK4, Gymnasium start)"]
     assert set(default) == {"ktd"} and default["ktd"][0].stats == pytest.approx((*mean_se([4, 2]), 2))
     assert ("pendulum", "UCB c = 8") not in rows     # nothing ran
+
+
+def test_deviation_p_values_are_welch_against_the_paper_and_the_rows_ktd_fb():
+    """The CSV's p columns against scipy's Welch test on the trials themselves, and on the
+    paper's Table 2 cell written out here by hand (5.55 +- 0.43 over 40 trials)."""
+    from scipy import stats
+
+    name = "control step of 2 RK4 sub-steps (2009 release: 25)"
+    fb = {0: [5, 9, 12], 1: [7, 8], 2: [3, 5, 6, 8, 11], 3: [4]}
+    bq = {0: [1, 2, 3, 4, 5, 6], 1: [2, 4, 6, 8], 2: [3]}
+    recs = [_trial("octopus", "ktd-fb", s, e, steps=4000, variant=name) for s, e in fb.items()]
+    recs += [_trial("octopus", "bql-ps", s, e, steps=4000, variant=name) for s, e in bq.items()]
+    devs = [row for row in results.deviations(recs, []) if row[1] == name]
+    md, text = results.deviations_markdown(devs)
+    rows = {r["agent"]: r for r in csv.DictReader(io.StringIO(text))}
+    a, b = [len(e) for e in fb.values()], [len(e) for e in bq.values()]
+    assert float(rows["bql-ps"]["p_vs_ktd_fb"]) == pytest.approx(stats.ttest_ind(a, b, equal_var=False).pvalue, rel=1e-12)
+    paper = stats.ttest_ind_from_stats(sum(a) / 4, stats.tstd(a), 4, 5.55, 0.43 * math.sqrt(40), 40, equal_var=False)
+    assert float(rows["ktd-fb"]["p_vs_paper"]) == pytest.approx(paper.pvalue, rel=1e-12)
+    assert math.isnan(float(rows["ktd-fb"]["p_vs_ktd_fb"])) and math.isnan(float(rows["bql-ps"]["p_vs_paper"]))
+    line = next(x for x in md.splitlines() if name in x)
+    assert f"| {paper.pvalue:.2g}; -; - | -; -; {float(rows['bql-ps']['p_vs_ktd_fb']):.2g} |" in line
 
 
 def test_seed_ranges_read_back():

@@ -409,7 +409,7 @@ def table2_markdown(cells, domains=DOMAINS) -> tuple[str, str]:
     for d in domains:
         for a in AGENTS:
             c = cells[d, a]
-            pm, pse = PAPER_TABLE2[d].get(a, (math.nan, math.nan))
+            pm, pse, _ = _paper_stats(d, a)
             ratio = c.mean / pm if c.trials and not math.isnan(pm) else math.nan
             p = math.nan if a == "ktd-fb" else welch_from_stats(cells[d, "ktd-fb"].stats, c.stats)
             paper = "-" if math.isnan(pm) else f"{pm:.2f} +- {pse:.2f}"
@@ -436,23 +436,39 @@ def _figure3_csv(points) -> str:
                 + [[d, repr(rho), repr(c.mean), repr(c.se), c.trials] for (d, rho), c in points.items()])
 
 
+def _paper_stats(domain: str, agent: str) -> tuple[float, float, int]:
+    """The paper's Table 2 cell as (mean, se, trials); nan where the paper has none."""
+    pm, pse = PAPER_TABLE2[domain].get(agent, (math.nan, math.nan))
+    return pm, pse, horizons(domain)["trials"]
+
+
 def deviations_markdown(devs) -> tuple[str, str]:
-    """The deviations table (:func:`deviations`'s rows) as Markdown and as CSV."""
-    lines = ["| domain | variant | steps | KTD+FB | KTD | unknown rho | BQL+PS | trials | trials from |",
-             "|---|---|---|---|---|---|---|---|---|"]
-    rows = [list(SUMMARY_COLUMNS[1:4]) + ["steps", "mean", "se", "trials", "sources", "note"]]
+    """The deviations table (:func:`deviations`'s rows) as Markdown and as CSV, with Welch's
+    p of each cell against the paper's Table 2 cell (its 100 trials, the octopus' 40) and
+    against the row's KTD+FB cell."""
+    lines = ["| domain | variant | steps | KTD+FB | KTD | unknown rho | BQL+PS | trials | p vs paper (KTD+FB; KTD; unknown rho) "
+             "| p vs KTD+FB (KTD; unknown rho; BQL+PS) | trials from |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    rows = [list(SUMMARY_COLUMNS[1:4]) + ["steps", "mean", "se", "trials", "p_vs_paper", "p_vs_ktd_fb", "sources", "note"]]
     for d, v, t, by in devs:
-        cols = []
+        cols, vs_paper, vs_fb = [], {}, {}
         for a in ("ktd-fb", "ktd", "ktd-fb-unknown", "bql-ps"):
             if a not in by:
                 cols.append("-")
                 continue
             c, note = by[a]
+            paper = _paper_stats(d, a)
+            vs_paper[a] = math.nan if math.isnan(paper[0]) else welch_from_stats(c.stats, paper)
+            vs_fb[a] = welch_from_stats(by["ktd-fb"][0].stats, c.stats) if a != "ktd-fb" and "ktd-fb" in by else math.nan
             cols.append(_fmt(c) + (f" ({note})" if note else ""))
-            rows.append([d, a, v, t, repr(c.mean), repr(c.se), c.trials, "; ".join(c.sources), note])
+            rows.append([d, a, v, t, repr(c.mean), repr(c.se), c.trials, repr(vs_paper[a]), repr(vs_fb[a]),
+                         "; ".join(c.sources), note])
         n = sorted({c.trials for c, _ in by.values()})
         sources = sorted({src for c, _ in by.values() for src in c.sources})
-        lines.append(f"| {d} | {v} | {t} | " + " | ".join(cols) + f" | {'/'.join(map(str, n))} | {'; '.join(sources)} |")
+        paper = "; ".join(_p(vs_paper.get(a, math.nan)) for a in ("ktd-fb", "ktd", "ktd-fb-unknown"))
+        fb = "; ".join(_p(vs_fb.get(a, math.nan)) for a in ("ktd", "ktd-fb-unknown", "bql-ps"))
+        lines.append(f"| {d} | {v} | {t} | " + " | ".join(cols) + f" | {'/'.join(map(str, n))} | {paper} | {fb} "
+                     f"| {'; '.join(sources)} |")
     return "\n".join(lines) + "\n", _csv(rows)
 
 
