@@ -457,8 +457,7 @@ def deviations_markdown(devs) -> tuple[str, str]:
                 cols.append("-")
                 continue
             c, note = by[a]
-            paper = _paper_stats(d, a)
-            vs_paper[a] = math.nan if math.isnan(paper[0]) else welch_from_stats(c.stats, paper)
+            vs_paper[a] = welch_from_stats(c.stats, _paper_stats(d, a))   # nan where the paper has no cell
             vs_fb[a] = welch_from_stats(by["ktd-fb"][0].stats, c.stats) if a != "ktd-fb" and "ktd-fb" in by else math.nan
             cols.append(_fmt(c) + (f" ({note})" if note else ""))
             rows.append([d, a, v, t, repr(c.mean), repr(c.se), c.trials, repr(vs_paper[a]), repr(vs_fb[a]),
