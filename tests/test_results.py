@@ -343,3 +343,23 @@ def test_the_cost_block_projects_the_octopus_reproduction_from_recorded_cpu_time
     assert "KTD 2.0 h (40 trials" in projection and "BQL+PS 8.0 h (40 trials" in projection
     assert "54.0 CPU hours in all, without KTD+FB (unknown rho)" in projection
     assert "no CPU hours measured yet" in results._cost([rec("ktd", 0, 500.0, None)])
+
+
+def test_the_octopus_adversarial_check_on_the_page_holds_in_the_records():
+    """reproduction.md: KTD+FB at rho = 0 (4000 steps, 10 seeds) ends the same episodes at
+    the same steps, with the same forced restarts, as the rho = 1 trial of its seed over
+    that trial's first 4000 steps (a flipped label with flipped accuracy is the same
+    likelihood)."""
+    recs = read_csv_export(RESULTS / "records" / "octopus_ktd-fb.csv")
+    def perfect(r, rho):
+        c = r["config"]
+        return not c["variant"] and c["rho_tp"] == c["rho_tn"] == rho
+    adversarial = {r["config"]["seed"]: r for r in recs if perfect(r, 0.0)}
+    ones = {r["config"]["seed"]: r for r in recs if perfect(r, 1.0)}
+    assert len(adversarial) == 10 and "in every one of the 10 seeds" in PAGE.read_text()
+    for seed, r in adversarial.items():
+        horizon = r["config"]["steps"]
+        one = ones[seed]
+        assert one["config"]["steps"] >= horizon
+        assert r["episode_ends"] == [e for e in one["episode_ends"] if e <= horizon], seed
+        assert r["restarts"] == [e for e in one["restarts"] if e <= horizon], seed
