@@ -13,7 +13,7 @@ import pytest
 
 from ktdfb.cli import main
 from ktdfb.experiments import results
-from ktdfb.experiments.analysis import longest_trials, mean_se, pooled, welch
+from ktdfb.experiments.analysis import _truncation_mismatch, longest_trials, mean_se, pooled, welch
 from ktdfb.experiments.store import read_csv_export
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -350,16 +350,13 @@ def test_the_octopus_adversarial_check_on_the_page_holds_in_the_records():
     the same steps, with the same forced restarts, as the rho = 1 trial of its seed over
     that trial's first 4000 steps (a flipped label with flipped accuracy is the same
     likelihood)."""
-    recs = read_csv_export(RESULTS / "records" / "octopus_ktd-fb.csv")
-    def perfect(r, rho):
+    recs = longest_trials(read_csv_export(RESULTS / "records" / "octopus_ktd-fb.csv"))
+    def at(r, rho):
         c = r["config"]
         return not c["variant"] and c["rho_tp"] == c["rho_tn"] == rho
-    adversarial = {r["config"]["seed"]: r for r in recs if perfect(r, 0.0)}
-    ones = {r["config"]["seed"]: r for r in recs if perfect(r, 1.0)}
+    adversarial = {r["config"]["seed"]: r for r in recs if at(r, 0.0)}
+    ones = {r["config"]["seed"]: r for r in recs if at(r, 1.0)}
     assert len(adversarial) == 10 and "in every one of the 10 seeds" in PAGE.read_text()
     for seed, r in adversarial.items():
-        horizon = r["config"]["steps"]
-        one = ones[seed]
-        assert one["config"]["steps"] >= horizon
-        assert r["episode_ends"] == [e for e in one["episode_ends"] if e <= horizon], seed
-        assert r["restarts"] == [e for e in one["restarts"] if e <= horizon], seed
+        assert ones[seed]["config"]["steps"] >= r["config"]["steps"]
+        assert _truncation_mismatch(r, ones[seed]) is None, seed
