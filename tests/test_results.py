@@ -318,10 +318,37 @@ def test_rho_half_is_set_beside_ktd_at_figure_3s_horizon_on_the_same_seeds():
     ktd3 = results.figure3_ktd(recs, cells, points)
     assert ktd3["octopus"].trials == points["octopus", 0.5].trials
     assert ktd3["pendulum"] is cells["pendulum", "ktd"]          # Table 2's horizon is Figure 3's there
-    verdict, evidence = dict((c, (v, e)) for c, v, e in results.claims(cells, points, ktd3))[
+    verdict, evidence = dict((c, (v, e)) for c, v, e in results.claims(cells, points, ktd3, {}))[
         "rho = 0.5 reduces KTD+FB to KTD (Fig. 3)"]
     octopus = [e for e in evidence.split("; ") if e.startswith("octopus")][0]
     assert " = KTD " in octopus, octopus
+
+
+def _octopus_record(rho, seed, steps, ends):
+    return {"config": {"domain": "octopus", "agent": "ktd-fb", "rho_tp": rho, "rho_tn": rho, "seed": seed,
+                       "steps": steps, "variant": ""}, "episode_ends": ends}
+
+
+def test_the_adversarial_claim_sets_each_rho_0_trial_beside_the_same_seed_at_rho_1():
+    """rho = 0 against rho = 1 on the octopus: over the rho = 0 trials' seeds only (a
+    rho = 1 cell with more seeds is not a disagreement), at Figure 3's horizon where the
+    rho = 0 trials reach it, else at Table 2's, the evidence then naming the step."""
+    one = [_octopus_record(1.0, s, 12000, [1000 * (s + 1), 5000, 11000]) for s in range(3)]
+    short = [_octopus_record(0.0, s, 4000, [1000 * (s + 1)]) for s in range(2)]
+    pairs = results.figure3_adversarial(one + short, {})
+    (zero, zl), (full, fl) = pairs["octopus"]
+    assert (zl, fl) == ("rho 0 at step 4000", "rho 1 at step 4000")
+    assert zero.trials == full.trials == 2 and zero.mean == full.mean == 1.0
+    verdict, evidence = results._exact(pairs.get)
+    assert "octopus rho 0 at step 4000 1.00 = rho 1 at step 4000 1.00 (2 trials)" in evidence, evidence
+    # once rho = 0 reaches Figure 3's horizon, its 12000-step trials are compared there
+    long = [_octopus_record(0.0, s, 12000, [1000 * (s + 1), 5000, 11000]) for s in range(2)]
+    (zero, zl), (full, fl) = results.figure3_adversarial(one + short + long, {})["octopus"]
+    assert (zl, fl, zero.trials, zero.mean) == ("rho 0", "rho 1", 2, 3.0)
+    # and a trial that differs is a disagreement
+    odd = [_octopus_record(0.0, 0, 12000, [1000, 5000])]
+    verdict, evidence = results._exact(results.figure3_adversarial(one + odd, {}).get)
+    assert verdict == "not held" and "octopus rho 0 2.00 != rho 1 3.00 (1 trials)" in evidence, evidence
 
 
 def test_the_cost_block_projects_the_octopus_reproduction_from_recorded_cpu_times():

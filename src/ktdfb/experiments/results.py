@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 from .analysis import PAPER_TABLE2, finished_at, horizons, mean_se, pooled, welch_from_stats
 
-__all__ = ["AGENTS", "DOMAINS", "Cell", "Summary", "claims", "deviations", "deviations_markdown", "figure2_curves", "figure3_ktd", "figure3_points",
+__all__ = ["AGENTS", "DOMAINS", "Cell", "Summary", "claims", "deviations", "deviations_markdown", "figure2_curves", "figure3_adversarial", "figure3_ktd", "figure3_points",
            "fill_page", "read_summaries", "render", "seeds_text", "table2_cells", "table2_markdown",
            "write_results"]
 
@@ -358,24 +358,47 @@ def figure3_ktd(records, cells, points) -> dict:
     return out
 
 
-def claims(cells, points, ktd3) -> list[tuple[str, str, str]]:
+def figure3_adversarial(records, points) -> dict:
+    """{domain: ((Cell, label), (Cell, label))}: KTD+FB with an adversarial trainer
+    (rho = 0) beside a perfect one (rho = 1), each seed of the rho = 0 trials against the
+    same seed at rho = 1.  Figure 3's points where its horizon is Table 2's (the classic
+    domains); else (the octopus: 12000 steps against 4000) the records over the rho = 0
+    trials' seeds at Figure 3's horizon, or at Table 2's where no rho = 0 trial reaches
+    Figure 3's (the label then names the step)."""
+    out = {}
+    for d in DOMAINS:
+        fig3, table2 = horizons(d)["figure3"], horizons(d)["table2"]
+        if fig3 == table2:
+            if (d, 0.0) in points and (d, 1.0) in points:
+                out[d] = ((points[d, 0.0], "rho 0"), (points[d, 1.0], "rho 1"))
+            continue
+        for h in (fig3, table2):
+            zero = _perfect(records, d, "ktd-fb", h, (0.0, 0.0))
+            one = _perfect(records, d, "ktd-fb", h)
+            seeds = [s for s in zero if s in one]
+            if seeds:
+                at = "" if h == fig3 else f" at step {h}"
+                out[d] = ((_combine({s: finished_at(zero[s], h) for s in seeds}, None), f"rho 0{at}"),
+                          (_combine({s: finished_at(one[s], h) for s in seeds}, None), f"rho 1{at}"))
+                break
+    return out
+
+
+def claims(cells, points, ktd3, adversarial) -> list[tuple[str, str, str]]:
     """The claims of the paper's Sec. 5: [(claim, verdict, evidence)]; ``ktd3``: KTD at
-    Figure 3's horizon, :func:`figure3_ktd`."""
+    Figure 3's horizon, :func:`figure3_ktd`; ``adversarial``: rho = 0 beside rho = 1,
+    :func:`figure3_adversarial`."""
 
     def half_vs_ktd(d):
         return None if (d, 0.5) not in points or d not in ktd3 else \
             ((points[d, 0.5], "rho 0.5"), (ktd3[d], "KTD"))
-
-    def zero_vs_one(d):
-        return None if (d, 0.0) not in points or (d, 1.0) not in points else \
-            ((points[d, 0.0], "rho 0"), (points[d, 1.0], "rho 1"))
 
     return [
         ("KTD+FB beats BQL+PS in every domain (Table 2)", *_beats(cells, "bql-ps")),
         ("KTD+FB beats KTD in every domain (Table 2)", *_beats(cells, "ktd")),
         ("unknown accuracy is close to known (Table 2; here: within 20%)", *_unknown_close(cells)),
         ("rho = 0.5 reduces KTD+FB to KTD (Fig. 3)", *_exact(half_vs_ktd)),
-        ("an adversarial trainer (rho = 0) teaches as much as a perfect one (Fig. 3)", *_exact(zero_vs_one)),
+        ("an adversarial trainer (rho = 0) teaches as much as a perfect one (Fig. 3)", *_exact(adversarial.get)),
         ("learning improves with the trainer's accuracy (Fig. 3, rho 0.5 to 1; no significant fall)", *_improves(points)),
     ]
 
@@ -540,7 +563,8 @@ def _render(records, summaries, cells, curves, points) -> dict[str, str]:
     dev_md, dev_csv = deviations_markdown(deviations(records, summaries))
     return {"table2.md": t2_md, "table2.csv": t2_csv, "figure2.csv": _figure2_csv(curves),
             "figure3.csv": _figure3_csv(points), "deviations.md": dev_md, "deviations.csv": dev_csv,
-            "claims.md": _claims(claims(cells, points, figure3_ktd(records, cells, points))),
+            "claims.md": _claims(claims(cells, points, figure3_ktd(records, cells, points),
+                                                figure3_adversarial(records, points))),
             "cost.md": _cost(records)}
 
 
