@@ -353,18 +353,22 @@ def figure3_ktd(records, cells, points) -> dict:
             out[d] = cells[d, "ktd"]
             continue
         seeds = _perfect(records, d, "ktd-fb", h, (0.5, 0.5)).keys()
-        ktd = _perfect(records, d, "ktd", h)
-        out[d] = _combine({s: finished_at(ktd[s], h) for s in seeds if s in ktd}, None)
+        out[d] = _over_seeds(_perfect(records, d, "ktd", h), seeds, h)
     return out
+
+
+def _over_seeds(by_seed: dict, seeds, steps: int) -> Cell:
+    """The cell of the records ``by_seed`` ({seed: record}) of ``seeds``, at ``steps``."""
+    return _combine({s: finished_at(by_seed[s], steps) for s in seeds if s in by_seed}, None)
 
 
 def figure3_adversarial(records, points) -> dict:
     """{domain: ((Cell, label), (Cell, label))}: KTD+FB with an adversarial trainer
-    (rho = 0) beside a perfect one (rho = 1), each seed of the rho = 0 trials against the
-    same seed at rho = 1.  Figure 3's points where its horizon is Table 2's (the classic
-    domains); else (the octopus: 12000 steps against 4000) the records over the rho = 0
-    trials' seeds at Figure 3's horizon, or at Table 2's where no rho = 0 trial reaches
-    Figure 3's (the label then names the step)."""
+    (rho = 0) beside a perfect one (rho = 1).  Where Figure 3's horizon is Table 2's (the
+    classic domains, whose points come partly from summaries, which keep no per-seed
+    counts), the two Figure 3 points as they are; else (the octopus: 12000 steps against
+    4000) each rho = 0 trial beside the same seed at rho = 1, at Figure 3's horizon, or at
+    Table 2's where no rho = 0 trial reaches Figure 3's (the label then names the step)."""
     out = {}
     for d in DOMAINS:
         fig3, table2 = horizons(d)["figure3"], horizons(d)["table2"]
@@ -378,8 +382,7 @@ def figure3_adversarial(records, points) -> dict:
             seeds = [s for s in zero if s in one]
             if seeds:
                 at = "" if h == fig3 else f" at step {h}"
-                out[d] = ((_combine({s: finished_at(zero[s], h) for s in seeds}, None), f"rho 0{at}"),
-                          (_combine({s: finished_at(one[s], h) for s in seeds}, None), f"rho 1{at}"))
+                out[d] = ((_over_seeds(zero, seeds, h), f"rho 0{at}"), (_over_seeds(one, seeds, h), f"rho 1{at}"))
                 break
     return out
 
@@ -564,7 +567,7 @@ def _render(records, summaries, cells, curves, points) -> dict[str, str]:
     return {"table2.md": t2_md, "table2.csv": t2_csv, "figure2.csv": _figure2_csv(curves),
             "figure3.csv": _figure3_csv(points), "deviations.md": dev_md, "deviations.csv": dev_csv,
             "claims.md": _claims(claims(cells, points, figure3_ktd(records, cells, points),
-                                                figure3_adversarial(records, points))),
+                                        figure3_adversarial(records, points))),
             "cost.md": _cost(records)}
 
 
