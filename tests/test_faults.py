@@ -298,6 +298,68 @@ def test_two_runs_on_one_store_lose_and_duplicate_nothing(tmp_path):
     assert [(r["key"], r["episode_ends"]) for r in recs] == [(r["key"], r["episode_ends"]) for r in want]
 
 
+def test_a_store_another_process_is_creating_is_opened_not_refused(tmp_path):
+    # the file exists, in WAL mode, but its creator has not yet committed its tables
+    path = tmp_path / "s.sqlite"
+    creator = sqlite3.connect(path)
+    creator.execute("PRAGMA journal_mode=WAL")
+    assert path.stat().st_size > 0
+    with Store(path, timeout=5) as st:
+        assert st.records() == []
+    creator.close()
+    # an SQLite file with tables of its own is still no store
+    other = tmp_path / "other.sqlite"
+    with sqlite3.connect(other) as con:
+        con.execute("CREATE TABLE t (x)")
+    with pytest.raises(StoreError, match="not a ktdfb store"):
+        Store(other)
+
+
+def test_a_new_store_is_made_whole_even_without_hard_links(tmp_path, monkeypatch):
+    made = []
+    real_link = os.link
+    monkeypatch.setattr(os, "link", lambda src, dst: made.append(pathlib.Path(dst)) or real_link(src, dst))
+    with Store(tmp_path / "a.sqlite") as st:
+        assert st.records() == []
+    assert made == [tmp_path / "a.sqlite"]
+
+    def no_link(src, dst):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "link", no_link)
+    with Store(tmp_path / "b.sqlite") as st:            # made in place instead
+        assert st.records() == []
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.sqlite", "b.sqlite"]   # no temporary file left
+
+
+def test_two_writers_migrating_one_store_at_once_add_each_column_once(tmp_path):
+    import threading
+    path = _stored(tmp_path, [TrialConfig.of("pendulum", "ktd", seed=0, steps=50)])
+    with sqlite3.connect(path) as con:
+        con.execute("ALTER TABLE trials DROP COLUMN cpu_s")          # a store from before cpu_s
+    first = sqlite3.connect(path, isolation_level=None)
+    first.execute("BEGIN IMMEDIATE")                                 # a writer midway through its migration
+    first.execute("ALTER TABLE trials ADD COLUMN cpu_s REAL DEFAULT NULL")
+    opened = []
+
+    def second():
+        try:
+            with Store(path, timeout=10) as st:
+                opened.append(st.records())
+        except StoreError as e:
+            opened.append(e)
+
+    t = threading.Thread(target=second)
+    t.start()
+    time.sleep(0.5)
+    assert t.is_alive()                       # waiting for the first writer's lock
+    first.execute("COMMIT")
+    first.close()
+    t.join(20)
+    assert len(opened) == 1 and isinstance(opened[0], list), opened
+    assert [r["config"]["seed"] for r in opened[0]] == [0]
+
+
 # ------------------------------------------------------------ CSV exports as input
 
 

@@ -65,6 +65,11 @@ class StoreError(ValueError):
     """The store cannot be opened or written."""
 
 
+class _NoTables(StoreError):
+    """An SQLite database with no tables at all: not a store to read, but one a writer may
+    make a store of."""
+
+
 def check_store_path(path) -> pathlib.Path:
     """Raise StoreError unless ``path`` can hold a store; touches nothing on disk."""
     path = pathlib.Path(path)
@@ -83,6 +88,55 @@ def _file_state(path: pathlib.Path):
     whether a write-ahead log exists beside it (it does while any writer has it open)."""
     st = path.stat()
     return st.st_size, st.st_mtime_ns, path.with_name(path.name + "-wal").exists()
+
+
+def _make_tables(conn: sqlite3.Connection) -> None:
+    """Put the store's tables in the database ``conn`` opens (WAL mode), adding the columns
+    a store written by an earlier version lacks.  A store that has them all is left alone
+    (no write lock is taken); otherwise the change is made under the write lock, so two
+    processes that open one store at once neither see it half-made nor add a column twice."""
+    conn.execute("PRAGMA journal_mode=WAL")
+
+    def columns(table):
+        return {row[1] for row in conn.execute(f"PRAGMA table_info({table})")}
+
+    if (set(_SELECT.split(", ")) <= columns("trials") and "agent" in columns("sessions")
+            and columns("session_labels")):
+        return
+    conn.execute("BEGIN IMMEDIATE")
+    conn.execute(_SCHEMA)
+    cols = columns("trials")
+    for name, definition in _ADDED_COLUMNS:   # a store written before the column existed
+        if name not in cols:
+            conn.execute(f"ALTER TABLE trials ADD COLUMN {name} {definition}")
+    for stmt in _SESSION_SCHEMA:
+        conn.execute(stmt)
+    if "agent" not in columns("sessions"):
+        conn.execute("ALTER TABLE sessions ADD COLUMN agent BLOB")   # a store from before
+    conn.commit()
+
+
+def _create(path: pathlib.Path) -> None:
+    """Make a new, empty store at ``path`` in one step: built whole under a temporary name
+    beside it and hard-linked into place, so no process ever opens a store that is still
+    being made.  If another process links its store first, that one is kept.  Where the
+    file system has no hard links the store is made in place instead (by the caller)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{time.monotonic_ns()}.new")
+    try:
+        conn = sqlite3.connect(tmp)
+        try:
+            _make_tables(conn)
+        finally:
+            conn.close()
+        try:
+            os.link(tmp, path)
+        except OSError:   # another process linked its store first, or no hard links here
+            pass
+    except sqlite3.DatabaseError as e:
+        raise StoreError(f"store {path} cannot be created: {e}") from None
+    finally:
+        for leftover in (tmp, tmp.with_name(tmp.name + "-wal"), tmp.with_name(tmp.name + "-shm")):
+            leftover.unlink(missing_ok=True)
 
 
 class Store:
@@ -109,23 +163,18 @@ class Store:
         if self.path.exists() and self.path.stat().st_size > 0:
             # checked read-only first: a damaged file is refused before SQLite opens it for
             # writing (which would leave a -wal and -shm beside it)
-            with Store(self.path, readonly=True, timeout=timeout) as existing:
-                existing.check_integrity()
+            try:
+                with Store(self.path, readonly=True, timeout=timeout) as existing:
+                    existing.check_integrity()
+            except _NoTables:
+                pass          # an empty database, made a store below
+        elif not self.path.exists():
+            _create(self.path)
         try:
             # one writer at a time, but not always on the creating thread (the live
             # server writes from its event loop's thread)
             self.conn = sqlite3.connect(self.path, timeout=timeout, check_same_thread=False)
-            self.conn.execute("PRAGMA journal_mode=WAL")
-            self.conn.execute(_SCHEMA)
-            cols = {row[1] for row in self.conn.execute("PRAGMA table_info(trials)")}
-            for name, definition in _ADDED_COLUMNS:   # a store written before the column existed
-                if name not in cols:
-                    self.conn.execute(f"ALTER TABLE trials ADD COLUMN {name} {definition}")
-            for stmt in _SESSION_SCHEMA:
-                self.conn.execute(stmt)
-            if "agent" not in {row[1] for row in self.conn.execute("PRAGMA table_info(sessions)")}:
-                self.conn.execute("ALTER TABLE sessions ADD COLUMN agent BLOB")   # a store from before
-            self.conn.commit()
+            _make_tables(self.conn)
         except sqlite3.DatabaseError as e:
             if getattr(self, "conn", None) is not None:
                 self.conn.close()
@@ -144,7 +193,7 @@ class Store:
             tables = {t for (t,) in self.conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
             if "trials" not in tables:
                 self.conn.close()
-                raise StoreError(f"{path} is not a ktdfb store (it has no trials table)")
+                raise (StoreError if tables else _NoTables)(f"{path} is not a ktdfb store (it has no trials table)")
             cols = {row[1] for row in self.conn.execute("PRAGMA table_info(trials)")}
         except (sqlite3.DatabaseError, OSError) as e:
             raise StoreError(f"store {path} cannot be read: {e}") from None
