@@ -225,6 +225,21 @@ def test_reference_quality_over_100_episodes():
     assert evaluate_policy(load_reference("acrobot"), "acrobot")["mean_steps"] <= 1.2 * 80.55
 
 
+def test_evaluate_policy_checks_its_counts_and_gives_nan_se_for_one_episode():
+    from ktdfb.references import evaluate_policy
+
+    one = evaluate_policy(pendulum_heuristic, "pendulum", episodes=1, cap=50)
+    assert one["episodes"] == 1 and np.isnan(one["se"]) and one["mean_steps"] == one["max_steps"]
+    two = evaluate_policy(pendulum_heuristic, "pendulum", episodes=2, cap=50)
+    assert np.isfinite(two["se"])
+    for kw in ({"episodes": 0}, {"cap": 0}, {"episodes": 2.5}, {"episodes": True}):
+        with pytest.raises(ValueError, match=next(iter(kw))):
+            evaluate_policy(pendulum_heuristic, "pendulum", **kw)
+    with pytest.raises(ValueError, match="domain must be one of pendulum, .*got 'cartpole'"):
+        evaluate_policy(pendulum_heuristic, "cartpole")
+
+
+@pytest.mark.filterwarnings("error")
 def test_acrobot_policy_search_runs_and_is_seeded():
     from ktdfb.references import LinearStatePolicy, acrobot_policy_features, search_acrobot_policy
 
@@ -233,3 +248,8 @@ def test_acrobot_policy_search_runs_and_is_seeded():
     b, hb = search_acrobot_policy(iterations=1, population=4, elite=2, episodes=1, seed=3, progress=False)
     assert isinstance(a, LinearStatePolicy) and np.array_equal(a.W, b.W) and ha == hb
     assert a(np.zeros(4)) in (0, 1, 2)
+    for kw, match in (({"iterations": 0}, "iterations"), ({"population": 0}, "population"),
+                      ({"population": 2, "elite": 3}, "elite must be at most population = 2"),
+                      ({"episodes": -1}, "episodes")):
+        with pytest.raises(ValueError, match=match):
+            search_acrobot_policy(progress=False, **kw)

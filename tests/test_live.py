@@ -130,6 +130,14 @@ def test_valid_messages_and_the_frame():
     assert parse_message(json.dumps({"type": "resume", "token": "t", "sent": 1.0}), "t")["type"] == "resume"
 
 
+@pytest.mark.parametrize("kw,match", [({"max_steps": 0}, "max_steps must be a positive integer or None"),
+                                      ({"max_steps": True}, "max_steps"), ({"max_steps": 2.0}, "max_steps"),
+                                      ({"steps_per_second": 0.0}, "steps_per_second")])
+def test_bad_runner_settings_are_refused_naming_the_argument(kw, match):
+    with pytest.raises(ValueError, match=match):
+        LiveRunner(SessionConfig("pendulum", "ktd", seed=0), token="t", **kw)
+
+
 def test_the_octopus_frame_carries_its_arm_for_the_page_to_draw():
     cfg = SessionConfig("octopus", "ktd", seed=0)
     runner = LiveRunner(cfg, token="t")

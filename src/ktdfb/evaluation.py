@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
+from ._checks import positive_int
 from .agents import load_agent
 from .presets import resolve_preset
 
@@ -106,9 +107,8 @@ def _greedy_episode(agent, env, seed, max_steps, frames=None):
 def evaluate(agent, domain: str, *, episodes: int = 10, seed: int = 0, max_steps: int = 1000) -> Evaluation:
     """Run ``agent`` greedily for ``episodes`` episodes (environment seeds spawned from
     ``seed``), each cut at ``max_steps``; the agent is not changed."""
-    for name, v in (("episodes", episodes), ("max_steps", max_steps)):
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise ValueError(f"{name} must be a positive integer, got {v!r}")
+    positive_int("episodes", episodes)
+    positive_int("max_steps", max_steps)
     preset = resolve_preset(domain)
     env = gym.make(preset.env_id, **preset.env_kwargs)
     seeds = np.random.SeedSequence(seed).generate_state(episodes)
@@ -122,8 +122,7 @@ def evaluate(agent, domain: str, *, episodes: int = 10, seed: int = 0, max_steps
 def watch(agent, domain: str, path, *, steps: int = 300, seed: int = 0, fps: int | None = None) -> int:
     """Write a GIF of ``steps`` greedy steps of ``agent`` (episodes restart as they end);
     returns the frame count.  Needs Pillow (``pip install 'ktdfb[render]'``)."""
-    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
-        raise ValueError(f"steps must be a positive integer, got {steps!r}")
+    positive_int("steps", steps)
     try:
         from PIL import Image
     except ImportError:

@@ -23,10 +23,11 @@ import gymnasium as gym
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from ._checks import positive_int
 from .agents import KTDAgent
 from .envs import octopus_heuristic, pendulum_heuristic
 from .features import ActionBlockedRBF
-from .presets import PRESETS
+from .presets import PRESETS, resolve_preset
 
 __all__ = ["REFERENCE_FEATURES", "reference_features", "LinearGreedyPolicy", "LinearStatePolicy", "load_reference", "train_reference",
            "evaluate_policy", "reference_policy", "search_acrobot_policy", "acrobot_policy_features"]
@@ -68,7 +69,7 @@ def reference_features(domain: str) -> ActionBlockedRBF:
 
 
 def _make_env(domain: str, preset=None):
-    p = PRESETS[domain] if preset is None else preset
+    p = resolve_preset(domain) if preset is None else preset
     return gym.make(p.env_id, **p.env_kwargs)
 
 
@@ -126,7 +127,12 @@ def evaluate_policy(policy, domain: str, episodes: int = 100, seed: int = 1000,
                     cap: int = MAX_EPISODE_STEPS, *, preset=None) -> dict:
     """Mean, s.e. and max of steps per episode (capped at ``cap``), episodes from seeds seed, seed + 1, ...
 
-    ``preset``: the environment of this domain preset instead of the shipped one (a variant)."""
+    ``domain``: as :func:`ktdfb.presets.resolve_preset` takes it (a built-in name or a
+    user's ``"package.module:name"``).  ``preset``: the environment of this domain preset
+    instead of the shipped one (a variant).  The s.e. of a single episode is NaN (no
+    spread to estimate)."""
+    positive_int("episodes", episodes)
+    positive_int("cap", cap)
     env = _make_env(domain, preset)
     lengths = []
     for e in range(episodes):
@@ -137,7 +143,8 @@ def evaluate_policy(policy, domain: str, episodes: int = 100, seed: int = 1000,
                 break
         lengths.append(n)
     x = np.array(lengths, float)
-    return {"episodes": episodes, "mean_steps": float(x.mean()), "se": float(x.std(ddof=1) / np.sqrt(len(x))),
+    se = float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else math.nan
+    return {"episodes": episodes, "mean_steps": float(x.mean()), "se": se,
             "max_steps": int(x.max()), "capped": int((x >= cap).sum())}
 
 
@@ -171,6 +178,11 @@ def search_acrobot_policy(iterations: int = 25, population: int = 40, elite: int
     best, and scores the mean policy m on 20 further episodes; returns the best such m
     and the history [(iteration, best candidate, elite mean, m's score)].
     """
+    for name, v in (("iterations", iterations), ("population", population), ("elite", elite),
+                    ("episodes", episodes)):
+        positive_int(name, v)
+    if elite > population:
+        raise ValueError(f"elite must be at most population = {population}, got {elite!r}")
     rng = np.random.default_rng(seed)
     nw = 3 * 9
     m, sd = np.zeros(nw), np.ones(nw)
@@ -207,8 +219,6 @@ def reference_policy(domain: str):
     """The trainer's policy of a domain: the pendulum or octopus heuristic, a shipped KTD
     policy, or a user's domain's ``trainer_policy`` (ValueError where it has none)."""
     if domain not in PRESETS:
-        from .presets import resolve_preset
-
         policy = resolve_preset(domain).trainer_policy
         if policy is None:
             raise ValueError(f"domain {domain!r} has no trainer_policy: a simulated trainer needs one "

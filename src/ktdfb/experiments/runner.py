@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from threadpoolctl import threadpool_info, threadpool_limits
 
 from .. import __version__
+from .._checks import positive_int
 from ..presets import PRESETS
 from ..references import reference_policy
 from ..session import Session, SessionConfig
@@ -78,8 +79,7 @@ class TrialConfig:
         self.session.validate()          # domain, agent, rho, seed
         if self.session.window != 0:
             raise ValueError(f"a trial's session has window 0 (its trainer answers at once), got {self.session.window!r}")
-        if not (isinstance(self.steps, int) and not isinstance(self.steps, bool) and self.steps > 0):
-            raise ValueError(f"steps must be a positive integer, got {self.steps!r}")
+        positive_int("steps", self.steps)
         if not isinstance(self.variant, str):
             raise ValueError(f"variant must be a string, got {self.variant!r}")
         find_variant(self.domain, self.variant)   # ValueError naming the choices

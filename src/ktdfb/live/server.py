@@ -36,6 +36,7 @@ import time
 import numpy as np
 
 from .. import __version__
+from .._checks import positive_int
 from ..session import LabelRefused, Session, SessionConfig
 
 __all__ = ["LiveRunner", "make_app", "serve", "bind", "is_loopback", "token_matches"]
@@ -136,8 +137,7 @@ class LiveRunner:
                  token: str | None = None, max_steps: int | None = None, keep_history: bool = False):
         if not (isinstance(steps_per_second, (int, float)) and MIN_SPS <= steps_per_second <= MAX_SPS):
             raise ValueError(f"steps_per_second must be in [{MIN_SPS}, {MAX_SPS}], got {steps_per_second!r}")
-        if max_steps is not None and not (isinstance(max_steps, int) and max_steps > 0):
-            raise ValueError(f"max_steps must be a positive integer or None, got {max_steps!r}")
+        positive_int("max_steps", max_steps, allow_none=True)
         self._closed: list = []
         self.history = [] if keep_history else None
         _warm_up(config)
