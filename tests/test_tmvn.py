@@ -80,6 +80,8 @@ def test_k1_matches_scipy_truncnorm_where_it_is_accurate(h):
     assert abs(m.prob - norm.sf(h)) <= 1e-14 * norm.sf(h)
 
 
+# k = 5 stops at the 2^15-point cap short of qmc_rtol = 1e-5 (the warning says so); 2e-4 is what is checked
+@pytest.mark.filterwarnings("ignore::ktdfb.tmvn.TmvnAccuracyWarning")
 @pytest.mark.parametrize("k", [2, 3, 5])
 def test_diagonal_covariance_factorises(k):
     rng = np.random.default_rng(k)

@@ -1,6 +1,6 @@
 """Dense kernels on a d x d covariance close to one pass over it (private, unchecked).
 
-The floor for a covariance update is one pass over Sigma (DEVELOPERS.md).  The
+The floor for a covariance update is one pass over Sigma (docs/performance.md).  The
 symmetric BLAS routines (dsymv, dsyr, dsyr2k) read and write one triangle only, i.e.
 half a pass; :func:`mirror_lower` then copies that triangle over the other in cache
 tiles, so a returned covariance is exactly symmetric.  Measured ratios against one
