@@ -374,6 +374,12 @@ def test_agent_settings_are_validated():
         ag.KTDAgent(feats, exploration="egreedy")
     with pytest.raises(ValueError, match="agent must be one of"):
         ag.make_agent("dqn", feats)
+    for kw, match in [({"bqlps_maxiter": True}, "bqlps_maxiter must be a positive integer"),
+                      ({"bqlps_maxiter": 0}, "bqlps_maxiter"), ({"bqlps_refit_labels": True}, "bqlps_refit_labels"),
+                      ({"bqlps_refit_labels": -1}, "bqlps_refit_labels"), ({"bqlps_refit_labels": 2.0}, "bqlps_refit_labels"),
+                      ({"grid_prune": 1.0}, "grid_prune")]:
+        with pytest.raises(ValueError, match=match):
+            ag.make_agent("bql-ps", feats, **kw)
     with pytest.raises(ValueError, match=r"features\(state\) must have shape"):
         ag.KTDAgent(feats, n_actions=4, dim=6).act(np.zeros(2))
 

@@ -173,8 +173,9 @@ def test_continuous_actions_time_limit_and_errors():
         env.step(np.zeros(5))
     with pytest.raises(ValueError, match="Discrete"):
         d.step(8)
-    with pytest.raises(ValueError, match="max_steps"):
-        OctopusArmEnv(max_steps=0)
+    for bad in (0, 2.5, True):
+        with pytest.raises(ValueError, match="max_steps"):
+            OctopusArmEnv(max_steps=bad)
     with pytest.raises(RuntimeError, match="reset"):
         OctopusArmEnv().step(0)
     for bad in (0, 2.5, True):

@@ -36,6 +36,7 @@ import numpy as np
 import scipy.optimize
 
 from . import tmvn
+from ._checks import positive_int
 from ._posterior import Posterior, PosteriorGrid, PostView
 from .exploration import EXPLORATION_RULES
 from ._feedback_kernels import difference_gram_min_eig, fused_feedback, fused_feedback_grid
@@ -120,8 +121,7 @@ class AgentConfig:
                 and 0.0 <= self.grid_prune < 1.0):
             raise ValueError(f"grid_prune must be a number in [0, 1), got {self.grid_prune!r}")
         finite_pos("bqlps_lambda", self.bqlps_lambda, strict=False)
-        if not (isinstance(self.bqlps_maxiter, int) and self.bqlps_maxiter >= 1):
-            raise ValueError(f"bqlps_maxiter must be an int >= 1, got {self.bqlps_maxiter!r}")
+        positive_int("bqlps_maxiter", self.bqlps_maxiter)
         if not (isinstance(self.bqlps_refit_labels, int) and not isinstance(self.bqlps_refit_labels, bool)
                 and self.bqlps_refit_labels >= 0):
             raise ValueError(f"bqlps_refit_labels must be an int >= 0, got {self.bqlps_refit_labels!r}")

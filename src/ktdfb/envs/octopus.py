@@ -105,7 +105,7 @@ class OctopusArmEnv(RenderMixin, gym.Env):
                  substeps: int = model.N_SUBSTEPS):
         if not isinstance(continuous, (bool, np.bool_)):
             raise ValueError(f"continuous must be a bool, got {continuous!r}")
-        if not (isinstance(max_steps, (int, np.integer)) and max_steps >= 1):
+        if not (isinstance(max_steps, (int, np.integer)) and not isinstance(max_steps, bool) and max_steps >= 1):
             raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
         check_render_mode(render_mode)
         if not (isinstance(substeps, (int, np.integer)) and not isinstance(substeps, bool) and substeps >= 1):
