@@ -332,6 +332,23 @@ def test_a_new_store_is_made_whole_even_without_hard_links(tmp_path, monkeypatch
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.sqlite", "b.sqlite"]   # no temporary file left
 
 
+def test_a_writer_removes_what_a_killed_creator_left_and_nothing_else(tmp_path):
+    from ktdfb.experiments.store import STALE_TEMPORARY_S
+
+    path = tmp_path / "s[1].sqlite"                    # glob characters in the name
+    dead = [tmp_path / f".s[1].sqlite.4242.17.new{x}" for x in ("", "-wal", "-shm")]
+    live = tmp_path / ".s[1].sqlite.4343.18.new"       # a creator at work right now
+    other = tmp_path / ".t.sqlite.4242.17.new"         # another store's
+    for f in dead + [live, other]:
+        f.write_bytes(b"x")
+    old = time.time() - 2 * STALE_TEMPORARY_S
+    for f in dead + [other]:
+        os.utime(f, (old, old))
+    with Store(path) as st:
+        assert st.records() == []
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([path.name, live.name, other.name])
+
+
 def test_two_writers_migrating_one_store_at_once_add_each_column_once(tmp_path):
     import threading
     path = _stored(tmp_path, [TrialConfig.of("pendulum", "ktd", seed=0, steps=50)])

@@ -12,6 +12,7 @@ action, label, wall-clock times), written as each step closes.
 from __future__ import annotations
 
 import csv
+import glob
 import io
 import json
 import math
@@ -139,6 +140,23 @@ def _create(path: pathlib.Path) -> None:
             leftover.unlink(missing_ok=True)
 
 
+STALE_TEMPORARY_S = 60.0
+"""Age in seconds past which a temporary file of :func:`_create` is a dead process's."""
+
+
+def _remove_stale_temporaries(path: pathlib.Path) -> None:
+    """Delete the temporary files of :func:`_create` that a process killed while making a
+    store at ``path`` left beside it: making one takes milliseconds, so a file older than
+    :data:`STALE_TEMPORARY_S` has no owner left.  Files it cannot delete are left."""
+    now = time.time()
+    for f in path.parent.glob(glob.escape(f".{path.name}.") + "*.new*"):
+        try:
+            if now - f.stat().st_mtime > STALE_TEMPORARY_S:
+                f.unlink()
+        except OSError:
+            pass
+
+
 class Store:
     """Trials on disk at ``path`` (created if absent).
 
@@ -180,6 +198,7 @@ class Store:
                 self.conn.close()
             raise StoreError(f"store {self.path} cannot be used: {e}") from None
         self._select = _SELECT
+        _remove_stale_temporaries(self.path)
 
     def _open_readonly(self, timeout: float, *, shared: bool | None = None) -> None:
         path = self.path
