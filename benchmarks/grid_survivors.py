@@ -33,7 +33,8 @@ from ktdfb.session import Session, SessionConfig
 from ktdfb.trainers import SimulatedTrainer
 
 
-def run(domain, rho, steps, window, eps_list, seed):
+def run(domain, rho, steps, window, eps_list, seed, agree_window=None):
+    agree_window = window if agree_window is None else agree_window
     eps_list = sorted(eps_list)
     sess = Session(SessionConfig(domain, "ktd-fb-unknown", *rho, seed=seed),
                    agent_overrides={"grid_prune": eps_list[0]})
@@ -44,7 +45,7 @@ def run(domain, rho, steps, window, eps_list, seed):
     logs = np.log(eps_list)
     count = np.zeros(len(eps_list))
     agree = np.zeros(len(eps_list))
-    inside = 0
+    inside = agreed_steps = 0
     t0 = time.time()
     for t in range(steps):
         rec = sess.step(trainer)
@@ -52,13 +53,18 @@ def run(domain, rho, steps, window, eps_list, seed):
         rel = np.full(n, -math.inf)
         rel[agent.alive] = lw - lw.max()
         np.minimum(lowest, rel, out=lowest)
-        if window[0] <= t < window[1]:
-            inside += 1
+        counting = window[0] <= t < window[1]
+        agreeing = agree_window[0] <= t < agree_window[1]
+        inside += counting
+        agreed_steps += agreeing
+        if agreeing:
             qm = agent._grid.mus @ agent._phi(rec.next_state).T     # (alive, actions)
             ref = None
-            for e, le in enumerate(logs):
-                surv = lowest[agent.alive] >= le
+        for e, le in enumerate(logs):
+            surv = lowest[agent.alive] >= le
+            if counting:
                 count[e] += surv.sum()
+            if agreeing:
                 w = np.exp(lw[surv] - lw[surv].max())
                 a = int(np.argmax((w / w.sum()) @ qm[surv]))
                 ref = a if ref is None else ref
@@ -66,7 +72,7 @@ def run(domain, rho, steps, window, eps_list, seed):
         if (t + 1) % 250 == 0:
             print(f"  step {t + 1}/{steps}: {agent.alive.size} points, {time.time() - t0:.0f} s",
                   file=sys.stderr, flush=True)
-    return [(eps, count[e] / inside, int((lowest >= logs[e]).sum()), agree[e] / inside)
+    return [(eps, count[e] / inside, int((lowest >= logs[e]).sum()), agree[e] / agreed_steps)
             for e, eps in enumerate(eps_list)]
 
 
@@ -77,12 +83,19 @@ def main():
     ap.add_argument("--steps", type=int, default=4000)
     ap.add_argument("--window", default="500:4000")
     ap.add_argument("--eps", nargs="+", type=float, default=[1e-30, 1e-25, 1e-20, 1e-16, 1e-12, 1e-9, 1e-6])
+    ap.add_argument("--agree-window", default=None,
+                    help="LO:HI steps over which the greedy action is compared (default: --window)")
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--first-seed", type=int, default=0)
     args = ap.parse_args()
     lo, hi = (int(x) for x in args.window.split(":"))
     if not 0 <= lo < hi <= args.steps:
         ap.error(f"--window must be LO:HI with 0 <= LO < HI <= --steps, got {args.window!r}")
+    agree = (lo, hi)
+    if args.agree_window is not None:
+        agree = tuple(int(x) for x in args.agree_window.split(":"))
+        if not 0 <= agree[0] < agree[1] <= args.steps:
+            ap.error(f"--agree-window must be LO:HI with 0 <= LO < HI <= --steps, got {args.agree_window!r}")
     if any(not 0.0 < e < 1.0 for e in args.eps):
         ap.error("--eps values must lie in (0, 1)")
     if args.seeds < 1:
@@ -93,11 +106,12 @@ def main():
             rho = tuple(float(x) for x in rho_text.split(","))
             cells = []
             for seed in seeds:
-                rows = run(domain, rho, args.steps, (lo, hi), args.eps, seed)
+                rows = run(domain, rho, args.steps, (lo, hi), args.eps, seed, agree)
                 cells.append(rows)
                 print(f"{domain} rho {rho_text} seed {seed}: " + "  ".join(
                     f"{eps:.0e}: {mean:.2f} pts {100 * ag:.2f}%" for eps, mean, _, ag in rows), flush=True)
-            print(f"\n{domain}, rho = {rho_text}, seeds {seeds.start}-{seeds.stop - 1}, steps {lo}-{hi}")
+            print(f"\n{domain}, rho = {rho_text}, seeds {seeds.start}-{seeds.stop - 1}, points over steps "
+                  f"{lo}-{hi}, greedy action over steps {agree[0]}-{agree[1]}")
             print(f"{'eps':>8s} {'mean points':>11s} {'points at end':>13s} {'greedy agrees':>13s} {'lowest trial':>12s}")
             for e, eps in enumerate(sorted(args.eps)):
                 mean = np.mean([c[e][1] for c in cells])
