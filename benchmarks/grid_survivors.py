@@ -60,7 +60,7 @@ def run(domain, rho, steps, window, eps_list, seed, agree_window=None):
         if agreeing:
             qm = agent._grid.mus @ agent._phi(rec.next_state).T     # (alive, actions)
             ref = None
-        for e, le in enumerate(logs):
+        for e, le in enumerate(logs if counting or agreeing else ()):
             surv = lowest[agent.alive] >= le
             if counting:
                 count[e] += surv.sum()
@@ -88,14 +88,15 @@ def main():
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--first-seed", type=int, default=0)
     args = ap.parse_args()
-    lo, hi = (int(x) for x in args.window.split(":"))
-    if not 0 <= lo < hi <= args.steps:
-        ap.error(f"--window must be LO:HI with 0 <= LO < HI <= --steps, got {args.window!r}")
-    agree = (lo, hi)
-    if args.agree_window is not None:
-        agree = tuple(int(x) for x in args.agree_window.split(":"))
-        if not 0 <= agree[0] < agree[1] <= args.steps:
-            ap.error(f"--agree-window must be LO:HI with 0 <= LO < HI <= --steps, got {args.agree_window!r}")
+
+    def steps_window(option, text):
+        lo, hi = (int(x) for x in text.split(":"))
+        if not 0 <= lo < hi <= args.steps:
+            ap.error(f"{option} must be LO:HI with 0 <= LO < HI <= --steps, got {text!r}")
+        return lo, hi
+
+    lo, hi = steps_window("--window", args.window)
+    agree_window = (lo, hi) if args.agree_window is None else steps_window("--agree-window", args.agree_window)
     if any(not 0.0 < e < 1.0 for e in args.eps):
         ap.error("--eps values must lie in (0, 1)")
     if args.seeds < 1:
@@ -106,12 +107,12 @@ def main():
             rho = tuple(float(x) for x in rho_text.split(","))
             cells = []
             for seed in seeds:
-                rows = run(domain, rho, args.steps, (lo, hi), args.eps, seed, agree)
+                rows = run(domain, rho, args.steps, (lo, hi), args.eps, seed, agree_window)
                 cells.append(rows)
                 print(f"{domain} rho {rho_text} seed {seed}: " + "  ".join(
                     f"{eps:.0e}: {mean:.2f} pts {100 * ag:.2f}%" for eps, mean, _, ag in rows), flush=True)
             print(f"\n{domain}, rho = {rho_text}, seeds {seeds.start}-{seeds.stop - 1}, points over steps "
-                  f"{lo}-{hi}, greedy action over steps {agree[0]}-{agree[1]}")
+                  f"{lo}-{hi}, greedy action over steps {agree_window[0]}-{agree_window[1]}")
             print(f"{'eps':>8s} {'mean points':>11s} {'points at end':>13s} {'greedy agrees':>13s} {'lowest trial':>12s}")
             for e, eps in enumerate(sorted(args.eps)):
                 mean = np.mean([c[e][1] for c in cells])
