@@ -277,7 +277,9 @@ def test_deviation_variants_are_valid_and_change_only_their_setting():
         assert sess.agent.config.gamma == preset.gamma and sess.env.unwrapped.spec is not None
         if v.reference is not None and "train" in v.reference and v.reference["train"]["steps"] > 5000:
             continue   # trains a reference for longer: the 5000-step one stands for it
-        rec = run_trial(TrialConfig.of(v.domain, "ktd-fb", seed=0, steps=30, variant=v.key_name))
+        agent = v.agents[0] if v.agents else "ktd-fb"
+        steps = 3 if agent == "ktd-fb-unknown" else 30   # the octopus' 36 posteriors: ~2 s a step at first
+        rec = run_trial(TrialConfig.of(v.domain, agent, seed=0, steps=steps, variant=v.key_name))
         assert rec["finished"] >= 0 and rec["overflow"] == 0
 
 
@@ -612,6 +614,20 @@ def test_a_reference_variant_runs_only_the_agents_that_read_labels():
     agents = ("ktd-fb", "ktd", "bql-ps", "ktd-fb-unknown")
     got = {(c.variant, c.agent) for c in variant_trials([ref, env], agents, trials=2)}
     assert got == {(ref.key_name, a) for a in agents if a != "ktd"} | {(env.key_name, a) for a in agents}
+
+
+def test_a_variant_of_one_agents_setting_runs_only_that_agent():
+    from ktdfb.experiments.deviations import variant_trials
+    from ktdfb.experiments.variants import VARIANTS
+
+    lazy = next(v for v in VARIANTS if "grid_prune" in v.agent_changes)
+    assert lazy.agents == ("ktd-fb-unknown",) and lazy.agent_changes["grid_prune"] > 0
+    agents = ("ktd-fb", "ktd", "bql-ps", "ktd-fb-unknown")
+    assert {c.agent for c in variant_trials([lazy], agents, trials=2)} == {"ktd-fb-unknown"}
+    TrialConfig.of("octopus", "ktd-fb-unknown", steps=10, variant=lazy.name).validate()
+    for agent in ("ktd-fb", "ktd", "bql-ps"):
+        with pytest.raises(ValueError, match=f"agent '{agent}' would run its default trial"):
+            TrialConfig.of("octopus", agent, steps=10, variant=lazy.name).validate()
 
 
 def test_run_takes_a_variant_and_refuses_an_unknown_one(capsys):

@@ -39,16 +39,20 @@ DEFAULT_AGENTS = ("ktd-fb", "ktd")
 def variant_trials(variants, agents=DEFAULT_AGENTS, trials: int = 10) -> list[TrialConfig]:
     """The trials of each variant: seeds 0..trials-1 of each agent at Table 2's horizon.
 
-    A variant that changes only the trainer's reference gets no trials of an agent that
-    ignores the labels (KTD): they would be its default trials over again.
+    A variant gets no trials of an agent that cannot see it: one that ignores the labels
+    (KTD) where it changes only the trainer's reference, and one outside its ``agents``;
+    they would be the agent's default trials over again.
     """
     return [TrialConfig.of(v.domain, a, 1.0, 1.0, s, horizons(v.domain)["table2"], variant=v.key_name)
-            for v in variants for a in agents if not _label_blind(v, a) for s in range(trials)]
+            for v in variants for a in agents if not _blind(v, a) for s in range(trials)]
 
 
-def _label_blind(v: Variant, agent: str) -> bool:
-    """Whether ``agent``'s trials cannot see variant ``v``: v changes only the reference,
-    which only labels carry, and the agent does not use labels."""
+def _blind(v: Variant, agent: str) -> bool:
+    """Whether ``agent``'s trials cannot see variant ``v``: the agent is not among
+    ``v.agents``, or v changes only the reference, which only labels carry, and the agent
+    does not use labels."""
+    if v.agents is not None and agent not in v.agents:
+        return True
     return (v.reference is not None and not v.preset_changes and not v.agent_changes
             and not AGENT_CLASSES[agent].uses_feedback)
 

@@ -82,7 +82,10 @@ class TrialConfig:
         positive_int("steps", self.steps)
         if not isinstance(self.variant, str):
             raise ValueError(f"variant must be a string, got {self.variant!r}")
-        find_variant(self.domain, self.variant)   # ValueError naming the choices
+        v = find_variant(self.domain, self.variant)   # ValueError naming the choices
+        if v.agents is not None and self.agent not in v.agents:
+            raise ValueError(f"variant {self.variant!r} changes only the trials of {', '.join(v.agents)}; "
+                             f"agent {self.agent!r} would run its default trial")
         return self
 
     def fields(self) -> dict:

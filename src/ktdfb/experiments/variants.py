@@ -43,7 +43,9 @@ class Variant:
     :class:`~ktdfb.agents.AgentConfig`) and ``reference``, the trainer's policy: None (the
     shipped one), ``{"file": name in ktdfb/data}``, ``{"train": train_reference keyword
     arguments}`` or ``{"heuristic": octopus_heuristic keyword arguments}``.
-    ``default``: the domain's default settings (its trials are the default trials)."""
+    ``default``: the domain's default settings (its trials are the default trials).
+    ``agents``: the agents that read the changed setting (None: every agent); another
+    agent's trial under the variant would be its default trial over again."""
 
     domain: str
     name: str
@@ -51,6 +53,7 @@ class Variant:
     agent_changes: dict = field(default_factory=dict)
     reference: dict | None = None
     default: bool = False
+    agents: tuple | None = None
 
     @property
     def key_name(self) -> str:
@@ -119,6 +122,10 @@ VARIANTS: tuple[Variant, ...] = (
     # the trainer's heuristic is a guess too (specs/octopus.md Sec. 11): weaker versions of it
     Variant("octopus", "reference: heuristic, bend threshold 3", reference={"heuristic": {"threshold": 3.0}}),
     Variant("octopus", "reference: heuristic, bend threshold 10", reference={"heuristic": {"threshold": 10.0}}),
+    # the lazy grid's threshold (AgentConfig.grid_prune): a candidate for the octopus, where
+    # the default's 6 surviving grid points make the unknown-accuracy step 5.75 x the known one
+    Variant("octopus", "lazy grid, grid_prune 1e-9 (default 1e-30)", agent_changes={"grid_prune": 1e-9},
+            agents=("ktd-fb-unknown",)),
 )
 
 
