@@ -23,7 +23,7 @@ tolerance, or the direct QMC run) and the median QMC points per label (all 8 shi
 each run's count is the smallest ``qmc_max_points`` at which the public engine does not
 warn, found again outside the timed region).
 ``--grid-prune EPS`` sets the unknown-accuracy agent's ``grid_prune`` (default: the
-``AgentConfig`` default; 0 is the exact filter); its rows also print the mean number of
+domain preset's, 1e-9 on the octopus and 1e-30 elsewhere; 0 is the exact filter); its rows also print the mean number of
 grid points in the mixture over the window's steps.
 ``--neighbour`` runs a second copy of the same command beside it, as experiments run.
 BLAS runs on one thread, as in every trial.
@@ -257,7 +257,7 @@ def main():
     ap.add_argument("--windows", nargs="+", default=["0:100", "450:550", "1950:2050"])
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--grid-prune", type=float, default=None,
-                    help="the unknown-accuracy agent's grid_prune (default: AgentConfig's; 0: the exact filter)")
+                    help="the unknown-accuracy agent's grid_prune (default: the domain preset's; 0: the exact filter)")
     ap.add_argument("--neighbour", action="store_true", help="run a second copy of this command beside it")
     args = ap.parse_args()
     neighbour = None

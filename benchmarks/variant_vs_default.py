@@ -2,8 +2,8 @@
 the finished episodes at each horizon and whether the episode ends agree step for step,
 then each horizon's means and Welch's p.
 
-Run:  .venv/bin/python benchmarks/variant_vs_default.py --domain octopus --agent ktd-fb-unknown \\
-          --variant "lazy grid, grid_prune 1e-9 (default 1e-30)" [--horizons 4000 12000]
+Run:  .venv/bin/python benchmarks/variant_vs_default.py --domain octopus --agent ktd-fb \\
+          --variant "reference: heuristic, bend threshold 10" [--horizons 4000]
 
 Reads ``docs/results/records`` (the perfect trainer's records of one agent).  Two trials of
 one seed end the same episodes at the same steps when the variant changes nothing the

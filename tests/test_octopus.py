@@ -228,6 +228,20 @@ def test_the_presets_set_the_agents_refit_schedule_and_overrides_win():
     assert (sess.agent.config.bqlps_refit_labels, sess.agent.config.gamma) == (0, 0.9)
 
 
+def test_the_octopus_preset_sets_a_coarser_lazy_grid_and_an_override_wins():
+    from ktdfb.agents import AgentConfig
+    from ktdfb.session import Session, SessionConfig
+
+    assert {name: p.grid_prune for name, p in PRESETS.items()} == \
+        {"pendulum": AgentConfig.grid_prune, "mountain-car": AgentConfig.grid_prune, "acrobot": AgentConfig.grid_prune,
+         "octopus": 1e-9}
+    assert AgentConfig.grid_prune == 1e-30
+    # AgentConfig is every agent's: a KTD session shows what the unknown-accuracy agent gets
+    assert Session(SessionConfig("octopus", "ktd")).agent.config.grid_prune == 1e-9
+    assert Session(SessionConfig("acrobot", "ktd")).agent.config.grid_prune == 1e-30
+    assert Session(SessionConfig("octopus", "ktd"), agent_overrides={"grid_prune": 0.0}).agent.config.grid_prune == 0.0
+
+
 def test_features_332_per_action_normalised_and_periodic():
     p = PRESETS["octopus"]
     f = p.features()

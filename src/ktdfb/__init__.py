@@ -32,7 +32,7 @@ from .tmvn import (
     upper_orthant_prob,
 )
 
-__version__ = "0.8.2"
+__version__ = "0.9.0"
 
 _register_envs()
 

@@ -49,6 +49,12 @@ class DomainPreset:
     refit after every label, except on the octopus: 500, where a 12000-step trial's
     history reaches 12000 labels and a refit after every label would cost 29 x its cost
     at 500 labels per label (docs/performance.md, "BQL+PS")"""
+    grid_prune: float = AgentConfig.grid_prune
+    """the unknown-accuracy agent's lazy grid (:attr:`ktdfb.agents.AgentConfig.grid_prune`):
+    1e-30, except on the octopus: 1e-9, where each surviving grid point costs about a
+    known-accuracy step (d = 2656), 1e-30 keeps 6 and 1e-9 3, and no threshold up to 1e-6
+    changed the greedy action in the trials measured; at 1e-12 the acrobot's already
+    differs in 1.5% of its steps (docs/performance.md, "Lazy accuracy grid")"""
     counts: str = "successes"
     """what Table 2 counts: 'failures' (pendulum) or 'successes' (goal reached); run lengths
     (Table 2: 2000 steps, Fig. 2: 5000, Fig. 3: 2000) and the paper's values live in
@@ -68,7 +74,8 @@ class DomainPreset:
     def agent_settings(self) -> dict:
         """The :class:`~ktdfb.agents.AgentConfig` fields this preset sets."""
         return {"gamma": self.gamma, "sigma_r": self.sigma_r, "prior_mean": self.prior_mean,
-                "prior_var": self.prior_var, "bqlps_refit_labels": self.bqlps_refit_labels}
+                "prior_var": self.prior_var, "bqlps_refit_labels": self.bqlps_refit_labels,
+                "grid_prune": self.grid_prune}
 
     @property
     def better(self) -> str:
@@ -109,7 +116,7 @@ PRESETS = {
         env_id="ktdfb/OctopusArm-v0", env_kwargs={}, n_actions=8,
         rbf_low=tuple(OCTOPUS_INPUT_LOW), rbf_high=tuple(OCTOPUS_INPUT_HIGH), rbf_centres=(4,),
         periodic=(True,) + (False,) * 82, prior_var=1.0, prior_mean=-20.0, sigma_r=math.sqrt(10.0),
-        rbf_inputs=octopus_inputs, episode_limit=1500, bqlps_refit_labels=500),
+        rbf_inputs=octopus_inputs, episode_limit=1500, bqlps_refit_labels=500, grid_prune=1e-9),
 }
 
 

@@ -122,9 +122,8 @@ VARIANTS: tuple[Variant, ...] = (
     # the trainer's heuristic is a guess too (specs/octopus.md Sec. 11): weaker versions of it
     Variant("octopus", "reference: heuristic, bend threshold 3", reference={"heuristic": {"threshold": 3.0}}),
     Variant("octopus", "reference: heuristic, bend threshold 10", reference={"heuristic": {"threshold": 10.0}}),
-    # the lazy grid's threshold (AgentConfig.grid_prune): a candidate for the octopus, where
-    # the default's 6 surviving grid points make the unknown-accuracy step 5.75 x the known one
-    Variant("octopus", "lazy grid, grid_prune 1e-9 (default 1e-30)", agent_changes={"grid_prune": 1e-9},
+    # the lazy grid's threshold: the octopus preset's is 1e-9 (presets.py), the other domains' 1e-30
+    Variant("octopus", "lazy grid, grid_prune 1e-30 (the other domains' default)", agent_changes={"grid_prune": 1e-30},
             agents=("ktd-fb-unknown",)),
 )
 
