@@ -17,6 +17,7 @@ import argparse
 import pathlib
 
 from ktdfb.experiments.analysis import finished_at, mean_se, welch
+from ktdfb.experiments.results import _perfect
 from ktdfb.experiments.store import read_csv_export
 from ktdfb.experiments.variants import find_variant
 
@@ -24,11 +25,9 @@ RECORDS = pathlib.Path(__file__).resolve().parents[1] / "docs" / "results" / "re
 
 
 def by_seed(records, domain, agent, variant, steps):
-    """The perfect trainer's records of one cell that hold ``steps`` steps, by seed."""
-    return {r["config"]["seed"]: r for r in records
-            if (r["config"]["domain"], r["config"]["agent"], r["config"].get("variant", "")) == (domain, agent, variant)
-            and (r["config"]["rho_tp"], r["config"]["rho_tn"]) == (1.0, 1.0)
-            and r["config"]["steps"] >= steps and not 0 < r.get("overflow", 0) <= steps}
+    """The perfect trainer's records of one cell that hold ``steps`` steps, by seed (the
+    results page's own selection)."""
+    return _perfect(records, domain, agent, steps, variant=variant)
 
 
 def main():
