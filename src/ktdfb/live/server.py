@@ -39,7 +39,8 @@ from .. import __version__
 from .._checks import positive_int
 from ..session import LabelRefused, Session, SessionConfig
 
-__all__ = ["LiveRunner", "make_app", "serve", "bind", "is_loopback", "token_matches"]
+__all__ = ["LiveRunner", "make_app", "serve", "bind", "is_loopback", "token_matches", "served_hosts",
+           "FOREIGN_ORIGIN"]
 
 MAX_MESSAGE = 512          # bytes: every valid message is far smaller
 MIN_SPS, MAX_SPS = 0.2, 60.0
@@ -68,8 +69,9 @@ def token_matches(given, token: str) -> bool:
 
 def parse_message(text: str, token: str) -> dict:
     """Validate one page message; returns it or raises :class:`MessageError`."""
-    if len(text) > MAX_MESSAGE:
-        raise MessageError(f"message too long ({len(text)} > {MAX_MESSAGE} bytes)")
+    size = len(text.encode("utf-8", "surrogatepass"))
+    if size > MAX_MESSAGE:
+        raise MessageError(f"message too long ({size} > {MAX_MESSAGE} bytes)")
     try:
         msg = json.loads(text)
     except (json.JSONDecodeError, RecursionError):
@@ -288,8 +290,10 @@ def _page() -> str:
     return (importlib.resources.files("ktdfb") / "live" / "page.html").read_text(encoding="utf-8")
 
 
-def make_app(runner: LiveRunner):
-    """The Starlette application serving ``runner``."""
+def make_app(runner: LiveRunner, hosts=()):
+    """The ASGI application serving ``runner``: Starlette's, behind the same-origin checks
+    of :func:`_same_origin_only` (``hosts``: more names of this machine that a ``Host``
+    header may give, besides the address a connection reached)."""
     try:
         from starlette.applications import Starlette
         from starlette.responses import HTMLResponse, PlainTextResponse
@@ -340,8 +344,78 @@ def make_app(runner: LiveRunner):
             runner.finish()
             task.cancel()
 
-    return Starlette(routes=[Route("/", page), Route("/health", health), WebSocketRoute("/ws", ws_endpoint)],
-                     lifespan=lifespan)
+    app = Starlette(routes=[Route("/", page), Route("/health", health), WebSocketRoute("/ws", ws_endpoint)],
+                    lifespan=lifespan)
+    return _same_origin_only(app, tuple(hosts))
+
+
+FOREIGN_ORIGIN = 4403
+"""the close code of a websocket opened from another origin (or ``Origin: null``)"""
+
+
+def served_hosts(server, extra=()) -> set:
+    """The ``Host`` values that name the address a connection reached (``server``: the
+    ASGI scope's (address, port) of this end of it): the address itself, and ``localhost``
+    where it is a loopback address; ``extra``: more names of it (``--host``)."""
+    if not server:
+        return set()
+    addr, port = server[0], server[1]
+    names = {f"[{addr}]" if ":" in addr else addr, *extra}
+    try:
+        import ipaddress
+
+        if ipaddress.ip_address(addr.split("%")[0]).is_loopback:
+            names |= {"localhost", "127.0.0.1", "[::1]"}
+    except ValueError:
+        pass
+    return {f"{n}:{port}" for n in names} | ({*names} if port == 80 else set())
+
+
+def _same_origin_only(app, extra_hosts):
+    """``app`` behind two checks, and with the security headers on every response (404
+    and 405 included): a request whose ``Host`` does not name the address it reached gets
+    403 (a page of another site that a DNS name was pointed at this machine cannot read
+    it), and a websocket whose ``Origin`` is another site's, or ``null``, is accepted and
+    closed at once with :data:`FOREIGN_ORIGIN`, the session token notwithstanding (a page
+    of another site cannot drive a session: cross-site websocket hijacking).  A client
+    that sends no ``Origin`` is not a browser, which always sends one."""
+    from starlette.responses import PlainTextResponse
+
+    secure = [(k.lower().encode("latin-1"), v.encode("latin-1")) for k, v in SECURITY_HEADERS.items()]
+
+    async def guarded(scope, receive, send):
+        if scope["type"] not in ("http", "websocket"):
+            return await app(scope, receive, send)
+        headers = {}
+        for k, v in scope.get("headers", ()):
+            headers.setdefault(k.decode("latin-1").lower(), v.decode("latin-1"))
+        host = headers.get("host", "")
+        origin = headers.get("origin")
+        if scope["type"] == "http":
+            async def send_secure(message):
+                if message["type"] == "http.response.start":
+                    have = {k.lower() for k, _ in message.get("headers", ())}
+                    message = {**message, "headers": list(message.get("headers", ()))
+                               + [(k, v) for k, v in secure if k not in have]}
+                await send(message)
+
+            if host not in served_hosts(scope.get("server"), extra_hosts):
+                resp = PlainTextResponse(f"this server answers only for its own address, not {host[:100]!r}",
+                                         status_code=403)
+                return await resp(scope, receive, send_secure)
+            return await app(scope, receive, send_secure)
+        foreign = host not in served_hosts(scope.get("server"), extra_hosts) or (
+            origin is not None and origin != f"http://{host}")
+        if foreign:
+            message = await receive()
+            if message["type"] == "websocket.connect":
+                await send({"type": "websocket.accept"})
+                await send({"type": "websocket.close", "code": FOREIGN_ORIGIN,
+                            "reason": "a page of another origin cannot open this session"})
+            return None
+        return await app(scope, receive, send)
+
+    return guarded
 
 
 def is_loopback(host: str) -> bool:
@@ -395,7 +469,8 @@ def serve(runner: LiveRunner, host: str = "127.0.0.1", port: int = 8000, *, sock
     if not quiet:
         print(f"ktdfb live: session {runner.session_id} ({runner.session.config.domain}, "
               f"{runner.session.config.agent}); open {page_url(runner, sock)}", flush=True)
-    config = uvicorn.Config(make_app(runner), log_level="warning", lifespan="on")
+    named = f"[{host}]" if ":" in host else host
+    config = uvicorn.Config(make_app(runner, hosts=(named,)), log_level="warning", lifespan="on")
     server = uvicorn.Server(config)
 
     async def main():
