@@ -8,11 +8,12 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from ktdfb.cli import main
 from ktdfb.experiments import Store, TrialConfig, run_trial
-from ktdfb.experiments.analysis import curves, finished_at
+from ktdfb.experiments.analysis import curve, curve_stats, finished_at
 from ktdfb.experiments.backends import run_sweep
 
 SMALL = dict(steps=60)
@@ -54,12 +55,18 @@ def test_store_roundtrip_and_export(tmp_path):
 def test_store_keeps_forced_restarts_and_opens_an_older_store(tmp_path):
     import sqlite3
 
-    rec = {"key": "k", "config": {"domain": "octopus", "agent": "ktd", "rho_tp": 1.0, "rho_tn": 1.0, "seed": 0,
-                                  "steps": 3000}, "finished": 1, "episode_ends": [40], "restarts": [1540, 3000],
-           "wall_s": 1.0, "counts": "successes", "version": "x"}
+    def keyed(rec, **config):   # a record whose key names its configuration, as the store checks
+        c = {**rec["config"], **config}
+        key = {k: v for k, v in c.items() if k != "variant" or v} | {"code": "0.1.0+x"}
+        return {**rec, "config": c, "key": json.dumps(key, sort_keys=True)}
+
+    rec = keyed({"config": {"domain": "octopus", "agent": "ktd", "rho_tp": 1.0, "rho_tn": 1.0, "seed": 0,
+                            "steps": 3000}, "finished": 1, "episode_ends": [40], "restarts": [1540, 3000],
+                 "wall_s": 1.0, "counts": "successes", "version": "0.1.0"})
+    k = rec["key"]
     with Store(tmp_path / "s.sqlite") as st:
         st.put(rec)
-        assert st.get("k")["restarts"] == [1540, 3000]
+        assert st.get(k)["restarts"] == [1540, 3000]
     # a store from before the restarts column: opened, migrated, its rows read with []
     old = tmp_path / "old.sqlite"
     con = sqlite3.connect(old)
@@ -67,23 +74,26 @@ def test_store_keeps_forced_restarts_and_opens_an_older_store(tmp_path):
                 "rho_tp REAL NOT NULL, rho_tn REAL NOT NULL, seed INTEGER NOT NULL, steps INTEGER NOT NULL, "
                 "finished INTEGER NOT NULL, episode_ends TEXT NOT NULL, wall_s REAL NOT NULL, "
                 "counts TEXT NOT NULL, version TEXT NOT NULL)")
-    con.execute("INSERT INTO trials VALUES ('a', 'pendulum', 'ktd', 1, 1, 0, 10, 2, '[3, 9]', 0.1, 'failures', 'v')")
+    a = keyed({**rec, "config": {**rec["config"], "domain": "pendulum", "steps": 10}})["key"]
+    con.execute("INSERT INTO trials VALUES (?, 'pendulum', 'ktd', 1, 1, 0, 10, 2, '[3, 9]', 0.1, 'failures', "
+                "'0.1.0')", (a,))
     con.commit()
     con.close()
     with Store(old) as st:
-        got = st.get("a")
+        got = st.get(a)
         assert got["episode_ends"] == [3, 9] and got["restarts"] == [] and got["platform"] == ""
         st.put({**rec, "platform": "p"})
-        assert st.get("k")["restarts"] == [1540, 3000] and st.get("k")["platform"] == "p"
+        assert st.get(k)["restarts"] == [1540, 3000] and st.get(k)["platform"] == "p"
     # a store from before the platform column (code 0.4.0): migrated too
     con = sqlite3.connect(old)
     con.execute("ALTER TABLE trials DROP COLUMN platform")
     con.commit()
     con.close()
     with Store(old) as st:
-        assert st.get("a")["platform"] == "" and st.get("k")["restarts"] == [1540, 3000]
-        st.put({**rec, "key": "k2", "platform": "q"})
-        assert st.get("k2")["platform"] == "q"
+        assert st.get(a)["platform"] == "" and st.get(k)["restarts"] == [1540, 3000]
+        k2 = keyed(rec, seed=2)
+        st.put({**k2, "platform": "q"})
+        assert st.get(k2["key"])["platform"] == "q"
     # a store from before the variant and overflow columns (code 0.6.0): its trials are the
     # default settings' and ran to their end
     con = sqlite3.connect(old)
@@ -93,16 +103,17 @@ def test_store_keeps_forced_restarts_and_opens_an_older_store(tmp_path):
     con.commit()
     con.close()
     with Store(old, readonly=True) as st:      # read as it is (export, report): nothing migrated
-        got = st.get("a")
+        got = st.get(a)
         assert got["config"]["variant"] == "" and got["overflow"] == 0 and got["restarts"] == []
         assert got["cpu_s"] is None
     with Store(old) as st:
-        got = st.get("a")
+        got = st.get(a)
         assert got["config"]["variant"] == "" and got["overflow"] == 0 and got["episode_ends"] == [3, 9]
-        st.put({**rec, "key": "k3", "config": {**rec["config"], "variant": "start at rest"}, "overflow": 2000,
+        k3 = keyed(rec, variant="control step of 5 RK4 sub-steps (2009 release: 25)")["key"]
+        st.put({**keyed(rec, variant="control step of 5 RK4 sub-steps (2009 release: 25)"), "overflow": 2000,
                 "cpu_s": 0.75})
-        assert st.get("k3")["config"]["variant"] == "start at rest" and st.get("k3")["overflow"] == 2000
-        assert st.get("k3")["cpu_s"] == 0.75 and st.get("a")["cpu_s"] is None
+        assert st.get(k3)["config"]["variant"].startswith("control step") and st.get(k3)["overflow"] == 2000
+        assert st.get(k3)["cpu_s"] == 0.75 and st.get(a)["cpu_s"] is None
 
 
 def test_variant_and_overflow_survive_the_store_and_its_export(tmp_path):
@@ -141,8 +152,17 @@ def test_variant_and_overflow_survive_the_store_and_its_export(tmp_path):
 def test_analysis_helpers():
     rec = {"episode_ends": [3, 7, 7, 10], "config": {}}
     assert finished_at(rec, 7) == 3 and finished_at(rec, 2) == 0
-    c = curves([rec], 10)
-    assert c[0].tolist() == [0, 0, 1, 1, 1, 1, 3, 3, 3, 4]
+    assert curve(rec, 10).tolist() == [0, 0, 1, 1, 1, 1, 3, 3, 3, 4]
+    # the streamed moments against the stacked curves' (numpy's two-pass mean and std)
+    rng = np.random.default_rng(0)
+    recs = [{"episode_ends": sorted(rng.choice(np.arange(1, 300), rng.integers(0, 60), replace=False).tolist())}
+            for _ in range(7)]
+    stacked = np.array([curve(r, 250) for r in recs])
+    m, se = curve_stats(recs, 250)
+    assert np.allclose(m, stacked.mean(axis=0), rtol=0, atol=1e-12)
+    assert np.allclose(se, stacked.std(axis=0, ddof=1) / np.sqrt(7), rtol=1e-12, atol=1e-12)
+    m1, se1 = curve_stats(recs[:1], 250)
+    assert np.array_equal(m1, stacked[0]) and not se1.any()
 
 
 def test_local_parallel_equals_serial(tmp_path):
@@ -392,14 +412,14 @@ def test_report_reads_several_stores_counting_each_trial_once(tmp_path):
     shutil.copy(b, old)
     with sqlite3.connect(old) as conn:
         conn.execute("""UPDATE trials SET key = replace(key, '"code": "', '"code": "old-'), version = '0.0.1',
-                        finished = 999 WHERE seed = 2""")
+                        finished = 1, episode_ends = '[5]' WHERE seed = 2""")
     assert main(["report", "--store", str(old), str(a), str(b), "--out", str(out)]) == 0
     assert f"| pendulum | ktd | {sum(counts) / 3:.2f} +- " in (out / "table2.md").read_text()
     # the same key with another record: not the same computation, so no table
     bad = tmp_path / "bad.sqlite"
     shutil.copy(b, bad)
     with sqlite3.connect(bad) as conn:
-        conn.execute("UPDATE trials SET finished = finished + 1 WHERE seed = 1")
+        conn.execute("UPDATE trials SET finished = 1, episode_ends = '[7]' WHERE seed = 1")
     with pytest.raises(SystemExit, match="hold different records for the same trial .*seed 1"):
         main(["report", "--store", str(a), str(bad), "--out", str(tmp_path / "rep2")])
     assert not (tmp_path / "rep2").exists()

@@ -225,17 +225,23 @@ def test_read_only_commands_change_and_create_nothing(tmp_path, capsys):
     assert not (tmp_path / "rep2").exists() and not (tmp_path / "e.csv").exists()
 
 
+def _reseeded(rec, seed):
+    """``rec`` as the record of another seed (its key names its configuration)."""
+    key = json.loads(rec["key"]) | {"seed": seed}
+    return {**rec, "config": {**rec["config"], "seed": seed}, "key": json.dumps(key, sort_keys=True)}
+
+
 def test_a_store_is_read_while_a_writer_has_it_open(tmp_path):
     path = _stored(tmp_path, [TrialConfig.of("pendulum", "ktd", seed=0, steps=50)])
     with Store(path) as writer:                   # its -wal exists: read through the shared mode
         with Store(path, readonly=True) as reader:
             assert len(reader.records()) == 1
-            writer.put({**writer.records()[0], "key": "k2"})
+            writer.put(_reseeded(writer.records()[0], 2))
             assert len(reader.records()) == 2
     with Store(path, readonly=True) as reader:    # nobody has it open: read as immutable
         n = len(reader.records())
         with Store(path) as writer:               # a writer comes meanwhile: read again, shared
-            writer.put({**writer.records()[0], "key": "k3"})
+            writer.put(_reseeded(writer.records()[0], 3))
             assert len(reader.records()) == n + 1
 
 
@@ -260,7 +266,7 @@ def test_export_refuses_to_write_over_its_own_store(tmp_path, capsys):
     before = path.read_bytes()
     with pytest.raises(SystemExit) as e:
         main(["export", "--store", str(path), "--out", str(path)])
-    assert "is the store itself" in _one_line_error(e, capsys, 2) and path.read_bytes() == before
+    assert "would destroy an input" in _one_line_error(e, capsys, 2) and path.read_bytes() == before
     with pytest.raises(SystemExit):
         main(["export", "--store", str(path), "--out", str(tmp_path / "." / "runs.csv")])
     assert path.read_bytes() == before
@@ -483,11 +489,15 @@ def test_a_store_that_fails_mid_run_keeps_the_trial_beside_it(tmp_path, capsys, 
               "--store", str(path)])
     out = capsys.readouterr()
     msg = str(e.value)
-    assert e.value.code == msg and "refused 2 finished trial(s)" in msg and str(unsaved_path(path)) in msg
-    assert "warning" in out.err and "written to" in out.err
     monkeypatch.setattr(Store, "put", real_put)
     with Store(path, readonly=True) as st:
         kept = st.records() + read_csv_export(unsaved_path(path))
+    if "full" in str(error):   # a full disk stops the sweep at once: the third trial is never computed
+        assert e.value.code == msg and "is full" in msg and "2 finished trial(s) are held (1 in the store, 1 in" in msg
+        assert len(calls) == 2 and sorted(r["config"]["seed"] for r in kept) == [0, 1]
+        return
+    assert e.value.code == msg and "refused 2 finished trial(s)" in msg and str(unsaved_path(path)) in msg
+    assert "warning" in out.err and "written to" in out.err
     assert len(kept) == 3 and sorted(r["config"]["seed"] for r in kept) == [0, 1, 2]
 
 

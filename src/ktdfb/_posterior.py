@@ -192,6 +192,20 @@ def fused_form(kind, beta, c, U, W, diag_add):
     return (beta, 0.5, np.ascontiguousarray(U.T), np.ascontiguousarray(W.T), False, diag_add)
 
 
+def _compact(arr: np.ndarray, idx) -> np.ndarray:
+    """``arr[idx]`` (rows along the first axis) in ``arr``'s own memory: the kept rows move
+    down in order and a leading view is returned, so dropping grid points allocates
+    nothing (a copy would hold the old and the new grid at once: 4 GB for the octopus'
+    36 points).  ``idx`` must be increasing (as pruning gives); otherwise a copy."""
+    idx = np.asarray(idx, dtype=np.int64)
+    if idx.size and (np.diff(idx) <= 0).any():
+        return np.ascontiguousarray(arr[idx])
+    for j, i in enumerate(idx.tolist()):
+        if i != j:
+            arr[j] = arr[i]
+    return arr[: idx.size]
+
+
 class PosteriorGrid:
     """n posteriors N(mu_i, Sigma_i) updated in lockstep: the unknown-accuracy agent's grid.
 
@@ -236,7 +250,7 @@ class PosteriorGrid:
         """Only the grid points ``idx`` from now on: every per-point array subset, the
         recorded updates and cached products included (nothing recomputed)."""
         self.mus = self.mus[idx]
-        self.Ls = np.ascontiguousarray(self.Ls[idx])
+        self.Ls = _compact(self.Ls, idx)
         self.pending = [self.pending[i] for i in idx]
         self.cache = [(P, C[idx], ver) for P, C, ver in self.cache]
         if self.last is not None:

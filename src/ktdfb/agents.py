@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -38,6 +39,7 @@ import scipy.optimize
 from . import tmvn
 from ._checks import positive_int
 from ._posterior import Posterior, PosteriorGrid, PostView
+from ._saved import read_saved
 from .exploration import EXPLORATION_RULES
 from ._feedback_kernels import difference_gram_min_eig, fused_feedback, fused_feedback_grid
 from .feedback import check_rho, difference_matrix, label_weights
@@ -196,6 +198,11 @@ class KTDAgent:
 
     def __init__(self, features, *, n_actions=None, dim=None, config: AgentConfig | None = None,
                  seed=None, **overrides):
+        self._configure(features, n_actions, dim, config, seed, overrides)
+        self._init_state()
+
+    def _configure(self, features, n_actions, dim, config, seed, overrides=None):
+        """Everything but the posterior (which :meth:`_init_state` or a loaded file gives)."""
         cfg = config or AgentConfig()
         if overrides:
             bad = set(overrides) - set(AgentConfig.__dataclass_fields__)
@@ -216,7 +223,6 @@ class KTDAgent:
         self._phi_cache: list = []
         self._rank_checked: list = []
         self._next = None
-        self._init_state()
 
     # ------------------------------------------------------------------ state
     def _prior(self):
@@ -351,20 +357,31 @@ class KTDAgent:
     @classmethod
     def load(cls, path, features, *, seed=None):
         """An agent of this class restored from :meth:`save` (features supplied again;
-        ``path`` a path or a binary file)."""
-        if hasattr(path, "seek"):
-            path.seek(0)
-        with np.load(path, allow_pickle=False) as f:
-            meta = json.loads(str(f["meta"]))
-            arrays = {k: f[k] for k in f.files if k != "meta"}
+        ``path`` a path, bytes or a binary file).  The file is data: its members, array
+        shapes and settings are checked against ``features`` before anything it describes
+        is allocated (:mod:`ktdfb._saved`); ValueError, one line, if it does not fit."""
+        meta, arrays = _read_agent_file(path, features)
         if meta["agent"] != cls.name:
             raise ValueError(f"{path} holds a {meta['agent']!r} agent, not {cls.name!r}")
-        cfg = meta["config"]
-        cfg["rho_grid"] = tuple(cfg["rho_grid"])
-        agent = cls(features, n_actions=meta["n_actions"], dim=meta["dim"], config=AgentConfig(**cfg), seed=seed)
+        return cls._restore(meta, arrays, features, seed)
+
+    @classmethod
+    def _restore(cls, meta, arrays, features, seed):
+        agent = cls.__new__(cls)
+        agent._configure(features, meta["n_actions"], meta["dim"], meta["config"], seed)
         agent._set_arrays(arrays)
         agent.t = meta["t"]
         return agent
+
+    @classmethod
+    def _saved_shapes(cls, meta, headers, features) -> dict:
+        """The arrays :meth:`save` writes, ``{name: (shape, dtype kind, required)}``."""
+        d = meta["dim"]
+        return {"mu": ((d,), "f", True), "Sigma": ((d, d), "f", True)}
+
+    @classmethod
+    def _check_saved(cls, meta, arrays) -> None:
+        """Values of a loaded file's arrays that its shapes do not settle (ValueError)."""
 
 
 class KTDFBAgent(KTDAgent):
@@ -586,13 +603,33 @@ class UnknownRhoKTDFBAgent(KTDAgent):
         return out
 
     def _set_arrays(self, arrays):
-        if "alive" in arrays:   # a pruned grid: the surviving points' rho
-            g = np.asarray(self.config.rho_grid, dtype=float)
-            tp, tn = (a.ravel() for a in np.meshgrid(g, g, indexing="ij"))
-            self.alive = np.array(arrays["alive"], dtype=np.int64)
-            self.rho_tp_grid, self.rho_tn_grid = tp[self.alive], tn[self.alive]
+        g = np.asarray(self.config.rho_grid, dtype=float)
+        tp, tn = (a.ravel() for a in np.meshgrid(g, g, indexing="ij"))
+        # a pruned grid names its surviving points; else every point survives
+        self.alive = np.array(arrays["alive"], dtype=np.int64) if "alive" in arrays else np.arange(tp.size)
+        self.rho_tp_grid, self.rho_tn_grid = tp[self.alive], tn[self.alive]
         self._grid = PosteriorGrid(arrays["mus"], arrays["Sigmas"])
         self.log_weights = np.array(arrays["log_weights"], dtype=float)
+
+    @classmethod
+    def _saved_shapes(cls, meta, headers, features) -> dict:
+        n, d = len(meta["config"].rho_grid) ** 2, meta["dim"]
+        m = headers.get("log_weights", (n,))[:1] or (n,)
+        m = m[0]
+        if not 1 <= m <= n:
+            raise ValueError(f"a saved unknown-accuracy agent holds 1 to {n} grid points, not {m}")
+        return {"mus": ((m, d), "f", True), "Sigmas": ((m, d, d), "f", True), "log_weights": ((m,), "f", True),
+                "alive": ((m,), "i", m < n)}
+
+    @classmethod
+    def _check_saved(cls, meta, arrays) -> None:
+        n = len(meta["config"].rho_grid) ** 2
+        alive = arrays.get("alive")
+        if alive is not None and (alive.min() < 0 or alive.max() >= n or (np.diff(alive) <= 0).any()):
+            raise ValueError(f"alive must be increasing grid indices in [0, {n})")
+        lw = arrays["log_weights"]
+        if np.isnan(lw).any() or (lw == np.inf).any() or not np.isfinite(lw).any():
+            raise ValueError("log_weights must be log-probabilities (no NaN or +inf, one finite at least)")
 
 
 class BQLPSAgent(KTDAgent):
@@ -691,9 +728,7 @@ class BQLPSAgent(KTDAgent):
         return f, grad + 2.0 * cfg.bqlps_lambda * v
 
     def _blocked(self):
-        f = self.features
-        return (hasattr(f, "state_features") and getattr(f, "n_features", None) is not None
-                and f.n_features * self.n_actions == self.dim)
+        return _action_blocked(self.features, self.n_actions, self.dim)
 
     def _update(self, Phi, action, reward, h, feedback):
         super()._update(Phi, action, reward, h, None)
@@ -742,6 +777,25 @@ class BQLPSAgent(KTDAgent):
         # a file written before refits were spaced out was refitted at its last label
         self._fitted_at = int(arrays["fitted_at"]) if "fitted_at" in arrays else self.n_labels
 
+    @classmethod
+    def _saved_shapes(cls, meta, headers, features) -> dict:
+        d, M = meta["dim"], meta["n_actions"]
+        L = (headers.get("hist_a") or (0,))[0]
+        if not 0 <= L <= meta["t"]:
+            raise ValueError(f"a BQL+PS agent of {meta['t']} steps holds at most {meta['t']} labels, not {L}")
+        row = (d // M,) if _action_blocked(features, M, d) else (M, d)
+        return {**super()._saved_shapes(meta, headers, features), "v": ((d,), "f", True),
+                "hist_phi": ((L, *row), "f", True), "hist_a": ((L,), "i", True), "hist_f": ((L,), "b", True),
+                "fitted_at": ((), "i", False)}
+
+    @classmethod
+    def _check_saved(cls, meta, arrays) -> None:
+        a, M = arrays["hist_a"], meta["n_actions"]
+        if a.size and (a.min() < 0 or a.max() >= M):
+            raise ValueError(f"hist_a must hold actions in [0, {M})")
+        if "fitted_at" in arrays and not 0 <= int(arrays["fitted_at"]) <= a.size:
+            raise ValueError(f"fitted_at must be in [0, {a.size}]")
+
 
 AGENTS = {cls.name: cls for cls in (KTDAgent, KTDFBAgent, UnknownRhoKTDFBAgent, BQLPSAgent)}
 
@@ -754,11 +808,52 @@ def make_agent(name: str, features, **kwargs):
 
 
 def load_agent(path, features, *, seed=None):
-    """Restore any agent saved with ``agent.save(path)`` (a path or a binary file)."""
-    if hasattr(path, "seek"):
-        path.seek(0)
-    with np.load(path, allow_pickle=False) as f:
-        name = json.loads(str(f["meta"]))["agent"]
-    if name not in AGENTS:
-        raise ValueError(f"{path}: unknown agent {name!r}")
-    return AGENTS[name].load(path, features, seed=seed)
+    """Restore any agent saved with ``agent.save(path)`` (a path, bytes or a binary file),
+    checked against ``features`` before anything it describes is allocated
+    (:meth:`KTDAgent.load`)."""
+    meta, arrays = _read_agent_file(path, features)
+    return AGENTS[meta["agent"]]._restore(meta, arrays, features, seed)
+
+
+def _action_blocked(features, n_actions, dim) -> bool:
+    """``features`` are action-blocked: psi(s) per action (BQL+PS then keeps psi(s) only)."""
+    return (hasattr(features, "state_features") and getattr(features, "n_features", None) is not None
+            and features.n_features * n_actions == dim)
+
+
+def _read_agent_file(path, features):
+    """(meta with its config an AgentConfig, arrays) of a saved agent, checked
+    (:func:`ktdfb._saved.read_saved`): the agent's name, its settings, every array's shape
+    against ``features`` and the values its class checks.  ValueError, one line."""
+    where = path if isinstance(path, (str, os.PathLike)) else "the saved agent"
+    try:
+        n_actions, dim = int(features.n_actions), int(features.dim)
+    except AttributeError:
+        raise ValueError("features must have n_actions and dim to load a saved agent into") from None
+
+    def shapes(meta, headers):
+        if meta["agent"] not in AGENTS:
+            raise ValueError(f"unknown agent {meta['agent']!r}"[:120])
+        cfg = dict(meta["config"])
+        if isinstance(cfg.get("rho_grid"), list):
+            cfg["rho_grid"] = tuple(cfg["rho_grid"])
+        try:
+            meta["config"] = AgentConfig(**cfg).validate()
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"settings that are not an agent's ({e})"[:300]) from None
+        if len(meta["config"].rho_grid) > MAX_RHO_GRID:
+            raise ValueError(f"rho_grid of {len(meta['config'].rho_grid)} values (at most {MAX_RHO_GRID})")
+        return AGENTS[meta["agent"]]._saved_shapes(meta, headers, features)
+
+    try:
+        meta, arrays = read_saved(path, n_actions=n_actions, dim=dim, shapes=shapes)
+        AGENTS[meta["agent"]]._check_saved(meta, arrays)
+    except ValueError as e:
+        msg = str(e)
+        raise ValueError(msg if msg.startswith(str(where)) else f"{where}: {msg}") from None
+    return meta, arrays
+
+
+MAX_RHO_GRID = 21
+"""the longest ``rho_grid`` a saved agent may have (21 values: a grid of step 0.05 over
+[0, 1]); the default has 6"""

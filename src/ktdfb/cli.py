@@ -27,8 +27,11 @@ import pathlib
 import sys
 import time
 
+from ._paths import REPORT_FILES, overlap, written_whole
 from .agents import AGENTS
 from .experiments.plan import CLASSIC_DOMAINS, reproduce_plan
+from .evaluation import MAX_EPISODE_STEPS, MAX_EPISODES, MAX_FRAMES
+from .experiments.runner import MAX_STEPS
 from .presets import PRESETS
 from .session import SEED_MAX
 
@@ -63,15 +66,37 @@ def _bounded(cast, lo, hi, what):
         if cast is float and not math.isfinite(v):   # NaN passes every comparison below
             raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
         if (lo is not None and v < lo) or (hi is not None and v > hi):
-            rng = (f"in [{lo}, {hi}]" if hi is not None else f"> {lo - 1}" if cast is int and lo > 0
-                   else f">= {lo}")
+            if cast is int and lo is not None and lo > 0:   # a count: its floor or its documented limit
+                rng = f"> {lo - 1}" if v < lo else f"at most {hi} (the documented limit: docs/faults.md)"
+            else:
+                rng = f"in [{lo}, {hi}]" if hi is not None else f">= {lo}"
             raise argparse.ArgumentTypeError(f"must be {rng}, got {v}")
         return v
     return parse
 
 
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0)) or 1
+    except AttributeError:   # not Linux
+        return os.cpu_count() or 1
+
+
+# the documented limits of the commands' sizes (docs/faults.md, "Bounded resources"):
+# each is far beyond any run the paper or a person needs, and checked before anything runs
+MAX_TRIALS = 100_000
+"""--trials: a sweep's plan is held in memory (45 MB for 100 000 pendulum trials, measured)"""
+MAX_JOBS = _cores()
+"""--jobs: at most one worker per core this process may use (each holds a copy of the
+agent's state: 0.3 GB for the octopus' KTD+FB, 2 GB for its unknown-accuracy agent)"""
 _rho = _bounded(float, 0.0, 1.0, "a number in [0, 1]")
 _positive = _bounded(int, 1, None, "a positive integer")
+_trials = _bounded(int, 1, MAX_TRIALS, "a positive integer")
+_jobs = _bounded(int, 1, MAX_JOBS, "a positive integer (at most this machine's cores)")
+_steps = _bounded(int, 1, MAX_STEPS, "a positive integer")
+_episodes = _bounded(int, 1, MAX_EPISODES, "a positive integer")
+_episode_steps = _bounded(int, 1, MAX_EPISODE_STEPS, "a positive integer")
+_frames = _bounded(int, 1, MAX_FRAMES, "a positive integer")
 _nonneg = _bounded(int, 0, None, "a non-negative integer")
 _seed = _bounded(int, 0, SEED_MAX, "a non-negative integer")
 _port = _bounded(int, 1, 65535, "an integer port")
@@ -148,10 +173,13 @@ def _parser():
 def _sweep_commands(command):
     """``run`` and ``reproduce``: sweeps of trials, with the options they share."""
     common = _Parser(add_help=False)
-    common.add_argument("--jobs", type=_positive, default=None, help="local worker processes (default: all cores)")
+    common.add_argument("--jobs", type=_jobs, default=None, help="local worker processes (default: all cores)")
     common.add_argument("--store", type=pathlib.Path, default=None, help="SQLite store of finished trials (resumable)")
     common.add_argument("--address", type=_address, default=None,
                         help="Dask scheduler tcp://HOST:PORT (needs ktdfb[cluster])")
+    common.add_argument("--spill", type=pathlib.Path, default=None, metavar="DIR",
+                        help="a folder (best on another file system) for the finished trials that the store "
+                             "cannot take, e.g. on a full disk (default: beside the store)")
     common.add_argument("--quiet", action="store_true", help="no progress bar or progress lines")
     common.add_argument("--save-agents", type=pathlib.Path, default=None, metavar="DIR",
                         help="write each trial's final agent to DIR (for ktdfb watch / evaluate)")
@@ -159,8 +187,8 @@ def _sweep_commands(command):
     r.add_argument("domain", type=_domain, metavar="DOMAIN",
                    help=f"{', '.join(DOMAIN_NAMES)}, or package.module:name of a DomainPreset")
     r.add_argument("agent", choices=AGENT_NAMES, metavar="AGENT", help=", ".join(AGENT_NAMES))
-    r.add_argument("--steps", type=_positive, default=2000, help="steps per trial (default 2000)")
-    r.add_argument("--trials", type=_positive, default=100, help="trials (seeds seed..seed+trials-1; default 100)")
+    r.add_argument("--steps", type=_steps, default=2000, help="steps per trial (default 2000)")
+    r.add_argument("--trials", type=_trials, default=100, help="trials (seeds seed..seed+trials-1; default 100)")
     r.add_argument("--rho-tp", type=_rho, default=1.0, help="trainer true-positive rate in [0, 1] (default 1)")
     r.add_argument("--rho-tn", type=_rho, default=1.0, help="trainer true-negative rate in [0, 1] (default 1)")
     r.add_argument("--seed", type=_seed, default=0, help="first trial seed (default 0)")
@@ -174,7 +202,7 @@ def _sweep_commands(command):
     q.add_argument("--out", type=pathlib.Path, required=True, help="directory for table2.md, PNGs and CSVs")
     q.add_argument("--domains", nargs="+", choices=DOMAIN_NAMES, default=list(CLASSIC_DOMAINS),
                    help="default: the three classic domains; add octopus for the fourth row (hours per trial set)")
-    q.add_argument("--trials", type=_positive, default=None,
+    q.add_argument("--trials", type=_trials, default=None,
                    help="trials per setting (default: the paper's 100, octopus 40; --quick: 4)")
     q.add_argument("--quick", action="store_true", help="few trials and rhos: minutes, not hours")
 
@@ -200,7 +228,7 @@ def _live_command(command):
                     help="true-positive rate the known-accuracy agent (--agent ktd-fb) assumes (default 1)")
     lv.add_argument("--rho-tn", type=_rho, default=1.0,
                     help="true-negative rate the known-accuracy agent assumes (default 1)")
-    lv.add_argument("--max-steps", type=_positive, default=None, help="end the session after N steps")
+    lv.add_argument("--max-steps", type=_steps, default=None, help="end the session after N steps")
 
 
 def _store_commands(command):
@@ -227,6 +255,14 @@ def _store_commands(command):
     rp = command("replay", "re-run a logged live session and compare its final posterior")
     rp.add_argument("session", help="the session id (ktdfb live prints it)")
     rp.add_argument("--store", type=pathlib.Path, required=True, help="the live store that logged it")
+    _domain_option(rp)
+
+
+def _domain_option(p):
+    p.add_argument("--domain", type=_domain, default=None, metavar="MODULE:NAME",
+                   help="a user's own domain that the session or file was made on: a domain named by a "
+                        "file or store is never imported, so it must be named here (the file must name "
+                        "the same); built-in domains need no --domain")
 
 
 def _agent_commands(command):
@@ -238,12 +274,13 @@ def _agent_commands(command):
                        help="a live session id (with --store) or an .npz written by --save-agents")
         w.add_argument("--store", type=pathlib.Path, default=None, help="the live store holding the session")
         w.add_argument("--seed", type=_seed, default=0, help="seed of the episodes' start states (default 0)")
+        _domain_option(w)
         if name == "watch":
             w.add_argument("--gif", type=pathlib.Path, required=True, help="the GIF file to write")
-            w.add_argument("--steps", type=_positive, default=300, help="frames: greedy steps (default 300)")
+            w.add_argument("--steps", type=_frames, default=300, help="frames: greedy steps (default 300)")
         else:
-            w.add_argument("--episodes", type=_positive, default=20, help="greedy episodes (default 20)")
-            w.add_argument("--max-steps", type=_positive, default=1000,
+            w.add_argument("--episodes", type=_episodes, default=20, help="greedy episodes (default 20)")
+            w.add_argument("--max-steps", type=_episode_steps, default=1000,
                            help="an episode's cut-off in steps (default 1000)")
             w.add_argument("--json", action="store_true", help="print one JSON object as the last line")
 
@@ -265,6 +302,17 @@ def _check_writable_dir(path: pathlib.Path):
     parent = path if path.exists() else path.parent
     if not os.access(parent if str(parent) else ".", os.W_OK):
         raise _bad_argument(f"--out {path} is not writable")
+
+
+def _refuse_overlap(outputs: dict, inputs: dict) -> None:
+    """A bad argument (exit 2) where an output would overwrite an input (:mod:`ktdfb._paths`)."""
+    clash = overlap(outputs, inputs)
+    if clash:
+        raise _bad_argument(clash)
+
+
+def _report_outputs(out) -> list:
+    return [pathlib.Path(out) / name for name in REPORT_FILES]
 
 
 def _check_store_path(path):
@@ -316,11 +364,31 @@ def _connect(address: str):
     except OSError as e:
         raise SystemExit(f"ktdfb: error: --address {address}: no scheduler answers there "
                          f"({e.strerror or type(e).__name__})") from None
-    try:
-        return Client(address, timeout="20s")
-    except (OSError, TimeoutError) as e:
-        raise SystemExit(f"ktdfb: error: --address {address}: not a Dask scheduler, or it did not answer ({e})") \
-            from None
+    # the client is made on a thread with a deadline of its own: a service that is not a
+    # scheduler may answer with bytes that Dask reads as a huge frame (MemoryError), or
+    # never answer, past the client's own timeout
+    import threading
+
+    made: dict = {}
+
+    def make():
+        try:
+            made["client"] = Client(address, timeout=f"{CONNECT_TIMEOUT_S}s")
+        except BaseException as e:   # anything a foreign service provokes: reported below
+            made["error"] = e
+
+    th = threading.Thread(target=make, name="ktdfb-connect", daemon=True)
+    th.start()
+    th.join(CONNECT_TIMEOUT_S + 5)
+    if "client" in made:
+        return made["client"]
+    why = (f"{type(made['error']).__name__}: {made['error']}"[:200] if "error" in made
+           else f"no answer within {CONNECT_TIMEOUT_S + 5} s")
+    raise SystemExit(f"ktdfb: error: --address {address}: not a Dask scheduler, or it did not answer ({why})")
+
+
+CONNECT_TIMEOUT_S = 20
+"""seconds a scheduler has to answer ``--address``"""
 
 
 def _sweep(cfgs, args) -> dict:
@@ -337,12 +405,16 @@ def _sweep(cfgs, args) -> dict:
         raise _bad_argument(f"{e}") from None
     if args.save_agents is not None and args.save_agents.exists() and not args.save_agents.is_dir():
         raise _bad_argument(f"--save-agents {args.save_agents} exists and is not a directory")
+    if args.spill is not None and (args.store is None or not args.spill.is_dir()
+                                   or not os.access(args.spill, os.W_OK)):
+        raise _bad_argument(f"--spill {args.spill}: " + ("needs --store" if args.store is None
+                                                         else "not a writable folder"))
     client = _connect(args.address) if args.address else None
     _say_if_compiling(args.quiet)
     store = _open_store(args.store)
     try:
         return run_sweep(cfgs, store=store, jobs=args.jobs, address=client, quiet=args.quiet,
-                         save_agents=args.save_agents)
+                         save_agents=args.save_agents, spill=args.spill)
     except StoreError as e:   # UnsavedTrials too: the trials it names are in its side file
         raise SystemExit(f"ktdfb: error: {e}") from None
     except KeyboardInterrupt:
@@ -393,6 +465,7 @@ def cmd_reproduce(args) -> int:
 
     _check_writable_dir(args.out)
     _check_store_path(args.store)
+    _refuse_overlap({"--out": _report_outputs(args.out)}, {"--store": args.store})
     cfgs, hz, trials, rhos = reproduce_plan(args.what, args.domains, args.trials, args.quick)
     t0 = time.time()
     records, overflowed = default_settings(_sweep(cfgs, args).values())
@@ -455,7 +528,7 @@ def cmd_live(args) -> int:
         cfg = SessionConfig(args.domain, args.agent, args.rho_tp, args.rho_tn, args.seed, args.window)
         runner = LiveRunner(cfg, steps_per_second=args.steps_per_second, store=store, max_steps=args.max_steps)
         try:
-            serve(runner, sock=sock)
+            serve(runner, args.host, args.port, sock=sock)
         except KeyboardInterrupt:
             runner.finish()
         finally:
@@ -483,6 +556,9 @@ def cmd_report(args) -> int:
         if not path.is_file():
             raise _bad_argument(f"--store {path}: no such file")
     _check_writable_dir(args.out)
+    inputs = {"--store": args.store, "--summaries": args.summaries}
+    _refuse_overlap({"--out": _report_outputs(args.out)}, {**inputs, "--page": args.page})
+    _refuse_overlap({"--page": args.page}, inputs)
     try:
         differing = []
         records = read_records(args.store, differing)
@@ -554,26 +630,26 @@ def cmd_export(args) -> int:
     parent = args.out.parent if str(args.out.parent) else pathlib.Path(".")
     if not parent.is_dir() or not os.access(parent, os.W_OK):
         raise _bad_argument(f"--out {args.out} is not writable (no directory {parent} to write in)")
-    if args.out.resolve() == args.store.resolve() or (args.out.exists() and os.path.samefile(args.out, args.store)):
-        raise _bad_argument(f"--out {args.out} is the store itself: the export would replace it")
+    _refuse_overlap({"--out": args.out}, {"--store": args.store})
     store = _open_store(args.store, readonly=True)
-    # written beside and renamed into place: an export that fails leaves no half file
-    tmp = args.out.with_name(args.out.name + ".part")
+    # written under a fresh name beside it and renamed into place: an export that fails
+    # leaves no half file, and no file of that name is touched before
     try:
-        n = store.export_csv(tmp) if suffix == ".csv" else store.export_parquet(tmp)
-        os.replace(tmp, args.out)
+        with written_whole(args.out) as tmp:
+            n = store.export_csv(tmp) if suffix == ".csv" else store.export_parquet(tmp)
     except (ImportError, StoreError) as e:
         raise SystemExit(f"ktdfb: error: {e}") from None
     except OSError as e:
         raise SystemExit(f"ktdfb: error: --out {args.out}: {e.strerror}") from None
     finally:
         store.close()
-        tmp.unlink(missing_ok=True)
     print(f"wrote {n} trials to {args.out}")
     return 0
 
 
 def cmd_replay(args) -> int:
+    """Re-run a logged session and compare its final posterior; a session that did not
+    finish (its process was killed) is replayed up to its last logged step, and says so."""
     import numpy as np
 
     from .experiments.store import StoreError
@@ -589,9 +665,17 @@ def cmd_replay(args) -> int:
             raise SystemExit(f"ktdfb: error: {e}") from None
     finally:
         store.close()
-    if rec["final"] is None or rec["steps"] is None:
-        raise SystemExit(f"ktdfb: error: session {args.session} did not finish (no final posterior logged)")
-    sess = replay_session(rec)
+    unfinished = rec["final"] is None or rec["steps"] is None
+    last = max(rec["labels"], default=0)
+    try:
+        sess = replay_session(rec, domain=args.domain, steps=last if unfinished else None)
+    except ValueError as e:
+        raise SystemExit(f"ktdfb: error: session {args.session}: {e}") from None
+    if unfinished:
+        print(f"session {args.session} did not finish (no final posterior was logged: its process was "
+              f"stopped): replayed its {sess.t} steps up to its last logged label, with {len(rec['labels'])} "
+              f"labels, {sess.finished} finished episodes; nothing to compare it with")
+        return 0
     mine = sess.posterior_arrays()
     same = set(mine) == set(rec["final"]) and all(np.array_equal(mine[k], rec["final"][k]) for k in mine)
     print(f"session {args.session}: replayed {sess.t} steps with {len(rec['labels'])} labels, "
@@ -617,7 +701,7 @@ def _trained(args):
         raise _bad_argument(f"--store {args.store}: no such file")
     store = _open_store(args.store, readonly=True) if args.store is not None else None
     try:
-        return load_trained(args.source, store=store, seed=args.seed)
+        return load_trained(args.source, store=store, seed=args.seed, domain=args.domain)
     except (ValueError, StoreError) as e:
         raise _bad_argument(str(e)) from None
     finally:
@@ -633,15 +717,16 @@ def cmd_watch(args) -> int:
     parent = args.gif.parent if str(args.gif.parent) else pathlib.Path(".")
     if not parent.is_dir():
         raise _bad_argument(f"--gif {args.gif}: no directory {parent} to write in")
+    source = pathlib.Path(args.source) if args.store is None else None
+    _refuse_overlap({"--gif": args.gif}, {"--store": args.store, "AGENT": source})
     agent, domain = _trained(args)
-    tmp = args.gif.with_name(args.gif.name + ".part")
     try:
-        n = watch(agent, domain, tmp, steps=args.steps, seed=args.seed)
-        os.replace(tmp, args.gif)
+        with written_whole(args.gif) as tmp:
+            n = watch(agent, domain, tmp, steps=args.steps, seed=args.seed)
     except ImportError as e:
         raise SystemExit(f"ktdfb: error: {e}") from None
-    finally:
-        tmp.unlink(missing_ok=True)
+    except OSError as e:
+        raise SystemExit(f"ktdfb: error: --gif {args.gif}: {e.strerror}") from None
     print(f"wrote {n} frames of {domain} ({agent.name}, greedy) to {args.gif}")
     return 0
 
@@ -681,6 +766,11 @@ def main(argv=None) -> int:
     restore = _sigterm_as_interrupt()
     try:
         return _dispatch(args)
+    except KeyboardInterrupt:
+        # Ctrl-C or SIGTERM in any command that does not say more itself (a sweep says
+        # what its store keeps): one line, and the exit status of an interrupted command
+        print(f"\nktdfb {args.cmd}: interrupted", file=sys.stderr, flush=True)
+        raise SystemExit(130) from None
     finally:
         restore()
 

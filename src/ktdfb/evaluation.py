@@ -9,8 +9,6 @@ learning) over seeded episodes; :func:`watch` writes a GIF of it acting.
 
 from __future__ import annotations
 
-import io
-import json
 import math
 import pathlib
 from dataclasses import dataclass
@@ -19,8 +17,9 @@ import gymnasium as gym
 import numpy as np
 
 from ._checks import positive_int
+from ._saved import read_meta
 from .agents import load_agent
-from .presets import resolve_preset
+from .presets import preset_named_by_data, resolve_preset
 
 __all__ = ["Evaluation", "agent_file_name", "load_trained", "evaluate", "watch", "save_trained"]
 
@@ -36,30 +35,33 @@ def save_trained(agent, domain: str, path) -> None:
     agent.save(path, domain=domain)
 
 
-def load_trained(source, *, store=None, seed: int | None = None):
+def load_trained(source, *, store=None, seed: int | None = None, domain: str | None = None):
     """(agent, domain) of a saved agent: ``source`` is an ``.npz`` written by
     :func:`save_trained` (or ``agent.save(path, domain=...)``), or, with ``store`` (a
-    :class:`ktdfb.experiments.store.Store`), the id of a finished live session in it."""
+    :class:`ktdfb.experiments.store.Store`), the id of a finished live session in it.
+
+    The file or store is data: the domain it names is looked up among the built-in ones
+    and never imported (:func:`ktdfb.presets.preset_named_by_data`); an agent of a user's
+    own domain loads only when the caller names that domain as ``domain``.  The arrays are
+    checked against the domain's features before they are read (:func:`ktdfb.agents.load_agent`)."""
     if store is not None:
         rec = store.session(str(source))
         if rec.get("agent") is None:
             raise ValueError(f"session {source!r} has no saved agent (it did not finish, or it was "
                              "logged before agents were saved)")
-        data, domain = rec["agent"], rec["config"]["domain"]
+        from .session import SessionConfig
+
+        data, named, what = rec["agent"], SessionConfig.from_dict(rec["config"]).domain, f"session {source!r}"
     else:
         path = pathlib.Path(source)
         if not path.is_file():
             raise ValueError(f"no saved agent at {path}")
-        data = path.read_bytes()
-        try:
-            with np.load(io.BytesIO(data), allow_pickle=False) as f:
-                domain = json.loads(str(f["meta"])).get("domain")
-        except (OSError, ValueError, KeyError) as e:
-            raise ValueError(f"{path} is not a saved agent ({e})") from None
-        if domain is None:
+        data, what = path, str(path)
+        named = read_meta(path).get("domain")
+        if named is None:
             raise ValueError(f"{path} does not say its domain (save it with agent.save(path, domain=...))")
-    preset = resolve_preset(domain)
-    return load_agent(io.BytesIO(data), preset.features(), seed=seed), domain
+    preset = preset_named_by_data(named, domain=domain, source=what)
+    return load_agent(data, preset.features(), seed=seed), named
 
 
 @dataclass(frozen=True)
@@ -91,12 +93,12 @@ class Evaluation:
                 f"{self.mean_length:.1f} +- {self.se_length:.1f} steps (s.e.; {better})")
 
 
-def _greedy_episode(agent, env, seed, max_steps, frames=None):
+def _greedy_episode(agent, env, seed, max_steps, on_frame=None):
     state, _ = env.reset(seed=seed)
     for t in range(1, max_steps + 1):
         state, _, terminated, truncated, _ = env.step(agent.greedy(state))
-        if frames is not None:
-            frames.append(env.render())
+        if on_frame is not None:
+            on_frame(env.render())
         if terminated:
             return t, True
         if truncated:
@@ -107,8 +109,8 @@ def _greedy_episode(agent, env, seed, max_steps, frames=None):
 def evaluate(agent, domain: str, *, episodes: int = 10, seed: int = 0, max_steps: int = 1000) -> Evaluation:
     """Run ``agent`` greedily for ``episodes`` episodes (environment seeds spawned from
     ``seed``), each cut at ``max_steps``; the agent is not changed."""
-    positive_int("episodes", episodes)
-    positive_int("max_steps", max_steps)
+    _at_most("episodes", positive_int("episodes", episodes), MAX_EPISODES)
+    _at_most("max_steps", positive_int("max_steps", max_steps), MAX_EPISODE_STEPS)
     preset = resolve_preset(domain)
     env = gym.make(preset.env_id, **preset.env_kwargs)
     seeds = np.random.SeedSequence(seed).generate_state(episodes)
@@ -121,24 +123,49 @@ def evaluate(agent, domain: str, *, episodes: int = 10, seed: int = 0, max_steps
 
 def watch(agent, domain: str, path, *, steps: int = 300, seed: int = 0, fps: int | None = None) -> int:
     """Write a GIF of ``steps`` greedy steps of ``agent`` (episodes restart as they end);
-    returns the frame count.  Needs Pillow (``pip install 'ktdfb[render]'``)."""
-    positive_int("steps", steps)
+    returns the frame count, which is the GIF's (every frame is written, each as it is
+    drawn: memory does not grow with ``steps``).  Needs Pillow (``pip install 'ktdfb[render]'``)."""
+    _at_most("steps", positive_int("steps", steps), MAX_FRAMES)
     try:
-        from PIL import Image
+        from PIL import GifImagePlugin, Image
     except ImportError:
         raise ImportError("writing a GIF needs Pillow: pip install 'ktdfb[render]'") from None
     preset = resolve_preset(domain)
     env = gym.make(preset.env_id, render_mode="rgb_array", **preset.env_kwargs)
     fps = fps or env.metadata.get("render_fps", 10)
-    frames = []
+    duration = int(round(1000 / fps))
     rng = np.random.SeedSequence(seed)
-    try:
-        while len(frames) < steps:
-            ep_seed = int(rng.spawn(1)[0].generate_state(1)[0])
-            _greedy_episode(agent, env, ep_seed, steps - len(frames), frames)
-    finally:
-        env.close()
-    images = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]
-    images[0].save(path, format="GIF", save_all=True, append_images=images[1:], duration=int(round(1000 / fps)),
-                   loop=0)
-    return len(images)
+    count = 0
+    with open(path, "wb") as f:
+        def write(frame):
+            nonlocal count
+            im = Image.fromarray(np.asarray(frame, dtype=np.uint8)).convert("P", palette=Image.Palette.ADAPTIVE)
+            if count == 0:   # the header (and the global palette) from the first frame; loop for ever
+                header, _ = GifImagePlugin.getheader(im, info={"loop": 0, "duration": duration})
+                f.writelines(header)
+            # each frame with its own palette, as Pillow's own GIF writer gives each one
+            f.writelines(GifImagePlugin.getdata(im, duration=duration, include_color_table=True))
+            count += 1
+
+        try:
+            while count < steps:
+                ep_seed = int(rng.spawn(1)[0].generate_state(1)[0])
+                _greedy_episode(agent, env, ep_seed, steps - count, write)
+        finally:
+            env.close()
+        f.write(b";")   # the GIF trailer
+    return count
+
+
+MAX_EPISODES = 100_000
+"""the most episodes :func:`evaluate` runs (``ktdfb evaluate --episodes``)"""
+MAX_EPISODE_STEPS = 1_000_000
+"""the longest episode :func:`evaluate` runs (``--max-steps``)"""
+MAX_FRAMES = 10_000
+"""the most frames :func:`watch` writes (``ktdfb watch --steps``)"""
+
+
+def _at_most(name, value, limit):
+    if value > limit:
+        raise ValueError(f"{name} must be at most {limit}, got {value}")
+    return value

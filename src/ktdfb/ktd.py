@@ -151,11 +151,16 @@ def ktd_update(mu, Sigma, h, r, sigma_r, Sigma_w=None):
     noise = ProcessNoise.coerce(Sigma_w)
     Sigma_bar = noise.predict(Sigma)
     # P = Sigma_bar h;  s = sigma_r^2 + h' P;  gain = P / s
-    P = Sigma_bar @ h
-    s = sigma_r**2 + h @ P
-    gain = P / s
-    mu_new = mu + gain * (r - h @ mu)
-    # Sigma = Sigma_bar - gain P'  (symmetric rank-1 downdate)
-    Sigma_new = Sigma_bar - np.outer(gain, P)
-    Sigma_new = 0.5 * (Sigma_new + Sigma_new.T)
+    with np.errstate(over="ignore", invalid="ignore"):   # an overflow is reported below
+        P = Sigma_bar @ h
+        s = sigma_r**2 + h @ P
+        gain = P / s
+        mu_new = mu + gain * (r - h @ mu)
+        # Sigma = Sigma_bar - gain P'  (symmetric rank-1 downdate)
+        Sigma_new = Sigma_bar - np.outer(gain, P)
+        Sigma_new = 0.5 * (Sigma_new + Sigma_new.T)
+    if not (np.isfinite(mu_new).all() and np.isfinite(Sigma_new).all()):
+        # a Sigma near the largest double overflows in h' Sigma h or the outer product
+        raise FloatingPointError("the KTD update overflowed (Sigma or h too large for double precision): "
+                                 f"max |Sigma| = {np.abs(Sigma).max():.3g}")
     return mu_new, Sigma_new

@@ -15,7 +15,7 @@ from .agents import AgentConfig
 from .envs.octopus import OCTOPUS_INPUT_HIGH, OCTOPUS_INPUT_LOW, octopus_inputs
 from .features import ActionBlockedAdditiveRBF, ActionBlockedRBF
 
-__all__ = ["DomainPreset", "PRESETS", "resolve_preset", "is_domain"]
+__all__ = ["DomainPreset", "PRESETS", "resolve_preset", "is_domain", "preset_named_by_data"]
 
 
 @dataclass(frozen=True)
@@ -130,6 +130,33 @@ def resolve_preset(domain: str) -> DomainPreset:
     if domain in PRESETS:
         return PRESETS[domain]
     return _import_preset(domain)
+
+
+def preset_named_by_data(named, *, domain: str | None = None, source: str = "the file") -> DomainPreset:
+    """The preset of the domain that a file or a store names (``named``), which is data and
+    is never imported: a built-in name is looked up in :data:`PRESETS`; a user's own
+    domain (``package.module:name``) is resolved only when the caller names it itself as
+    ``domain`` (from the command line, or in Python), and ``named`` must then be that
+    same domain.  ValueError in one line otherwise, naming ``source``; nothing is
+    imported or called before the check."""
+    shown = _shown(named)
+    if not isinstance(named, str):
+        raise ValueError(f"{source} names the domain {shown}, which is not a domain name")
+    if domain is not None:
+        if domain != named:
+            raise ValueError(f"{source} is of the domain {shown}, not of --domain {_shown(domain)}")
+        return resolve_preset(domain)
+    if named in PRESETS:
+        return PRESETS[named]
+    raise ValueError(f"{source} names the domain {shown}, which is not built in; a domain named by a file "
+                     f"is never imported: if you trust {shown}, name it yourself with --domain (in Python, "
+                     "domain=...)")
+
+
+def _shown(value, limit: int = 80) -> str:
+    """``value`` as an error message shows it: its repr, cut to ``limit`` characters."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def is_domain(domain) -> bool:

@@ -31,7 +31,7 @@ import numpy as np
 
 from .agents import AGENTS, make_agent
 from .feedback import check_rho
-from .presets import resolve_preset
+from .presets import preset_named_by_data, resolve_preset
 
 __all__ = ["SessionConfig", "Session", "StepRecord", "LabelRefused", "replay_session", "SEED_MAX"]
 
@@ -61,8 +61,15 @@ class SessionConfig:
 
     def validate(self) -> "SessionConfig":
         resolve_preset(self.domain)    # ValueError naming it: neither built in nor importable
-        if self.agent not in AGENTS:
-            raise ValueError(f"agent must be one of {', '.join(sorted(AGENTS))}, got {self.agent!r}")
+        return self.check_fields()
+
+    def check_fields(self) -> "SessionConfig":
+        """Every field but the domain's preset checked (ValueError naming the field): what a
+        configuration read from a store can be checked for before its domain is trusted."""
+        if not isinstance(self.domain, str):
+            raise ValueError(f"domain must be a string, got {self.domain!r}"[:200])
+        if not isinstance(self.agent, str) or self.agent not in AGENTS:
+            raise ValueError(f"agent must be one of {', '.join(sorted(AGENTS))}, got {self.agent!r}"[:200])
         check_rho(self.rho_tp, self.rho_tn)
         if not (isinstance(self.seed, int) and not isinstance(self.seed, bool) and 0 <= self.seed <= SEED_MAX):
             raise ValueError(f"seed must be an integer in [0, 2**63 - 1] (a store holds it as a signed "
@@ -70,6 +77,28 @@ class SessionConfig:
         if not (isinstance(self.window, int) and not isinstance(self.window, bool) and self.window >= 0):
             raise ValueError(f"window must be a non-negative integer, got {self.window!r}")
         return self
+
+
+    @classmethod
+    def from_dict(cls, data) -> "SessionConfig":
+        """The configuration a store logged (untrusted): a JSON object of this class's
+        fields, each checked (:meth:`check_fields`); its domain is not resolved here
+        (:func:`ktdfb.presets.preset_named_by_data` decides whether it may be).  ValueError,
+        one line, naming what is wrong."""
+        if not isinstance(data, dict):
+            raise ValueError("a session configuration must be a JSON object")
+        names = set(cls.__dataclass_fields__)
+        extra, missing = set(data) - names, {"domain", "agent"} - set(data)
+        if extra or missing:
+            raise ValueError(f"a session configuration has the fields {', '.join(sorted(names))}: "
+                             f"unknown {sorted(extra)[:5]}, missing {sorted(missing)}"[:300])
+        for name in ("rho_tp", "rho_tn"):
+            v = data.get(name, 1.0)
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ValueError(f"{name} must be a number in [0, 1], got {v!r}"[:200])
+        cfg = cls(**data)
+        cfg.check_fields()
+        return cfg
 
 
 @dataclass
@@ -212,17 +241,24 @@ class Session:
         return asdict(self.config)
 
 
-def replay_session(record: dict) -> "Session":
+def replay_session(record: dict, *, domain: str | None = None, steps: int | None = None) -> "Session":
     """Re-run a logged session (``Store.session(id)``): the same configuration, the same
-    labels on the same steps, the same number of steps; returns the finished session."""
-    cfg = SessionConfig(**record["config"])
+    labels on the same steps, the same number of steps (or the first ``steps``: an
+    unfinished session up to its last logged step); returns the session after them.
+
+    The configuration is data: it is checked field by field, and the domain it names is
+    looked up among the built-in ones, never imported; a session of a user's own domain
+    replays only when the caller names that domain as ``domain``
+    (:func:`ktdfb.presets.preset_named_by_data`)."""
+    cfg = SessionConfig.from_dict(record["config"])
+    preset = preset_named_by_data(cfg.domain, domain=domain, source=f"session {record.get('id')!r}")
     labels = record["labels"]
-    sess = Session(cfg)
+    sess = Session(cfg, preset=preset)
 
     def logged(_state, _action):
         return labels.get(sess.t)      # step() has already counted the step it asks about
 
-    for _ in range(int(record["steps"])):
+    for _ in range(int(record["steps"] if steps is None else steps)):
         sess.step(logged)
     sess.flush()
     return sess

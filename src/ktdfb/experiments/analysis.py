@@ -10,7 +10,7 @@ from collections import defaultdict
 import numpy as np
 from scipy import stats
 
-__all__ = ["PAPER_TABLE2", "PAPER_HORIZONS", "horizons", "finished_at", "curves", "default_settings", "group",
+__all__ = ["PAPER_TABLE2", "PAPER_HORIZONS", "horizons", "finished_at", "curve", "curve_stats", "default_settings", "group",
            "longest_trials", "mean_se", "pooled", "same_platform", "welch", "welch_from_stats"]
 
 # Table 2 of the paper: finished episodes after 2000 steps (octopus: 4000), perfect trainer
@@ -37,13 +37,30 @@ def finished_at(record: dict, step: int) -> int:
     return int(np.searchsorted(np.asarray(record["episode_ends"], int), step, side="right"))
 
 
-def curves(records, steps: int) -> np.ndarray:
-    """(n_trials, steps) cumulative finished episodes at steps 1..steps."""
-    out = np.zeros((len(records), steps), dtype=np.int32)
-    for i, r in enumerate(records):
-        ends = np.asarray([e for e in r["episode_ends"] if e <= steps], int)
-        np.add.at(out[i], ends - 1, 1)
-    return np.cumsum(out, axis=1)
+def curve(record: dict, steps: int) -> np.ndarray:
+    """(steps,) cumulative finished episodes of one trial at steps 1..steps."""
+    out = np.zeros(steps, dtype=np.int64)
+    ends = np.asarray([e for e in record["episode_ends"] if e <= steps], int)
+    np.add.at(out, ends - 1, 1)
+    return np.cumsum(out)
+
+
+def curve_stats(records, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """(mean, s.e.) over trials of the cumulative finished episodes at steps 1..steps, in
+    memory of a few curves whatever the number of trials: the sums of the counts and of
+    their squares are accumulated trial by trial (exact in double precision while a
+    trial's count stays below 2**26); s.e. 0 for one trial."""
+    n = len(records)
+    s1, s2 = np.zeros(steps), np.zeros(steps)
+    for r in records:
+        c = curve(r, steps).astype(float)
+        s1 += c
+        s2 += c * c
+    mean = s1 / n
+    if n < 2:
+        return mean, np.zeros(steps)
+    var = np.maximum(s2 - s1 * mean, 0.0) / (n - 1)
+    return mean, np.sqrt(var / n)
 
 
 def default_settings(records) -> tuple[list, list]:

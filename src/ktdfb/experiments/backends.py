@@ -27,7 +27,7 @@ from collections import Counter, defaultdict
 from .runner import TrialConfig, run_trial
 from .store import StoreError, append_csv_export
 
-__all__ = ["run_sweep", "UnsavedTrials", "unsaved_path"]
+__all__ = ["run_sweep", "UnsavedTrials", "DiskFull", "unsaved_path"]
 
 _WATCH_INTERVAL_S = 0.25
 
@@ -41,10 +41,33 @@ class UnsavedTrials(StoreError):
         self.results, self.side_path, self.count = results, side_path, count
 
 
-def unsaved_path(store_path) -> pathlib.Path:
-    """Where the trials that a store refused go: ``STORE.unsaved.csv`` beside it."""
+class DiskFull(UnsavedTrials):
+    """The disk that holds the store is full (or a finished trial could be written
+    nowhere): the sweep stopped at once, its workers with it; the message says how many
+    finished trials are held and where, and what to do."""
+
+
+def unsaved_path(store_path, spill=None) -> pathlib.Path:
+    """Where the trials that a store refused go: ``STORE.unsaved.csv`` beside it, or in the
+    folder ``spill`` (``--spill``: best on another file system than the store's)."""
     store_path = pathlib.Path(store_path)
-    return store_path.with_name(store_path.name + ".unsaved.csv")
+    folder = store_path.parent if spill is None else pathlib.Path(spill)
+    return folder / (store_path.name + ".unsaved.csv")
+
+
+def _is_full(e: BaseException) -> bool:
+    """``e`` says the disk (or the quota) is full."""
+    import errno
+
+    return (isinstance(e, OSError) and e.errno in (errno.ENOSPC, errno.EDQUOT)) or (
+        isinstance(e, sqlite3.Error) and "full" in str(e).lower())
+
+
+def _same_device(a: pathlib.Path, b: pathlib.Path) -> bool:
+    try:
+        return os.stat(a.parent if not a.exists() else a).st_dev == os.stat(b.parent if not b.exists() else b).st_dev
+    except OSError:
+        return True
 
 
 def _watch_parent(parent_pid: int) -> None:
@@ -188,7 +211,8 @@ def _order(todo, configs, done) -> list:
     return sorted(todo, key=lambda c: (rounds[c.key], -_cost(c)))
 
 
-def run_sweep(configs, *, store=None, jobs=None, address=None, quiet=False, save_agents=None) -> dict:
+def run_sweep(configs, *, store=None, jobs=None, address=None, quiet=False, save_agents=None,
+              spill=None) -> dict:
     """Run every config not already in ``store``; returns {key: record} for all configs.
 
     ``save_agents``: a folder where each trial that runs writes its final agent
@@ -196,7 +220,10 @@ def run_sweep(configs, *, store=None, jobs=None, address=None, quiet=False, save
     so it writes none).  ``quiet``: no progress (else a bar, or plain lines off a terminal).
 
     Raises :class:`UnsavedTrials` (after running everything) where the store refused some
-    finished trials; they are then in :func:`unsaved_path` of the store.
+    finished trials; they are then in :func:`unsaved_path` of the store (in the folder
+    ``spill``, if given).  Raises :class:`DiskFull` at once, stopping every worker, where
+    the store's disk is full and the trials could only go to the same disk, or where a
+    finished trial could be written nowhere: no more trials are computed for nothing.
     """
     configs = [c.validate() for c in configs]
     have = store.keys() if store is not None else set()
@@ -205,47 +232,102 @@ def run_sweep(configs, *, store=None, jobs=None, address=None, quiet=False, save
         for c in configs:
             if c.key in have:
                 results[c.key] = store.get(c.key)
+    side = unsaved_path(store.path, spill) if store is not None else None
+    if side is not None and side.is_file():
+        _take_back(side, store, configs, results)
     todo = _order([c for c in configs if c.key not in results], configs, results)
-    unsaved = {"count": 0, "in_side": 0, "error": None}
-    side = unsaved_path(store.path) if store is not None else None
-
-    def absorb(rec):
-        results[rec["key"]] = rec
-        if store is None:
-            return
-        try:
-            store.put(rec)
-            return
-        except (sqlite3.Error, OSError) as e:
-            unsaved["count"] += 1
-            unsaved["error"] = f"{type(e).__name__}: {e}"
-        try:
-            append_csv_export(side, [rec])
-            unsaved["in_side"] += 1
-            where = f"written to {side} instead"
-        except OSError as e:
-            where = f"and not to {side} either ({e.strerror}): it is only in this process's results"
-        print(f"\nktdfb: warning: store {store.path} refused a finished trial ({unsaved['error']}); {where}",
-              file=sys.stderr, flush=True)
-
     if not todo:
         return results
     if save_agents is not None:
         pathlib.Path(save_agents).mkdir(parents=True, exist_ok=True)
+    keeper = _Keeper(store, side, results)
     progress = Progress(todo, quiet=quiet)
     try:
-        _dispatch(todo, absorb, progress, jobs=jobs, address=address, save_dir=save_agents)
+        _dispatch(todo, keeper.absorb, progress, jobs=jobs, address=address, save_dir=save_agents)
     finally:
         progress.close()
-    if unsaved["count"]:
-        lost = unsaved["count"] - unsaved["in_side"]
-        raise UnsavedTrials(
-            f"store {store.path} refused {unsaved['count']} finished trial(s) ({unsaved['error']}); "
-            + (f"{unsaved['in_side']} are in {side} (ktdfb report --store {side} reads it)" if unsaved["in_side"]
-               else "")
-            + (f"{'; ' if unsaved['in_side'] else ''}{lost} could not be written anywhere" if lost else ""),
-            results=results, side_path=side, count=unsaved["count"])
+    keeper.finish()
     return results
+
+
+class _Keeper:
+    """Where each finished trial goes: ``results``, and the store, or else the side file
+    ``side``; stops the sweep (:class:`DiskFull`) where nothing more can be kept."""
+
+    def __init__(self, store, side, results):
+        self.store, self.side, self.results = store, side, results
+        self.count = self.in_side = 0          # refused by the store; of those, in the side file
+        self.stored = len(results)
+        self.error = None
+
+    def held(self) -> str:
+        return (f"{self.stored + self.in_side} finished trial(s) are held ({self.stored} in the store, "
+                f"{self.in_side} in {self.side}, which ktdfb report --store reads)")
+
+    def absorb(self, rec):
+        self.results[rec["key"]] = rec
+        if self.store is None:
+            return
+        try:
+            self.store.put(rec)
+            self.stored += 1
+            return
+        except (sqlite3.Error, OSError) as e:
+            self.count += 1
+            self.error = f"{type(e).__name__}: {e}"
+            full = _is_full(e)
+        todo = "free space (or pass --spill DIR, a folder on another file system) and run the same command again " \
+               "to resume"
+        try:
+            append_csv_export(self.side, [rec])
+            self.in_side += 1
+        except OSError as e:
+            raise DiskFull(f"a finished trial could be written nowhere: store {self.store.path} refused it "
+                           f"({self.error}) and so did {self.side} ({e.strerror}); the sweep stopped; "
+                           f"{self.held()}; {todo}", results=self.results, side_path=self.side,
+                           count=self.count) from None
+        if full and _same_device(self.side, self.store.path):
+            raise DiskFull(f"the disk of store {self.store.path} is full ({self.error}); the sweep stopped, so "
+                           f"that no more trials are computed for a full disk; {self.held()}; {todo}",
+                           results=self.results, side_path=self.side, count=self.count)
+        if self.count == 1:   # said once; the end of the sweep gives the count
+            print(f"\nktdfb: warning: store {self.store.path} refused a finished trial ({self.error}); written "
+                  f"to {self.side} instead, as will be any other it refuses", file=sys.stderr, flush=True)
+
+    def finish(self):
+        """UnsavedTrials if the store refused any trial (they are in the side file)."""
+        if self.count:
+            raise UnsavedTrials(f"store {self.store.path} refused {self.count} finished trial(s) ({self.error}); "
+                                f"{self.in_side} are in {self.side} (ktdfb report --store {self.side} reads it)",
+                                results=self.results, side_path=self.side, count=self.count)
+
+
+def _take_back(side, store, configs, results) -> None:
+    """Trials of this sweep that an earlier run left in its side file ``side`` go into the
+    store now (so a resumed sweep does not compute them again); the side file is removed
+    once the store holds every trial of it.  Where the store still refuses them they are
+    taken as finished and stay in the side file."""
+    from .store import read_csv_export
+
+    if side.stat().st_size == 0:
+        side.unlink()
+        return
+    wanted = {c.key for c in configs}
+    held = read_csv_export(side)
+    for rec in held:
+        if rec["key"] in wanted and rec["key"] not in results:
+            results[rec["key"]] = rec
+            try:
+                store.put(rec)
+            except (sqlite3.Error, OSError):
+                pass
+    if {r["key"] for r in held} <= store.keys():
+        side.unlink()
+        print(f"ktdfb: the {len(held)} trial(s) of {side} are in the store now; {side} is removed",
+              file=sys.stderr, flush=True)
+    else:
+        print(f"ktdfb: note: trials of {side} are taken as finished, but the store does not take them yet: "
+              "they stay there", file=sys.stderr, flush=True)
 
 
 def _dispatch(todo, absorb, progress, *, jobs, address, save_dir):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .analysis import curves, finished_at, group, mean_se
+from .analysis import curve_stats, finished_at, group, mean_se
 
 __all__ = ["draw_curve", "figure2", "figure2_axes", "figure3", "figure3_panel", "pyplot"]
 
@@ -72,9 +72,7 @@ def figure2(records, domains, steps, path):
             recs = [r for r in g.get((d, agent, 1.0, 1.0), []) if r["config"]["steps"] >= steps]
             if not recs:
                 continue
-            c = curves(recs, steps)
-            m = c.mean(axis=0)
-            se = c.std(axis=0, ddof=1) / np.sqrt(len(recs)) if len(recs) > 1 else np.zeros(steps)
+            m, se = curve_stats(recs, steps)
             draw_curve(ax, agent, label, t, m, se)
             for s in range(99, steps, max(steps // 50, 1)):
                 rows.append([d, agent, s + 1, float(m[s]), float(se[s]), len(recs)])

@@ -37,9 +37,12 @@ from ..session import Session, SessionConfig
 from ..trainers import SimulatedTrainer
 from .variants import find_variant
 
-__all__ = ["TrialConfig", "run_trial", "DOMAINS", "code_fingerprint", "numerics_platform"]
+__all__ = ["TrialConfig", "run_trial", "DOMAINS", "MAX_STEPS", "code_fingerprint", "numerics_platform"]
 
 DOMAINS = tuple(PRESETS)
+MAX_STEPS = 10**8
+"""the longest trial: 10^8 steps (the paper's longest is 12000; 10^8 pendulum steps take
+about a day)"""
 
 
 @dataclass(frozen=True)
@@ -80,6 +83,9 @@ class TrialConfig:
         if self.session.window != 0:
             raise ValueError(f"a trial's session has window 0 (its trainer answers at once), got {self.session.window!r}")
         positive_int("steps", self.steps)
+        if self.steps > MAX_STEPS:
+            raise ValueError(f"steps must be at most {MAX_STEPS} (a trial of more would run for days), "
+                             f"got {self.steps}")
         if not isinstance(self.variant, str):
             raise ValueError(f"variant must be a string, got {self.variant!r}")
         v = find_variant(self.domain, self.variant)   # ValueError naming the choices

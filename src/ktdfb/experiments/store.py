@@ -18,6 +18,7 @@ import json
 import math
 import os
 import pathlib
+import re
 import sqlite3
 import time
 
@@ -140,6 +141,17 @@ def _create(path: pathlib.Path) -> None:
             leftover.unlink(missing_ok=True)
 
 
+def _remove_new_sidecars(sidecars, existed) -> None:
+    """After a failed open (a full disk): the ``-wal`` and ``-shm`` that this open made and
+    left empty or unused are removed, so that readers do not meet a stale log; files that
+    existed before (another process's) are left alone."""
+    wal, shm = sidecars
+    if not existed[0] and wal.exists() and wal.stat().st_size == 0:
+        wal.unlink(missing_ok=True)
+    if not existed[1] and not wal.exists():
+        shm.unlink(missing_ok=True)
+
+
 STALE_TEMPORARY_S = 60.0
 """Age in seconds past which a temporary file of :func:`_create` is a dead process's."""
 
@@ -188,6 +200,8 @@ class Store:
                 pass          # an empty database, made a store below
         elif not self.path.exists():
             _create(self.path)
+        sidecars = [self.path.with_name(self.path.name + s) for s in ("-wal", "-shm")]
+        existed = [f.exists() for f in sidecars]
         try:
             # one writer at a time, but not always on the creating thread (the live
             # server writes from its event loop's thread)
@@ -196,6 +210,7 @@ class Store:
         except sqlite3.DatabaseError as e:
             if getattr(self, "conn", None) is not None:
                 self.conn.close()
+            _remove_new_sidecars(sidecars, existed)
             raise StoreError(f"store {self.path} cannot be used: {e}") from None
         self._select = _SELECT
         _remove_stale_temporaries(self.path)
@@ -273,15 +288,14 @@ class Store:
     def records(self) -> list[dict]:
         return [self._record(r) for r in self._query(f"SELECT {self._select} FROM trials ORDER BY key")]
 
-    @staticmethod
-    def _record(row) -> dict:
-        (key, domain, agent, rho_tp, rho_tn, seed, steps, finished, ends, wall_s, counts, version, restarts, plat,
-         variant, overflow, cpu_s) = row
-        config = {"domain": domain, "agent": agent, "rho_tp": rho_tp, "rho_tn": rho_tn, "seed": seed, "steps": steps,
-                  "variant": variant}
-        return {"key": key, "config": config, "finished": finished, "episode_ends": json.loads(ends),
-                "restarts": json.loads(restarts), "wall_s": wall_s, "counts": counts, "version": version,
-                "platform": plat, "overflow": overflow, "cpu_s": cpu_s}
+    def _record(self, row) -> dict:
+        """A trials row as a record, every field checked as a CSV row's is (a store is data:
+        it may have been edited or damaged inside its pages); StoreError naming the store."""
+        try:
+            return _record_of_row(row)
+        except (TypeError, ValueError, RecursionError) as e:
+            key = row[0] if isinstance(row[0], str) else repr(row[0])
+            raise StoreError(f"store {self.path}: the trial {key[:120]} is not a record ({e})"[:400]) from None
 
     # ------------------------------------------------------------ sessions
     def put_session(self, session_id: str, config: dict, version: str) -> None:
@@ -327,18 +341,42 @@ class Store:
             known = ", ".join(self.session_ids()) or "none"
             raise StoreError(f"no session {session_id!r} in {self.path} (sessions: {known})")
         sid, config, created, steps, finished, final, version, agent = row
-        arrays = None
-        if final is not None:
-            with np.load(io.BytesIO(final), allow_pickle=False) as f:
-                arrays = {k: f[k] for k in f.files}
-        rows = [{"step": s, "state": json.loads(st), "action": a, "label": bool(lab), "label_wall": lw,
-                 "closed_wall": cw}
-                for s, st, a, lab, lw, cw in self._query(
-                    "SELECT step, state, action, label, label_wall, closed_wall FROM session_labels "
-                    "WHERE session = ? ORDER BY step", (sid,))]
-        return {"id": sid, "config": json.loads(config), "created": created, "steps": steps, "finished": finished,
-                "final": arrays, "labels": {r["step"]: r["label"] for r in rows}, "label_rows": rows,
-                "version": version, "agent": agent}
+        try:
+            return self._session_record(sid, config, created, steps, finished, final, version, agent)
+        except (TypeError, ValueError, RecursionError) as e:
+            raise StoreError(f"store {self.path}: session {session_id!r} is not a logged session ({e})"[:400]) \
+                from None
+
+    def _session_record(self, sid, config, created, steps, finished, final, version, agent) -> dict:
+        """A sessions row and its labels, every field checked (ValueError naming it)."""
+        config = json.loads(_typed(config, str, "config"))
+        if not isinstance(config, dict):
+            raise ValueError("config must be a JSON object")
+        for name, v in (("steps", steps), ("finished", finished)):
+            if v is not None and (_typed(v, int, name) < 0):
+                raise ValueError(f"{name} must be >= 0, got {v}")
+        for name, v in (("final", final), ("agent", agent)):
+            if v is not None and not isinstance(v, bytes):
+                raise ValueError(f"{name} must be a blob")
+        arrays = None if final is None else _arrays_of(final)
+        rows = []
+        for s, st, a, lab, lw, cw in self._query(
+                "SELECT step, state, action, label, label_wall, closed_wall FROM session_labels "
+                "WHERE session = ? ORDER BY step", (sid,)):
+            state = json.loads(_typed(st, str, "a label's state"))
+            if not (isinstance(state, list) and all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                    and math.isfinite(x) for x in state)):
+                raise ValueError(f"the state of step {s!r} must be a list of finite numbers"[:160])
+            step = _typed(s, int, "a label's step")
+            if step < 1 or (steps is not None and step > steps) or _typed(a, int, "a label's action") < 0 \
+                    or lab not in (0, 1):
+                raise ValueError(f"the label of step {step} is not a step, action and 0 / 1 of this session")
+            rows.append({"step": step, "state": state, "action": a, "label": bool(lab),
+                         "label_wall": _typed(lw, float, "label_wall"),
+                         "closed_wall": None if cw is None else _typed(cw, float, "closed_wall")})
+        return {"id": sid, "config": config, "created": _typed(created, float, "created"), "steps": steps,
+                "finished": finished, "final": arrays, "labels": {r["step"]: r["label"] for r in rows},
+                "label_rows": rows, "version": _typed(version, str, "version"), "agent": agent}
 
     def session_ids(self) -> list[str]:
         if self.readonly and not self._has_sessions:
@@ -390,23 +428,71 @@ def append_csv_export(path, records) -> None:
     row flushed to disk before returning: the side file of trials a store refused."""
     path = pathlib.Path(path)
     new = not path.exists() or path.stat().st_size == 0
-    with open(path, "a", newline="", encoding="utf-8") as f:
-        w = csv.writer(f)
-        if new:
-            w.writerow(_EXPORT_COLUMNS)
-        w.writerows(_csv_row(r) for r in records)
-        f.flush()
-        os.fsync(f.fileno())
+    try:
+        with open(path, "a", newline="", encoding="utf-8") as f:
+            w = csv.writer(f)
+            if new:
+                w.writerow(_EXPORT_COLUMNS)
+            w.writerows(_csv_row(r) for r in records)
+            f.flush()
+            os.fsync(f.fileno())
+    except OSError:
+        if new:   # a side file that could not even take its header holds nothing: not left behind
+            path.unlink(missing_ok=True)
+        raise
 
 
 _MAX_FIELD = 64 * 1024 * 1024   # an episode_ends list of a very long trial fits easily
 
 
 def _int_list(text: str, what: str) -> list[int]:
-    v = json.loads(text)
+    try:
+        v = json.loads(text)
+    except ValueError:
+        raise ValueError(f"{what} must be a JSON list of integers") from None
     if not (isinstance(v, list) and all(isinstance(x, int) and not isinstance(x, bool) for x in v)):
         raise ValueError(f"{what} must be a JSON list of integers")
     return v
+
+
+_USER_DOMAIN = re.compile(r"[A-Za-z_][\w.]*:[A-Za-z_][\w.]*")
+_VERSION = re.compile(r"\d{1,4}\.\d{1,4}\.\d{1,4}([.+-]?[A-Za-z0-9]{1,40}){0,4}")
+
+
+def _arrays_of(blob: bytes) -> dict:
+    """The arrays of a session's final posterior (.npz bytes), read as untrusted data:
+    every member a numeric array whose size the zip declares within the store's limit."""
+    from .._saved import read_arrays
+
+    return read_arrays(blob, "the final posterior")
+
+
+def _typed(value, kind, name):
+    """``value`` if SQLite gave it as ``kind`` (int: not a bool; float: an int is widened)."""
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if not isinstance(value, kind) or isinstance(value, bool):
+        raise ValueError(f"{name} must be {'text' if kind is str else 'a number' if kind is float else 'an integer'}, "
+                         f"got {value!r}"[:160])
+    return value
+
+
+def _record_of_row(row) -> dict:
+    (key, domain, agent, rho_tp, rho_tn, seed, steps, finished, ends, wall_s, counts, version, restarts, plat,
+     variant, overflow, cpu_s) = row
+    config = {"domain": _typed(domain, str, "domain"), "agent": _typed(agent, str, "agent"),
+              "rho_tp": _typed(rho_tp, float, "rho_tp"), "rho_tn": _typed(rho_tn, float, "rho_tn"),
+              "seed": _typed(seed, int, "seed"), "steps": _typed(steps, int, "steps"),
+              "variant": _typed(variant, str, "variant")}
+    rec = {"key": _typed(key, str, "key"), "config": config, "finished": _typed(finished, int, "finished"),
+           "episode_ends": _int_list(_typed(ends, str, "episode_ends"), "episode_ends"),
+           "restarts": _int_list(_typed(restarts, str, "restarts"), "restarts"),
+           "wall_s": _typed(wall_s, float, "wall_s"), "counts": _typed(counts, str, "counts"),
+           "version": _typed(version, str, "version"), "platform": _typed(plat, str, "platform"),
+           "overflow": _typed(overflow, int, "overflow"),
+           "cpu_s": None if cpu_s is None else _typed(cpu_s, float, "cpu_s")}
+    _check_record(rec)
+    return rec
 
 
 def _check_record(rec: dict) -> None:
@@ -416,12 +502,27 @@ def _check_record(rec: dict) -> None:
     from .runner import DOMAINS
     from .variants import find_variant
 
+    from ..presets import PRESETS
+    from .runner import MAX_STEPS
+
     c = rec["config"]
     agents = sorted(AGENTS)
-    if c["domain"] not in DOMAINS:
-        raise ValueError(f"domain must be one of {', '.join(DOMAINS)}, got {c['domain']!r}")
+    if c["domain"] not in DOMAINS and not _USER_DOMAIN.fullmatch(c["domain"]):
+        raise ValueError(f"domain must be one of {', '.join(DOMAINS)} or a user's package.module:name, "
+                         f"got {c['domain']!r}"[:200])
     if c["agent"] not in agents:
-        raise ValueError(f"agent must be one of {', '.join(agents)}, got {c['agent']!r}")
+        raise ValueError(f"agent must be one of {', '.join(agents)}, got {c['agent']!r}"[:200])
+    counts = PRESETS[c["domain"]].counts if c["domain"] in PRESETS else None
+    if rec["counts"] not in ("failures", "successes") or counts not in (None, rec["counts"]):
+        raise ValueError(f"counts must be {counts or 'failures or successes'!r}, got {rec['counts']!r}"[:200])
+    if not _VERSION.fullmatch(rec["version"]):
+        raise ValueError(f"version must be a package version such as 0.9.0, got {rec['version']!r}"[:200])
+    for name in ("platform", "variant"):
+        text = rec[name] if name == "platform" else c[name]
+        if len(text) > 1000 or any(ch < " " for ch in text):
+            raise ValueError(f"{name} must be one line of at most 1000 characters")
+    if c["steps"] > MAX_STEPS:
+        raise ValueError(f"steps must be at most {MAX_STEPS}, got {c['steps']}")
     for name in ("rho_tp", "rho_tn"):
         if not 0.0 <= c[name] <= 1.0:       # NaN fails too
             raise ValueError(f"{name} must be in [0, 1], got {c[name]!r}")
