@@ -12,7 +12,9 @@ last window.  Inside each window every step's CPU time is split into exclusive p
 * ``update``: Alg. 1 and the agent's own bookkeeping, less the pieces below;
 * ``moments``: the feedback kernel (Alg. 2's y-space moments and factors);
 * ``cov``: passes over Sigma (the fused kernel, BLAS updates and products);
-* ``refit`` and ``prob-opt``: BQL+PS's L-BFGS refit and its probability of optimality.
+* ``refit`` and ``prob-opt``: BQL+PS's L-BFGS refit and its probability of optimality;
+* ``query``: under ``--label-budget B`` (below 1), the query rule's score of each step
+  (``ktdfb.queries``; ``--query RULE``, default ``active``).
 
 Each piece is printed as a multiple of one ``np.copyto`` of the d x d Sigma, timed in the
 same process before and after each window (the floor of a covariance step is one such
@@ -48,7 +50,7 @@ from ktdfb.references import reference_policy
 from ktdfb.session import Session, SessionConfig
 from ktdfb.trainers import SimulatedTrainer
 
-PIECES = ("env", "features", "act", "update", "moments", "cov", "refit", "prob-opt")
+PIECES = ("env", "features", "act", "update", "moments", "cov", "refit", "prob-opt", "query")
 
 
 class Clock:
@@ -106,6 +108,8 @@ def _instrument(clock, sess, labels):
     post.Posterior.prod = clock.wrap("cov", post.Posterior.prod)
     if hasattr(agent, "_refit"):
         agent._refit = clock.wrap("refit", agent._refit)
+    if sess.asker is not None:
+        sess.asker.score_of = clock.wrap("query", sess.asker.score_of)
     fused = clock.wrap("moments", ag.fused_feedback)
 
     def feedback(Cs, Phi, action, h, Ph, s, mu1, beta, diag_add, *rest):
@@ -208,13 +212,14 @@ def _copy_time(d, reps=15):
     return float(np.median(ts))
 
 
-def run(domain, agent, rho, windows, seed, grid_prune=None):
+def run(domain, agent, rho, windows, seed, grid_prune=None, ask=None):
     overrides = {"grid_prune": grid_prune} if agent == "ktd-fb-unknown" and grid_prune is not None else None
-    warm = Session(SessionConfig(domain, agent, *rho, seed=seed + 1), agent_overrides=overrides)   # kernels loaded
+    ask = ask if ask and agent != "ktd" else {}
+    warm = Session(SessionConfig(domain, agent, *rho, seed=seed + 1, **ask), agent_overrides=overrides)   # kernels loaded
     warm_trainer = SimulatedTrainer(reference_policy(domain), *rho, seed=warm.trainer_seed)
     for _ in range(20):
         warm.step(warm_trainer)
-    sess = Session(SessionConfig(domain, agent, *rho, seed=seed), agent_overrides=overrides)
+    sess = Session(SessionConfig(domain, agent, *rho, seed=seed, **ask), agent_overrides=overrides)
     trainer = SimulatedTrainer(reference_policy(domain), *rho, seed=sess.trainer_seed)
     clock, labels = Clock(), []
     _instrument(clock, sess, labels)
@@ -259,6 +264,8 @@ def main():
     ap.add_argument("--grid-prune", type=float, default=None,
                     help="the unknown-accuracy agent's grid_prune (default: the domain preset's; 0: the exact filter)")
     ap.add_argument("--neighbour", action="store_true", help="run a second copy of this command beside it")
+    ap.add_argument("--label-budget", type=float, default=1.0, help="the share of steps asked (default 1: every step)")
+    ap.add_argument("--query", default="active", help="the query rule under a budget below 1 (default active)")
     args = ap.parse_args()
     neighbour = None
     if args.neighbour:
@@ -275,7 +282,9 @@ def main():
                         if agent == "ktd" and rho_text != args.rhos[0]:
                             continue   # KTD ignores the labels
                         rho = tuple(float(x) for x in rho_text.split(","))
-                        d, rows = run(domain, agent, rho, windows, args.seed, args.grid_prune)
+                        ask = ({"label_budget": args.label_budget, "query": args.query} if args.label_budget < 1
+                               else None)
+                        d, rows = run(domain, agent, rho, windows, args.seed, args.grid_prune, ask)
                         for lo, hi, ms, copies, pieces, (alpha, routes, points), grid in rows:
                             print(f"{domain:8s} {agent:15s} {rho_text:8s} {lo:>5d}-{hi:<4d} {ms:7.2f} {copies:6.2f} "
                                   + " ".join(f"{pieces[p]:8.2f}" for p in PIECES)

@@ -295,6 +295,53 @@ def test_browser_keyboard_labels_reach_the_agent_and_the_store_at_20_steps_per_s
     assert labelled == {lab["step"]: lab["good"] for lab in sent}
 
 
+def test_browser_shows_the_agents_questions_under_a_label_budget(tmp_path):
+    pw, exe = _chromium()
+    path = tmp_path / "live.sqlite"
+    steps, budget = 200, 0.2
+    with Store(path) as store:
+        runner = LiveRunner(SessionConfig("pendulum", "ktd-fb", seed=4, window=6, label_budget=budget),
+                            steps_per_second=20.0, store=store, session_id="ask", max_steps=steps, keep_history=True)
+        with _server(runner) as (url, _), pw.sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=exe, headless=True, args=["--no-sandbox"])
+            page = browser.new_context(bypass_csp=True).new_page()
+            page.goto(url)
+            page.wait_for_function("window.ktdfb.frame !== null", timeout=15000)
+            # a person who answers the questions (the reference's verdict) and labels every
+            # 25th step besides, asked or not; each press waits for the page's own marker
+            done = set()
+            while not runner.ended:
+                f = page.evaluate("window.ktdfb.frame && {step: window.ktdfb.frame.step, asked: "
+                                  "!document.getElementById('ask').hidden, state: window.ktdfb.frame.state, "
+                                  "action: window.ktdfb.frame.action}")
+                if f and f["step"] not in done and (f["asked"] or f["step"] % 25 == 0):
+                    good = pendulum_heuristic(np.array(f["state"])) == f["action"]
+                    page.keyboard.press("g" if good else "b")
+                    done.add(f["step"])
+                else:
+                    page.wait_for_timeout(5)
+            page.wait_for_function("window.ktdfb.ended !== undefined", timeout=30000)
+            shown = page.evaluate("window.ktdfb.asked")
+            counters = page.evaluate("[qasked, qanswered, qmissed].map((e) => +e.textContent)")
+            rec = store.session("ask")
+            browser.close()
+    asked = rec["asked"]
+    # questions at the budget's rate, each marked on the page as it was shown, and logged
+    assert abs(len(asked) - budget * steps) <= 0.1 * budget * steps and set(shown) <= set(asked)
+    assert asked == runner.session.asked_steps and counters[0] == len(shown)
+    # an answered question reached its own step's update; a label on an unasked step counts
+    by_step = {r.step: r for r in runner.history}
+    answered = [t for t in asked if by_step[t].label is not None]
+    assert answered and all(by_step[t].label == rec["labels"][t] for t in answered)
+    unasked = [t for t in rec["labels"] if t not in set(asked)]
+    assert unasked and all(by_step[t].label is not None for t in unasked)
+    assert runner.session.labels_given == len(rec["labels"])
+    # replay: the same questions and the same posterior, bit for bit
+    again = replay_session(rec)
+    assert again.asked_steps == asked
+    assert all(np.array_equal(again.posterior_arrays()[k], rec["final"][k]) for k in rec["final"])
+
+
 @pytest.mark.slow
 def test_scripted_person_through_the_page_learns_like_the_simulated_trainer(tmp_path):
     # the pendulum, 1000 steps at 40 steps/s: the person gives the reference's verdict

@@ -274,7 +274,21 @@ class KTDAgent:
         """Action by the exploration rule (UCB with c = 2 by default)."""
         q_mean, q_cov = self.q_posterior(state)
         _check_q_finite(q_mean, q_cov, self.config)
+        self._last_q = (np.array(state, dtype=float, copy=True), q_mean, q_cov)
         return self._rule(q_mean, q_cov, self.rng, self.config.ucb_c)
+
+    def q_of_last_act(self, state):
+        """(q_mean, q_cov) that the last :meth:`act` computed, if it was for ``state`` (a
+        query rule scores the step from them at no further pass over Sigma); else
+        :meth:`q_posterior` of ``state``."""
+        last = getattr(self, "_last_q", None)
+        if last is not None and last[0].shape == np.shape(state) and np.array_equal(last[0], state):
+            return last[1], last[2]
+        return self.q_posterior(state)
+
+    def trainer_accuracy(self) -> tuple[float, float]:
+        """(rho_tp, rho_tn) this agent takes the trainer to have (its settings)."""
+        return self.config.rho_tp, self.config.rho_tn
 
     def greedy(self, state) -> int:
         """argmax_a of the posterior mean (no exploration)."""
@@ -512,6 +526,11 @@ class UnknownRhoKTDFBAgent(KTDAgent):
         """Pr(rho_i | data) over the grid, shape (N*N,), aligned with rho_tp_grid, rho_tn_grid."""
         return np.exp(self.log_weights)
 
+    def trainer_accuracy(self) -> tuple[float, float]:
+        """The posterior means of rho_tp and rho_tn over the grid."""
+        w = self.weights
+        return float(w @ self.rho_tp_grid), float(w @ self.rho_tn_grid)
+
     def rho_posterior(self) -> np.ndarray:
         """The grid weights as an (N, N) array [rho_tp index, rho_tn index] (0 where a
         point was pruned)."""
@@ -687,6 +706,7 @@ class BQLPSAgent(KTDAgent):
         Phi = self._phi(state)
         q_mean, q_cov = self._q_of(self.post, Phi)
         _check_q_finite(q_mean, q_cov, self.config)
+        self._last_q = (np.array(state, dtype=float, copy=True), q_mean, q_cov)
         pi_r = _prob_optimal(q_mean, q_cov, self.rng)
         pi = pi_r * self.feedback_policy(Phi)
         tot = pi.sum()

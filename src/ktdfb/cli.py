@@ -29,6 +29,7 @@ import time
 
 from ._paths import REPORT_FILES, overlap, written_whole
 from .agents import AGENTS
+from .queries import DEFAULT_QUERY, QUERY_RULES
 from .experiments.plan import CLASSIC_DOMAINS, reproduce_plan
 from .evaluation import MAX_EPISODE_STEPS, MAX_EPISODES, MAX_FRAMES
 from .experiments.runner import MAX_STEPS
@@ -90,6 +91,14 @@ MAX_JOBS = _cores()
 """--jobs: at most one worker per core this process may use (each holds a copy of the
 agent's state: 0.3 GB for the octopus' KTD+FB, 2 GB for its unknown-accuracy agent)"""
 _rho = _bounded(float, 0.0, 1.0, "a number in [0, 1]")
+
+
+def _budget(text: str) -> float:
+    """An argparse type: a label budget in (0, 1]."""
+    v = _bounded(float, 0.0, 1.0, "a number in (0, 1]")(text)
+    if v <= 0.0:
+        raise argparse.ArgumentTypeError(f"must be in (0, 1], got {v}")
+    return v
 _positive = _bounded(int, 1, None, "a positive integer")
 _trials = _bounded(int, 1, MAX_TRIALS, "a positive integer")
 _jobs = _bounded(int, 1, MAX_JOBS, "a positive integer (at most this machine's cores)")
@@ -181,6 +190,7 @@ def _sweep_commands(command):
                         help="a folder (best on another file system) for the finished trials that the store "
                              "cannot take, e.g. on a full disk (default: beside the store)")
     common.add_argument("--quiet", action="store_true", help="no progress bar or progress lines")
+    _budget_options(common)
     common.add_argument("--save-agents", type=pathlib.Path, default=None, metavar="DIR",
                         help="write each trial's final agent to DIR (for ktdfb watch / evaluate)")
     r = command("run", "run trials of one agent on one domain", [common])
@@ -229,6 +239,7 @@ def _live_command(command):
     lv.add_argument("--rho-tn", type=_rho, default=1.0,
                     help="true-negative rate the known-accuracy agent assumes (default 1)")
     lv.add_argument("--max-steps", type=_steps, default=None, help="end the session after N steps")
+    _budget_options(lv)
 
 
 def _store_commands(command):
@@ -256,6 +267,15 @@ def _store_commands(command):
     rp.add_argument("session", help="the session id (ktdfb live prints it)")
     rp.add_argument("--store", type=pathlib.Path, required=True, help="the live store that logged it")
     _domain_option(rp)
+
+
+def _budget_options(p):
+    p.add_argument("--label-budget", type=_budget, default=1.0, metavar="B",
+                   help="the share of steps the trainer is asked about, in (0, 1] (default 1: every step, the "
+                        "paper's); for the agents that learn from feedback")
+    p.add_argument("--query", choices=QUERY_RULES, default=DEFAULT_QUERY, metavar="RULE",
+                   help=f"which steps to ask about under a budget: {', '.join(QUERY_RULES)} (default "
+                        f"{DEFAULT_QUERY}: the label's expected information; docs/agents.md)")
 
 
 def _domain_option(p):
@@ -437,15 +457,21 @@ def cmd_run(args) -> int:
                          f"pass 2**63 - 1")
     _check_store_path(args.store)
     cfgs = [TrialConfig.of(args.domain, args.agent, args.rho_tp, args.rho_tn, args.seed + i, args.steps,
-                           variant=args.variant) for i in range(args.trials)]
+                           variant=args.variant, label_budget=args.label_budget, query=args.query)
+            for i in range(args.trials)]
     t0 = time.time()
     res = _sweep(cfgs, args)
     overflowed = [c.seed for c in cfgs if res[c.key].get("overflow")]
     per = [res[c.key]["finished"] for c in cfgs if not res[c.key].get("overflow")]
+    labels = [res[c.key].get("labels") for c in cfgs if not res[c.key].get("overflow")]
+    labels_mean = sum(labels) / len(labels) if labels and None not in labels else None
     m = sum(per) / len(per) if per else float("nan")
     se = (math.sqrt(sum((x - m) ** 2 for x in per) / (len(per) - 1) / len(per)) if len(per) > 1 else float("nan"))
     what = "failures" if args.domain == "pendulum" else "successes"
     variant = f" variant {args.variant!r}" if args.variant else ""
+    if args.label_budget < 1.0:
+        variant += (f" label budget {args.label_budget:g} ({args.query})"
+                    + (f", {labels_mean:.1f} labels per trial" if labels_mean is not None else ""))
     print(f"{args.domain} {args.agent}{variant} rho=({args.rho_tp}, {args.rho_tn}): finished episodes ({what}) "
           f"in {args.steps} steps: {m:.2f} +- {se:.2f} (s.e., {len(per)} trials)"
           + (f"; the posterior overflowed in {len(overflowed)} trial(s), left out (seeds "
@@ -454,21 +480,24 @@ def cmd_run(args) -> int:
         print(json.dumps({"domain": args.domain, "agent": args.agent, "steps": args.steps, "trials": args.trials,
                           "rho_tp": args.rho_tp, "rho_tn": args.rho_tn, "seed": args.seed,
                           "finished_mean": None if math.isnan(m) else m, "variant": args.variant,
+                          "label_budget": args.label_budget, "query": args.query if args.label_budget < 1 else "",
+                          "labels_mean": labels_mean,
                           "finished_se": None if math.isnan(se) else se, "per_trial": per, "overflowed": overflowed,
                           "wall_s": round(time.time() - t0, 3)}, allow_nan=False))
     return 0
 
 
 def cmd_reproduce(args) -> int:
-    from .experiments.analysis import default_settings
     from .experiments.report import write_report
 
     _check_writable_dir(args.out)
     _check_store_path(args.store)
     _refuse_overlap({"--out": _report_outputs(args.out)}, {"--store": args.store})
-    cfgs, hz, trials, rhos = reproduce_plan(args.what, args.domains, args.trials, args.quick)
+    cfgs, hz, trials, rhos = reproduce_plan(args.what, args.domains, args.trials, args.quick,
+                                            label_budget=args.label_budget, query=args.query)
     t0 = time.time()
-    records, overflowed = default_settings(_sweep(cfgs, args).values())
+    done = list(_sweep(cfgs, args).values())     # all of the plan's settings (its label budget too)
+    records, overflowed = [r for r in done if not r.get("overflow")], [r for r in done if r.get("overflow")]
     wall = time.time() - t0
     if overflowed:
         print(f"ktdfb: note: the posterior overflowed in {len(overflowed)} trial(s); they are left out",
@@ -505,6 +534,11 @@ def cmd_live(args) -> int:
 
     _check_store_path(args.store)
     try:
+        cfg = SessionConfig(args.domain, args.agent, args.rho_tp, args.rho_tn, args.seed, args.window,
+                            label_budget=args.label_budget, query=args.query).validate()
+    except ValueError as e:
+        raise _bad_argument(str(e)) from None
+    try:
         loopback = is_loopback(args.host)
     except OSError as e:
         raise _bad_argument(str(e)) from None
@@ -525,7 +559,6 @@ def cmd_live(args) -> int:
     _say_if_compiling()
     store = _open_store(args.store)
     try:
-        cfg = SessionConfig(args.domain, args.agent, args.rho_tp, args.rho_tn, args.seed, args.window)
         runner = LiveRunner(cfg, steps_per_second=args.steps_per_second, store=store, max_steps=args.max_steps)
         try:
             serve(runner, args.host, args.port, sock=sock)

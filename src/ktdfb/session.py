@@ -32,6 +32,7 @@ import numpy as np
 from .agents import AGENTS, make_agent
 from .feedback import check_rho
 from .presets import preset_named_by_data, resolve_preset
+from .queries import DEFAULT_QUERY, Asker, check_budget
 
 __all__ = ["SessionConfig", "Session", "StepRecord", "LabelRefused", "replay_session", "SEED_MAX"]
 
@@ -58,6 +59,12 @@ class SessionConfig:
     seed: int = 0
     window: int = 0
     """steps a label may come late (see the module docstring)"""
+    label_budget: float = 1.0
+    """the share of steps the trainer is asked about, in (0, 1]; 1 (every step) is the
+    paper's (:mod:`ktdfb.queries`)"""
+    query: str = DEFAULT_QUERY
+    """the rule that picks the steps to ask about under a budget below 1
+    (:data:`ktdfb.queries.QUERY_RULES`)"""
 
     def validate(self) -> "SessionConfig":
         resolve_preset(self.domain)    # ValueError naming it: neither built in nor importable
@@ -76,7 +83,16 @@ class SessionConfig:
                              f"64-bit integer), got {self.seed!r}")
         if not (isinstance(self.window, int) and not isinstance(self.window, bool) and self.window >= 0):
             raise ValueError(f"window must be a non-negative integer, got {self.window!r}")
+        check_budget(self.label_budget, self.query)
+        if self.label_budget < 1.0 and not AGENTS[self.agent].uses_feedback:
+            raise ValueError(f"agent {self.agent!r} takes no labels: a label budget below 1 is for the agents "
+                             "that learn from feedback")
         return self
+
+    @property
+    def asks(self) -> bool:
+        """Whether the trainer is asked about some steps only (a budget below 1)."""
+        return self.label_budget < 1.0
 
 
     @classmethod
@@ -115,6 +131,9 @@ class StepRecord:
     """forced restart after the preset's episode limit or the environment's time limit
     (truncation: not terminal for the agent)"""
     next_action: int | None = None
+    asked: bool | None = None
+    """under a label budget: whether the agent asked about this step (None: no budget, every
+    step may be labelled)"""
     label: bool | None = None
     label_wall: float | None = None
     """wall-clock time the label arrived (time.time())"""
@@ -138,13 +157,19 @@ class Session:
         settings (studies of the paper's unstated settings); default: the preset as is."""
         self.config = config.validate()
         self.preset = resolve_preset(config.domain) if preset is None else preset
-        env_seed, agent_seed, self.trainer_seed = (
-            int(x) for x in np.random.SeedSequence(config.seed).generate_state(3))
+        # the first three of four words: a fourth stream (the asker's) leaves them as they were
+        env_seed, agent_seed, self.trainer_seed, asker_seed = (
+            int(x) for x in np.random.SeedSequence(config.seed).generate_state(4))
         self.env = gym.make(self.preset.env_id, render_mode=render_mode, **self.preset.env_kwargs)
         settings = {**self.preset.agent_settings(), "rho_tp": config.rho_tp, "rho_tn": config.rho_tn,
                     "seed": agent_seed, **(agent_overrides or {})}
         self.agent = make_agent(config.agent, self.preset.features(), **settings)
         self.on_close = on_close
+        self.asker = Asker(config.label_budget, config.query, seed=asker_seed) if config.asks else None
+        self.labels_given = 0
+        """labels the agent has absorbed (a trainer's answer, or a person's label)"""
+        self.asked_steps: list[int] = []
+        """under a label budget: the steps the agent asked about"""
         self.t = 0
         self.episode_ends: list[int] = []
         self.restarts: list[int] = []
@@ -163,11 +188,14 @@ class Session:
         """Steps that still accept a label."""
         return [r.step for r in self._open]
 
-    def step(self, trainer=None) -> StepRecord:
+    def step(self, trainer=None, *, every_step: bool = False) -> StepRecord:
         """Take the next action; returns its record (open for labels for ``window`` steps).
 
         ``trainer``: optional callable (state, action) -> True / False / None asked at
-        once about this step (the simulated trainer); a person uses :meth:`label`.
+        once about this step (the simulated trainer), under a label budget only about the
+        steps the agent asks about; a person uses :meth:`label`.  ``every_step``: call
+        ``trainer`` on every step, asked or not (a replay of a person's labels: a person may
+        label any step).
         """
         s, a = self._state, self._action
         s2, r, term, truncated, _ = self.env.step(a)
@@ -179,7 +207,11 @@ class Session:
         restart = (not term) and (bool(truncated) or (limit is not None and self._episode_len >= limit))
         rec = StepRecord(self.t, np.asarray(s, float).copy(), int(a), float(r), np.asarray(s2, float).copy(),
                          bool(term), bool(restart))
-        if trainer is not None:
+        if self.asker is not None:     # scored from what act(s) computed, before act(s2)
+            rec.asked = self.asker.ask(self.agent, s, a)
+            if rec.asked:
+                self.asked_steps.append(self.t)
+        if trainer is not None and (rec.asked is not False or every_step):   # answers only what it is asked
             verdict = trainer(s, a)
             if verdict is not None:
                 rec.label, rec.label_wall = bool(verdict), time.time()
@@ -229,6 +261,7 @@ class Session:
             rec = self._open.popleft()
             self.agent.observe(rec.state, rec.action, rec.reward, rec.next_state, rec.next_action,
                                rec.terminal, rec.label)
+            self.labels_given += rec.label is not None and self.agent.uses_feedback
             rec.closed_wall = time.time()
             if self.on_close is not None:
                 self.on_close(rec)
@@ -259,6 +292,6 @@ def replay_session(record: dict, *, domain: str | None = None, steps: int | None
         return labels.get(sess.t)      # step() has already counted the step it asks about
 
     for _ in range(int(record["steps"] if steps is None else steps)):
-        sess.step(logged)
+        sess.step(logged, every_step=True)
     sess.flush()
     return sess

@@ -10,7 +10,7 @@ from collections import defaultdict
 import numpy as np
 from scipy import stats
 
-__all__ = ["PAPER_TABLE2", "PAPER_HORIZONS", "horizons", "finished_at", "curve", "curve_stats", "default_settings", "group",
+__all__ = ["PAPER_TABLE2", "PAPER_HORIZONS", "horizons", "finished_at", "curve", "curve_stats", "default_settings", "every_step_asked", "group",
            "longest_trials", "mean_se", "pooled", "same_platform", "welch", "welch_from_stats"]
 
 # Table 2 of the paper: finished episodes after 2000 steps (octopus: 4000), perfect trainer
@@ -69,8 +69,14 @@ def default_settings(records) -> tuple[list, list]:
     go to the results page's deviations table."""
     kept, aside = [], []
     for r in records:
-        (aside if r["config"].get("variant") or r.get("overflow") else kept).append(r)
+        (aside if r["config"].get("variant") or r.get("overflow") or not every_step_asked(r) else kept).append(r)
     return kept, aside
+
+
+def every_step_asked(record) -> bool:
+    """The trainer was asked about every step (a label budget of 1: the paper's setting);
+    trials under a smaller budget are the results page's "Fewer labels" section's."""
+    return record["config"].get("label_budget", 1.0) >= 1.0
 
 
 def group(records, *, rho=None):
@@ -137,7 +143,8 @@ def longest_trials(records, differing: list | None = None) -> list[dict]:
     by_trial = defaultdict(list)
     for r in records:
         c = r["config"]
-        by_trial[c["domain"], c["agent"], c["rho_tp"], c["rho_tn"], c["seed"], c.get("variant", "")].append(r)
+        by_trial[c["domain"], c["agent"], c["rho_tp"], c["rho_tn"], c["seed"], c.get("variant", ""),
+                 c.get("label_budget", 1.0), c.get("query", "")].append(r)
     out = []
     for rs in by_trial.values():
         same_code = defaultdict(list)   # the runs of one configuration and code, any length

@@ -200,7 +200,7 @@ def _order(todo, configs, done) -> list:
     the longest first (a rough per-step cost model), so the last trial to start is a
     short one."""
     def cell(c):
-        return c.domain, c.agent, c.rho_tp, c.rho_tn, c.steps, c.variant
+        return c.domain, c.agent, c.rho_tp, c.rho_tn, c.steps, c.variant, c.label_budget, c.query
 
     stored = Counter(cell(c) for c in configs if c.key in done)
     by_cell = defaultdict(list)

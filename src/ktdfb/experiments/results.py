@@ -25,7 +25,7 @@ import re
 import statistics
 from dataclasses import dataclass, field
 
-from .analysis import PAPER_TABLE2, finished_at, horizons, mean_se, pooled, welch_from_stats
+from .analysis import PAPER_TABLE2, every_step_asked, finished_at, horizons, mean_se, pooled, welch_from_stats
 
 __all__ = ["AGENTS", "DOMAINS", "Cell", "Summary", "claims", "deviations", "deviations_markdown", "figure2_curves", "figure3_adversarial", "figure3_ktd", "figure3_points",
            "fill_page", "read_summaries", "render", "seeds_text", "table2_cells", "table2_markdown",
@@ -630,6 +630,7 @@ def write_results(records, summaries, out, page=None) -> tuple[list[str], str | 
     why the figures were skipped or None), as :func:`ktdfb.experiments.report.write_report`."""
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    records = [r for r in records if every_step_asked(r)]   # the paper's setting: every step asked
     parts = _compute(records, summaries)
     outputs = _render(records, summaries, *parts)
     written = []

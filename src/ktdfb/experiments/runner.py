@@ -32,12 +32,14 @@ from threadpoolctl import threadpool_info, threadpool_limits
 from .. import __version__
 from .._checks import positive_int
 from ..presets import PRESETS
+from ..queries import DEFAULT_QUERY
 from ..references import reference_policy
 from ..session import Session, SessionConfig
 from ..trainers import SimulatedTrainer
 from .variants import find_variant
 
-__all__ = ["TrialConfig", "run_trial", "DOMAINS", "MAX_STEPS", "code_fingerprint", "numerics_platform"]
+__all__ = ["TrialConfig", "run_trial", "DOMAINS", "MAX_STEPS", "KEY_DEFAULTS", "key_fields", "code_fingerprint",
+           "numerics_platform"]
 
 DOMAINS = tuple(PRESETS)
 MAX_STEPS = 10**8
@@ -61,20 +63,25 @@ class TrialConfig:
 
     @classmethod
     def of(cls, domain: str, agent: str, rho_tp: float = 1.0, rho_tn: float = 1.0, seed: int = 0,
-           steps: int = 2000, *, variant: str = "") -> "TrialConfig":
-        return cls(SessionConfig(domain, agent, rho_tp, rho_tn, seed), steps, variant)
+           steps: int = 2000, *, variant: str = "", label_budget: float = 1.0,
+           query: str = DEFAULT_QUERY) -> "TrialConfig":
+        return cls(SessionConfig(domain, agent, rho_tp, rho_tn, seed, label_budget=label_budget, query=query),
+                   steps, variant)
 
     @classmethod
     def from_record(cls, config: dict) -> "TrialConfig":
         """The configuration of a record's ``config`` (:meth:`fields`)."""
         return cls.of(config["domain"], config["agent"], config["rho_tp"], config["rho_tn"], config["seed"],
-                      config["steps"], variant=config.get("variant", ""))
+                      config["steps"], variant=config.get("variant", ""),
+                      label_budget=config.get("label_budget", 1.0), query=config.get("query") or DEFAULT_QUERY)
 
     domain = property(lambda self: self.session.domain)
     agent = property(lambda self: self.session.agent)
     rho_tp = property(lambda self: self.session.rho_tp)
     rho_tn = property(lambda self: self.session.rho_tn)
     seed = property(lambda self: self.session.seed)
+    label_budget = property(lambda self: self.session.label_budget)
+    query = property(lambda self: self.session.query)
 
     def validate(self) -> "TrialConfig":
         if not isinstance(self.session, SessionConfig):
@@ -96,19 +103,29 @@ class TrialConfig:
 
     def fields(self) -> dict:
         """The flat configuration a record holds (and its key names, with the code):
-        domain, agent, rho_tp, rho_tn, seed, steps and variant."""
+        domain, agent, rho_tp, rho_tn, seed, steps, variant, and the label budget and its
+        query rule (the rule is ``""`` where the budget is 1: every step is asked)."""
         return {"domain": self.domain, "agent": self.agent, "rho_tp": self.rho_tp, "rho_tn": self.rho_tn,
-                "seed": self.seed, "steps": self.steps, "variant": self.variant}
+                "seed": self.seed, "steps": self.steps, "variant": self.variant,
+                "label_budget": float(self.label_budget), "query": self.query if self.label_budget < 1.0 else ""}
 
     @property
     def key(self) -> str:
         """The store key: the configuration and the code/data fingerprint, so a store
         written by another version or with other shipped reference policies is not
-        reused as if it were current.  A trial at the default settings names no variant."""
-        key = self.fields()
-        if not self.variant:
-            del key["variant"]
-        return json.dumps({**key, "code": code_fingerprint()}, sort_keys=True)
+        reused as if it were current.  What is at its default (no variant, a label budget
+        of 1) is not named, so the keys of trials stored before those settings existed
+        stay theirs."""
+        return json.dumps({**key_fields(self.fields()), "code": code_fingerprint()}, sort_keys=True)
+
+
+KEY_DEFAULTS = {"variant": "", "label_budget": 1.0, "query": ""}
+"""the configuration fields a key leaves out where they hold these values"""
+
+
+def key_fields(config: dict) -> dict:
+    """``config`` without the fields at their :data:`KEY_DEFAULTS` (what a key names)."""
+    return {k: v for k, v in config.items() if k not in KEY_DEFAULTS or v != KEY_DEFAULTS[k]}
 
 
 def _data_dir():
@@ -188,7 +205,8 @@ def run_trial(cfg: TrialConfig, *, progress=None, save_agent=None) -> dict:
         progress(cfg.steps)
     if save_agent is not None and not overflow:
         sess.agent.save(save_agent, domain=cfg.domain)
-    return {"key": cfg.key, "config": cfg.fields(), "finished": sess.finished, "episode_ends": sess.episode_ends,
+    return {"key": cfg.key, "config": cfg.fields(), "finished": sess.finished, "labels": sess.labels_given,
+            "episode_ends": sess.episode_ends,
             "restarts": sess.restarts, "wall_s": time.perf_counter() - t0, "cpu_s": time.thread_time() - c0,
             "counts": sess.preset.counts,
             "version": __version__, "platform": numerics_platform(), "overflow": overflow}

@@ -34,7 +34,8 @@ CREATE TABLE IF NOT EXISTS trials (
     finished INTEGER NOT NULL, episode_ends TEXT NOT NULL, wall_s REAL NOT NULL,
     counts TEXT NOT NULL, version TEXT NOT NULL, restarts TEXT NOT NULL DEFAULT '[]',
     platform TEXT NOT NULL DEFAULT '',
-    variant TEXT NOT NULL DEFAULT '', overflow INTEGER NOT NULL DEFAULT 0, cpu_s REAL DEFAULT NULL
+    variant TEXT NOT NULL DEFAULT '', overflow INTEGER NOT NULL DEFAULT 0, cpu_s REAL DEFAULT NULL,
+    label_budget REAL NOT NULL DEFAULT 1.0, query TEXT NOT NULL DEFAULT '', labels INTEGER DEFAULT NULL
 )
 """
 _SESSION_SCHEMA = (
@@ -45,22 +46,27 @@ _SESSION_SCHEMA = (
         session TEXT NOT NULL, step INTEGER NOT NULL, state TEXT NOT NULL, action INTEGER NOT NULL,
         label INTEGER NOT NULL, label_wall REAL NOT NULL, closed_wall REAL,
         PRIMARY KEY (session, step))""",
+    """CREATE TABLE IF NOT EXISTS session_asked (
+        session TEXT NOT NULL, step INTEGER NOT NULL, PRIMARY KEY (session, step))""",
 )
 # explicit column order (a store migrated by ALTER TABLE has the later columns last as well)
 _SELECT = ("key, domain, agent, rho_tp, rho_tn, seed, steps, finished, episode_ends, wall_s, counts, version, "
-           "restarts, platform, variant, overflow, cpu_s")
+           "restarts, platform, variant, overflow, cpu_s, label_budget, query, labels")
 _PLACEHOLDERS = ",".join("?" for _ in _SELECT.split(", "))
 _COLUMNS = ("domain", "agent", "rho_tp", "rho_tn", "seed", "steps", "finished", "wall_s", "counts", "version")
 # an export holds every field of a record, so read_csv_export gives back what the store held
-_EXPORT_COLUMNS = _COLUMNS + ("episode_ends", "restarts", "key", "platform", "variant", "overflow", "cpu_s")
+_EXPORT_COLUMNS = _COLUMNS + ("episode_ends", "restarts", "key", "platform", "variant", "overflow", "cpu_s",
+                               "label_budget", "query", "labels")
 # absent from exports written before records said them (platform: 0.4.0; variant and
 # overflow: 0.6.0; cpu_s: 0.8.2): read as '', '' (the default settings), 0 (no overflow)
-# and None (not measured)
-_OPTIONAL_COLUMNS = ("platform", "variant", "overflow", "cpu_s")
+# and None (not measured); label_budget, query and labels (labels given): 1 (every step
+# asked), '' and None (not counted)
+_OPTIONAL_COLUMNS = ("platform", "variant", "overflow", "cpu_s", "label_budget", "query", "labels")
 # columns added to the trials table after its first release, with their definitions
 _ADDED_COLUMNS = (("restarts", "TEXT NOT NULL DEFAULT '[]'"), ("platform", "TEXT NOT NULL DEFAULT ''"),
                   ("variant", "TEXT NOT NULL DEFAULT ''"), ("overflow", "INTEGER NOT NULL DEFAULT 0"),
-                  ("cpu_s", "REAL DEFAULT NULL"))
+                  ("cpu_s", "REAL DEFAULT NULL"), ("label_budget", "REAL NOT NULL DEFAULT 1.0"),
+                  ("query", "TEXT NOT NULL DEFAULT ''"), ("labels", "INTEGER DEFAULT NULL"))
 
 
 class StoreError(ValueError):
@@ -103,7 +109,7 @@ def _make_tables(conn: sqlite3.Connection) -> None:
         return {row[1] for row in conn.execute(f"PRAGMA table_info({table})")}
 
     if (set(_SELECT.split(", ")) <= columns("trials") and "agent" in columns("sessions")
-            and columns("session_labels")):
+            and columns("session_labels") and columns("session_asked")):
         return
     conn.execute("BEGIN IMMEDIATE")
     conn.execute(_SCHEMA)
@@ -232,6 +238,7 @@ class Store:
         except (sqlite3.DatabaseError, OSError) as e:
             raise StoreError(f"store {path} cannot be read: {e}") from None
         self._has_sessions = "sessions" in tables
+        self._has_asked = "session_asked" in tables
         self._session_agent = self._has_sessions and "agent" in {
             row[1] for row in self.conn.execute("PRAGMA table_info(sessions)")}
         # a store written before a column was added: the column's default in its place
@@ -279,7 +286,8 @@ class Store:
                 (record["key"], c["domain"], c["agent"], c["rho_tp"], c["rho_tn"], c["seed"], c["steps"],
                  record["finished"], json.dumps(record["episode_ends"]), record["wall_s"], record["counts"],
                  record["version"], json.dumps(record.get("restarts", [])), record.get("platform", ""),
-                 c.get("variant", ""), record.get("overflow", 0), record.get("cpu_s")))
+                 c.get("variant", ""), record.get("overflow", 0), record.get("cpu_s"), c.get("label_budget", 1.0),
+                 c.get("query", ""), record.get("labels")))
 
     def get(self, key: str) -> dict | None:
         rows = self._query(f"SELECT {self._select} FROM trials WHERE key = ?", (key,))
@@ -316,6 +324,13 @@ class Store:
         if rows:
             with self.conn:
                 self.conn.executemany("INSERT INTO session_labels VALUES (?,?,?,?,?,?,?)", rows)
+
+    def add_asked(self, session_id: str, steps) -> None:
+        """Record the steps of a session that its agent asked about (a label budget below 1)."""
+        rows = [(session_id, int(t)) for t in steps]
+        if rows:
+            with self.conn:
+                self.conn.executemany("INSERT INTO session_asked VALUES (?,?)", rows)
 
     def finish_session(self, session_id: str, steps: int, finished: int, final: dict,
                        agent: bytes | None = None) -> None:
@@ -374,9 +389,13 @@ class Store:
             rows.append({"step": step, "state": state, "action": a, "label": bool(lab),
                          "label_wall": _typed(lw, float, "label_wall"),
                          "closed_wall": None if cw is None else _typed(cw, float, "closed_wall")})
+        asked = []
+        if not self.readonly or self._has_asked:
+            asked = [_typed(t, int, "an asked step") for (t,) in self._query(
+                "SELECT step FROM session_asked WHERE session = ? ORDER BY step", (sid,))]
         return {"id": sid, "config": config, "created": _typed(created, float, "created"), "steps": steps,
                 "finished": finished, "final": arrays, "labels": {r["step"]: r["label"] for r in rows},
-                "label_rows": rows, "version": _typed(version, str, "version"), "agent": agent}
+                "label_rows": rows, "version": _typed(version, str, "version"), "agent": agent, "asked": asked}
 
     def session_ids(self) -> list[str]:
         if self.readonly and not self._has_sessions:
@@ -411,6 +430,9 @@ class Store:
         cols["variant"] = [r["config"].get("variant", "") for r in rows]
         cols["overflow"] = [r.get("overflow", 0) for r in rows]
         cols["cpu_s"] = [r.get("cpu_s") for r in rows]
+        cols["label_budget"] = [r["config"].get("label_budget", 1.0) for r in rows]
+        cols["query"] = [r["config"].get("query", "") for r in rows]
+        cols["labels"] = [r.get("labels") for r in rows]
         pq.write_table(pa.table(cols), path)
         return len(rows)
 
@@ -420,7 +442,8 @@ def _csv_row(r: dict) -> list:
     return [c["domain"], c["agent"], repr(c["rho_tp"]), repr(c["rho_tn"]), c["seed"], c["steps"], r["finished"],
             repr(r["wall_s"]), r["counts"], r["version"], json.dumps(r["episode_ends"]),
             json.dumps(r.get("restarts", [])), r["key"], r.get("platform", ""), c.get("variant", ""),
-            r.get("overflow", 0), "" if r.get("cpu_s") is None else repr(r["cpu_s"])]
+            r.get("overflow", 0), "" if r.get("cpu_s") is None else repr(r["cpu_s"]),
+            repr(float(c.get("label_budget", 1.0))), c.get("query", ""), "" if r.get("labels") is None else r["labels"]]
 
 
 def append_csv_export(path, records) -> None:
@@ -479,18 +502,20 @@ def _typed(value, kind, name):
 
 def _record_of_row(row) -> dict:
     (key, domain, agent, rho_tp, rho_tn, seed, steps, finished, ends, wall_s, counts, version, restarts, plat,
-     variant, overflow, cpu_s) = row
+     variant, overflow, cpu_s, label_budget, query, labels) = row
     config = {"domain": _typed(domain, str, "domain"), "agent": _typed(agent, str, "agent"),
               "rho_tp": _typed(rho_tp, float, "rho_tp"), "rho_tn": _typed(rho_tn, float, "rho_tn"),
               "seed": _typed(seed, int, "seed"), "steps": _typed(steps, int, "steps"),
-              "variant": _typed(variant, str, "variant")}
+              "variant": _typed(variant, str, "variant"), "label_budget": _typed(label_budget, float, "label_budget"),
+              "query": _typed(query, str, "query")}
     rec = {"key": _typed(key, str, "key"), "config": config, "finished": _typed(finished, int, "finished"),
            "episode_ends": _int_list(_typed(ends, str, "episode_ends"), "episode_ends"),
            "restarts": _int_list(_typed(restarts, str, "restarts"), "restarts"),
            "wall_s": _typed(wall_s, float, "wall_s"), "counts": _typed(counts, str, "counts"),
            "version": _typed(version, str, "version"), "platform": _typed(plat, str, "platform"),
            "overflow": _typed(overflow, int, "overflow"),
-           "cpu_s": None if cpu_s is None else _typed(cpu_s, float, "cpu_s")}
+           "cpu_s": None if cpu_s is None else _typed(cpu_s, float, "cpu_s"),
+           "labels": None if labels is None else _typed(labels, int, "labels")}
     _check_record(rec)
     return rec
 
@@ -503,7 +528,8 @@ def _check_record(rec: dict) -> None:
     from .variants import find_variant
 
     from ..presets import PRESETS
-    from .runner import MAX_STEPS
+    from ..queries import QUERY_RULES
+    from .runner import KEY_DEFAULTS, MAX_STEPS
 
     c = rec["config"]
     agents = sorted(AGENTS)
@@ -549,7 +575,13 @@ def _check_record(rec: dict) -> None:
         key = json.loads(rec["key"])
     except ValueError:
         raise ValueError("key is not the JSON of a trial configuration") from None
-    if not isinstance(key, dict) or any(key.get(k, "" if k == "variant" else None) != v for k, v in c.items()):
+    if not 0.0 < c["label_budget"] <= 1.0 or (c["query"] not in QUERY_RULES if c["label_budget"] < 1.0
+                                               else c["query"] != ""):
+        raise ValueError(f"label_budget must be in (0, 1] with a query rule below 1 (one of "
+                         f"{', '.join(QUERY_RULES)}), got {c['label_budget']!r}, {c['query']!r}"[:200])
+    if rec.get("labels") is not None and not 0 <= rec["labels"] <= c["steps"]:
+        raise ValueError(f"labels must be empty or in [0, {c['steps']}], got {rec['labels']}")
+    if not isinstance(key, dict) or any(key.get(k, KEY_DEFAULTS.get(k)) != v for k, v in c.items()):
         raise ValueError("key does not name this row's configuration")
 
 
@@ -586,13 +618,15 @@ def read_csv_export(path) -> list[dict]:
                         raise ValueError("a field holds a NUL byte")
                     config = {"domain": row["domain"], "agent": row["agent"], "rho_tp": float(row["rho_tp"]),
                               "rho_tn": float(row["rho_tn"]), "seed": int(row["seed"]), "steps": int(row["steps"]),
-                              "variant": row.get("variant") or ""}
+                              "variant": row.get("variant") or "",
+                              "label_budget": float(row.get("label_budget") or 1.0), "query": row.get("query") or ""}
                     rec = {"key": row["key"], "config": config, "finished": int(row["finished"]),
                            "episode_ends": _int_list(row["episode_ends"], "episode_ends"),
                            "restarts": _int_list(row["restarts"], "restarts"),
                            "wall_s": float(row["wall_s"]), "counts": row["counts"], "version": row["version"],
                            "platform": row.get("platform") or "", "overflow": int(row.get("overflow") or 0),
-                           "cpu_s": float(row["cpu_s"]) if row.get("cpu_s") else None}
+                           "cpu_s": float(row["cpu_s"]) if row.get("cpu_s") else None,
+                           "labels": int(row["labels"]) if row.get("labels") else None}
                 except (TypeError, ValueError, RecursionError) as e:   # json.JSONDecodeError is a ValueError
                     raise StoreError(f"{path} line {line}: not a trial record ({e})") from None
                 try:

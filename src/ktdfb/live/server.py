@@ -6,7 +6,8 @@ Protocol (JSON over ``/ws?token=T``; every message from the page carries ``token
   "action_name", "reward", "finished", "t", "open": [first, last], "paused", "sps",
   "control" (the number of pause / resume / speed changes so far), "window", "counts", "better", "scene" (what the page draws besides the state: the
   octopus arm's node positions, else null), "rho" (N x N posterior or null),
-  "rho_grid"}`` after every step (the page draws the domain itself, interpolating
+  "rho_grid", "asked" (under a label budget: whether the agent asks about this step, else
+  null), "questions" ({"asked", "answered", "missed"} so far, or null)}`` after every step (the page draws the domain itself, interpolating
   between frames); ``{"type": "ack", "step", "label"}`` for an accepted label and
   ``{"type": "ack", "state": {"paused", "sps", "control"}}`` for pause / resume / speed;
   ``{"type": "error", "message"}`` for a refused message (which changes nothing);
@@ -156,6 +157,9 @@ class LiveRunner:
         self.latencies: list[tuple[int, float, float]] = []   # (step, label received, update applied)
         self.refused = 0
         self.page_delays: list[float] = []   # key press on the page -> label received (s)
+        self.questions = {"asked": 0, "answered": 0, "missed": 0}
+        """under a label budget: steps the agent asked about, and of the closed ones, those
+        that got a label before they closed and those that did not"""
         self.error = None
         if store is not None:
             store.put_session(self.session_id, self.session.config_dict(), __version__)
@@ -175,11 +179,13 @@ class LiveRunner:
                 "open": [opened[0], opened[-1]] if opened else [rec.step, rec.step],
                 "paused": self.paused, "sps": self.sps, "control": self.control, "window": s.config.window,
                 "counts": s.preset.counts, "better": s.preset.better, "scene": _scene(s.config.domain, rec.state),
+                "asked": rec.asked, "questions": dict(self.questions) if s.asker is not None else None,
                 "rho": rho, "rho_grid": list(s.agent.config.rho_grid) if rho is not None else None}
 
     def advance(self) -> dict:
         """One step, its closed steps logged; returns the frame to show."""
         rec = self.session.step()
+        self.questions["asked"] += bool(rec.asked)
         self._log_closed()
         return self.frame(rec)
 
@@ -194,8 +200,11 @@ class LiveRunner:
         for r in done:
             if r.label is not None:
                 self.latencies.append((r.step, r.label_wall, r.closed_wall))
+            if r.asked:
+                self.questions["answered" if r.label is not None else "missed"] += 1
         if self.store is not None:
             self.store.add_labels(self.session_id, done)
+            self.store.add_asked(self.session_id, [r.step for r in done if r.asked])
 
     def finish(self):
         """Close every open step and record the final posterior (idempotent)."""
