@@ -247,7 +247,10 @@ def test_no_output_path_destroys_an_input(tmp_path, capsys):
             main(argv)
         assert "would destroy an input" in _one_line(e, capsys, 2), argv
     assert _fingerprint(*keep) == before
-    # a store named like a temporary file is exported, and an unrelated X.part is left alone
+    # a store named as the export's temporary file once was is exported and kept
+    assert main(["export", "--store", str(part), "--out", str(tmp_path / "t.csv")]) == 0
+    assert part.read_bytes() == before[2] and len(read_csv_export(tmp_path / "t.csv")) == 1
+    # and an unrelated X.part is left alone
     other = tmp_path / "t.csv.part.keep"
     (tmp_path / "t.csv.part").rename(other)
     (tmp_path / "t.csv.part").write_text("mine")
