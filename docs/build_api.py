@@ -10,7 +10,7 @@ import sys
 import warnings
 
 MODULES = ["ktdfb", "ktdfb.tmvn", "ktdfb.ktd", "ktdfb.feedback", "ktdfb.agents", "ktdfb.exploration",
-           "ktdfb.features", "ktdfb.presets", "ktdfb.trainers", "ktdfb.references", "ktdfb.session",
+           "ktdfb.features", "ktdfb.queries", "ktdfb.presets", "ktdfb.trainers", "ktdfb.references", "ktdfb.session",
            "ktdfb.evaluation",
            "ktdfb.envs", "ktdfb.experiments", "ktdfb.experiments.runner",
            "ktdfb.experiments.store", "ktdfb.experiments.backends", "ktdfb.experiments.analysis",

@@ -124,7 +124,10 @@ def test_valid_messages_and_the_frame():
     assert len(json.dumps(frame)) < 2000
     assert np.array(frame["rho"]).shape == (6, 6) and frame["action_name"] in ("push left", "no push", "push right")
     assert runner.handle(json.dumps({"type": "label", "step": 1, "good": False, "token": "secret-token"})) == \
-        {"type": "ack", "step": 1, "label": False}
+        {"type": "ack", "step": 1, "label": False, "ignored": False}
+    ktd = _runner(agent="ktd")             # a label to an agent that learns from rewards only
+    ktd.advance()
+    assert ktd.handle(json.dumps({"type": "label", "step": 1, "good": True, "token": "secret-token"}))["ignored"]
     assert runner.handle(json.dumps({"type": "pause", "token": "secret-token"}))["state"]["paused"]
     assert runner.handle(json.dumps({"type": "speed", "sps": 12.5, "token": "secret-token"}))["state"]["sps"] == 12.5
     assert parse_message(json.dumps({"type": "resume", "token": "t", "sent": 1.0}), "t")["type"] == "resume"

@@ -3,9 +3,20 @@
 Implements Hong et al. (IJCAI 2016): Kalman temporal difference learning (KTD) with
 binary feedback through truncated-multivariate-normal moment matching (KTD+FB).
 
-Public modules: :mod:`ktdfb.tmvn` (truncated multivariate normal moments),
-:mod:`ktdfb.ktd` (Alg. 1), :mod:`ktdfb.feedback` (Alg. 2), :mod:`ktdfb.agents`,
-:mod:`ktdfb.exploration`.
+Public modules:
+
+* the maths: :mod:`ktdfb.tmvn` (truncated multivariate normal moments), :mod:`ktdfb.ktd`
+  (Alg. 1), :mod:`ktdfb.feedback` (Alg. 2);
+* the agents: :mod:`ktdfb.agents`, :mod:`ktdfb.exploration`, :mod:`ktdfb.features`,
+  :mod:`ktdfb.queries` (asking for labels under a budget);
+* the domains: :mod:`ktdfb.envs`, :mod:`ktdfb.presets`, :mod:`ktdfb.references`,
+  :mod:`ktdfb.trainers`, :mod:`ktdfb.examples.cartpole`;
+* runs: :mod:`ktdfb.session`, :mod:`ktdfb.evaluation`;
+* experiments: :mod:`ktdfb.experiments`, :mod:`ktdfb.experiments.runner`,
+  :mod:`ktdfb.experiments.store`, :mod:`ktdfb.experiments.backends`,
+  :mod:`ktdfb.experiments.analysis`;
+* front ends: :mod:`ktdfb.cli` (the ``ktdfb`` command), :mod:`ktdfb.live`,
+  :mod:`ktdfb.live.server` (the browser trainer).
 """
 
 from .agents import (

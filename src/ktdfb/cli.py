@@ -437,6 +437,8 @@ def _sweep(cfgs, args) -> dict:
                          save_agents=args.save_agents, spill=args.spill)
     except StoreError as e:   # UnsavedTrials too: the trials it names are in its side file
         raise SystemExit(f"ktdfb: error: {e}") from None
+    except ValueError as e:   # a trial that cannot run (a user's trainer_policy that returns no action)
+        raise SystemExit(f"ktdfb: error: a trial failed: {e}") from None
     except KeyboardInterrupt:
         kept = (f"the finished trials are in {args.store}: run the same command again to resume"
                 if store is not None else "no --store was given, so nothing is kept")
@@ -467,19 +469,23 @@ def cmd_run(args) -> int:
     labels_mean = sum(labels) / len(labels) if labels and None not in labels else None
     m = sum(per) / len(per) if per else float("nan")
     se = (math.sqrt(sum((x - m) ** 2 for x in per) / (len(per) - 1) / len(per)) if len(per) > 1 else float("nan"))
-    what = "failures" if args.domain == "pendulum" else "successes"
+    from .presets import resolve_preset
+
+    counts = resolve_preset(args.domain).counts      # what the domain counts, from its preset
+    better = "fewer is better" if counts == "failures" else "more is better"
     variant = f" variant {args.variant!r}" if args.variant else ""
     if args.label_budget < 1.0:
         variant += (f" label budget {args.label_budget:g} ({args.query})"
                     + (f", {labels_mean:.1f} labels per trial" if labels_mean is not None else ""))
-    print(f"{args.domain} {args.agent}{variant} rho=({args.rho_tp}, {args.rho_tn}): finished episodes ({what}) "
-          f"in {args.steps} steps: {m:.2f} +- {se:.2f} (s.e., {len(per)} trials)"
+    spread = f"{m:.2f} +- {se:.2f} (s.e., {len(per)} trials)" if len(per) > 1 else f"{m:.2f} (1 trial)"
+    print(f"{args.domain} {args.agent}{variant} rho=({args.rho_tp}, {args.rho_tn}): finished episodes ({counts}, "
+          f"{better}) in {args.steps} steps: {spread}"
           + (f"; the posterior overflowed in {len(overflowed)} trial(s), left out (seeds "
              f"{', '.join(map(str, overflowed))})" if overflowed else ""))
     if args.json:   # strict JSON: one trial has no s.e., written null (NaN is not JSON)
         print(json.dumps({"domain": args.domain, "agent": args.agent, "steps": args.steps, "trials": args.trials,
                           "rho_tp": args.rho_tp, "rho_tn": args.rho_tn, "seed": args.seed,
-                          "finished_mean": None if math.isnan(m) else m, "variant": args.variant,
+                          "finished_mean": None if math.isnan(m) else m, "counts": counts, "variant": args.variant,
                           "label_budget": args.label_budget, "query": args.query if args.label_budget < 1 else "",
                           "labels_mean": labels_mean,
                           "finished_se": None if math.isnan(se) else se, "per_trial": per, "overflowed": overflowed,

@@ -15,7 +15,7 @@ from .agents import AgentConfig
 from .envs.octopus import OCTOPUS_INPUT_HIGH, OCTOPUS_INPUT_LOW, octopus_inputs
 from .features import ActionBlockedAdditiveRBF, ActionBlockedRBF
 
-__all__ = ["DomainPreset", "PRESETS", "resolve_preset", "is_domain", "preset_named_by_data"]
+__all__ = ["DomainPreset", "PRESETS", "resolve_preset", "is_domain", "preset_named_by_data", "check_preset"]
 
 
 @dataclass(frozen=True)
@@ -63,7 +63,8 @@ class DomainPreset:
     """None: a full RBF grid over the state; else the octopus' additive 1-D RBFs over
     ``rbf_inputs(state)`` (normalised to sum 1)"""
     episode_limit: int | None = None
-    """forced restart (a failure) after this many steps without finishing (octopus: 1500)"""
+    """forced restart after this many steps without finishing (octopus: 1500, Fig. 2 caption):
+    not counted as a finished episode, and not terminal for the agent"""
     rbf_width: float = 1.0
     """RBF width in units of the centre spacing: not given by the paper; 1 everywhere"""
     trainer_policy: Callable | None = None
@@ -179,7 +180,9 @@ def _import_preset(domain: str) -> DomainPreset:
     try:
         module = importlib.import_module(module_name)
     except ImportError as e:
-        raise ValueError(f"domain {domain!r}: cannot import {module_name} ({e})") from None
+        raise ValueError(f"domain {domain!r}: cannot import {module_name} ({e}); a module of your own must be "
+                         "importable: put the folder that holds it on PYTHONPATH (PYTHONPATH=FOLDER ktdfb ...) or "
+                         "install its package") from None
     try:
         obj = functools.reduce(getattr, attr.split("."), module)
     except AttributeError:
@@ -193,7 +196,47 @@ def _import_preset(domain: str) -> DomainPreset:
                              f"returning one ({e})") from None
     if not isinstance(preset, DomainPreset):
         raise ValueError(f"domain {domain!r} gives a {type(preset).__name__}, not a DomainPreset")
-    if len(preset.rbf_low) != len(preset.rbf_high) or preset.n_actions < 2:
-        raise ValueError(f"domain {domain!r}: rbf_low and rbf_high must have one bound per state variable "
-                         "and n_actions must be >= 2")
+    check_preset(preset, f"domain {domain!r}")
     return preset
+
+
+def check_preset(preset: DomainPreset, name: str = "the preset") -> None:
+    """ValueError, one line naming the field, where a preset cannot work: ``counts`` is not
+    'failures' or 'successes'; ``n_actions`` is not an int >= 2; the environment cannot be
+    made, its action space is not ``Discrete(n_actions)`` or its observations are not a
+    vector; the RBF fields (``rbf_low``, ``rbf_high``, ``rbf_centres``, ``periodic``) do
+    not have one entry per state variable (per feature input with ``rbf_inputs``)."""
+    import gymnasium as gym
+
+    if preset.counts not in ("failures", "successes"):
+        raise ValueError(f"{name}: counts must be 'failures' or 'successes', got {preset.counts!r}")
+    if isinstance(preset.n_actions, bool) or not isinstance(preset.n_actions, int) or preset.n_actions < 2:
+        raise ValueError(f"{name}: n_actions must be an int >= 2, got {preset.n_actions!r}")
+    try:
+        env = gym.make(preset.env_id, **dict(preset.env_kwargs))
+    except Exception as e:   # a user's id or keywords: whatever Gymnasium raises, one line
+        raise ValueError(f"{name}: env_id {preset.env_id!r} with env_kwargs {preset.env_kwargs!r} cannot be made "
+                         f"({type(e).__name__}: {e})"[:400]) from None
+    try:
+        space, obs = env.action_space, env.observation_space
+    finally:
+        env.close()
+    if not isinstance(space, gym.spaces.Discrete):
+        raise ValueError(f"{name}: the environment's action space is {space}, not Discrete: ktdfb's agents choose "
+                         "among n_actions discrete actions")
+    if int(space.n) != preset.n_actions:
+        raise ValueError(f"{name}: n_actions is {preset.n_actions} but the environment has Discrete({space.n})")
+    shape = getattr(obs, "shape", None)
+    if shape is None or len(shape) != 1:
+        raise ValueError(f"{name}: the observations must be a vector (a Box of shape (k,)), got {obs}")
+    k = len(preset.rbf_low) if preset.rbf_inputs is not None else shape[0]
+    want = {"rbf_low": k, "rbf_high": k, "periodic": k,
+            "rbf_centres": 1 if preset.rbf_inputs is not None else k}
+    for field, n in want.items():
+        got = len(getattr(preset, field))
+        if got != n:
+            per = ("feature input: rbf_low's length" if preset.rbf_inputs is not None
+                   else f"state variable: the observations have {shape[0]}")
+            raise ValueError(f"{name}: {field} has {got} entries; it needs {n} (one per {per})"
+                             if field != "rbf_centres" or preset.rbf_inputs is None
+                             else f"{name}: rbf_centres must hold one count (the same for every input), got {got}")

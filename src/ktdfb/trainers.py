@@ -40,10 +40,12 @@ class SimulatedTrainer:
     silence : probability in [0, 1) of giving no label on a step
     seed : seed of the trainer's own rng (independent of the environment's and agent's)
     log : keep every label in ``self.labels``
+    n_actions : if given, the policy's answer is checked to be an action in [0, n_actions)
+        (a user's ``trainer_policy`` is checked on every use; a mistake is one line)
     """
 
     def __init__(self, policy, rho_tp: float, rho_tn: float, *, silence: float = 0.0, seed=None,
-                 log: bool = False):
+                 log: bool = False, n_actions: int | None = None):
         if not callable(policy):
             raise ValueError("policy must be callable: state -> action")
         self.rho_tp, self.rho_tn = check_rho(rho_tp, rho_tn)
@@ -55,10 +57,17 @@ class SimulatedTrainer:
         self.log = bool(log)
         self.labels: list[Label] = []
         self.step = 0
+        self.n_actions = n_actions
 
     def __call__(self, state, action) -> bool | None:
         """The label for ``action`` in ``state``: True (good), False (bad) or None."""
-        ref = int(self.policy(state))
+        ref = self.policy(state)
+        if isinstance(ref, bool) or not isinstance(ref, (int, np.integer)) or (
+                self.n_actions is not None and not 0 <= ref < self.n_actions):
+            raise ValueError(f"the trainer's policy returned {ref!r} for a state: it must return an action, an int "
+                             + (f"in [0, {self.n_actions})" if self.n_actions is not None else "")
+                             + " (DomainPreset.trainer_policy)")
+        ref = int(ref)
         truth = int(action) == ref
         # draw both numbers every step so the stream does not depend on the answers
         u_silent, u_flip = self.rng.random(2)

@@ -77,7 +77,8 @@ def figure2(records, domains, steps, path):
             for s in range(99, steps, max(steps // 50, 1)):
                 rows.append([d, agent, s + 1, float(m[s]), float(se[s]), len(recs)])
         figure2_axes(ax, d)
-    axes[0][0].legend(fontsize=8, loc="upper left")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8, loc="upper left")     # each panel names its own curves
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -62,7 +62,13 @@ def report_stored(records, domains, out, differing: list, *, command: str):
     on the differing trials or '')."""
     versions = sorted({r.get("version", "?") for r in records})
     n_stored, records = len(records), longest_trials(records, differing)
-    seeds = ", ".join(f"{a['config']['agent']} seed {a['config']['seed']}" for a, _ in differing)
+    named = {}       # each trial once, however many of its runs differ: (domain, agent, rho, seed)
+    for a, _ in differing:
+        c = a["config"]
+        named.setdefault((c["domain"], c["agent"], c["rho_tp"], c["rho_tn"], c["seed"]),
+                         f"{c['agent']} seed {c['seed']}" + ("" if c["rho_tp"] == c["rho_tn"] == 1.0
+                                                              else f" rho ({c['rho_tp']}, {c['rho_tn']})"))
+    seeds = ", ".join(named[k] for k in sorted(named))
     note = (f" {len(differing)} stored trial(s) differ from another run of the same seed and code on another "
             f"platform, or one that does not say its platform ({seeds}): the longest (first) is kept."
             if differing else "")

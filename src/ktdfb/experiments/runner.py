@@ -186,7 +186,8 @@ def run_trial(cfg: TrialConfig, *, progress=None, save_agent=None) -> dict:
     else:
         sess = Session(cfg.session)
         policy = reference_policy(cfg.domain) if sess.agent.uses_feedback else None
-    trainer = None if policy is None else SimulatedTrainer(policy, cfg.rho_tp, cfg.rho_tn, seed=sess.trainer_seed)
+    trainer = None if policy is None else SimulatedTrainer(policy, cfg.rho_tp, cfg.rho_tn, seed=sess.trainer_seed,
+                                                           n_actions=sess.agent.n_actions)
     every = max(1, cfg.steps // 100)
     overflow = 0
     t0, c0 = time.perf_counter(), time.thread_time()

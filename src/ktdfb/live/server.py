@@ -8,7 +8,8 @@ Protocol (JSON over ``/ws?token=T``; every message from the page carries ``token
   octopus arm's node positions, else null), "rho" (N x N posterior or null),
   "rho_grid", "asked" (under a label budget: whether the agent asks about this step, else
   null), "questions" ({"asked", "answered", "missed"} so far, or null)}`` after every step (the page draws the domain itself, interpolating
-  between frames); ``{"type": "ack", "step", "label"}`` for an accepted label and
+  between frames); ``{"type": "ack", "step", "label", "ignored"}`` for an accepted label
+  (``ignored``: the agent learns from rewards only and does not use it) and
   ``{"type": "ack", "state": {"paused", "sps", "control"}}`` for pause / resume / speed;
   ``{"type": "error", "message"}`` for a refused message (which changes nothing);
   ``{"type": "ended"}`` at the end, ``{"type": "stopped", "message"}`` if an error
@@ -230,7 +231,9 @@ class LiveRunner:
                 rec = self.session.label(msg["step"], msg["good"])
                 if "sent" in msg:
                     self.page_delays.append(rec.label_wall - msg["sent"] / 1000.0)
-                return {"type": "ack", "step": rec.step, "label": rec.label}
+                # an agent that learns from rewards only (KTD) logs the label and ignores it
+                return {"type": "ack", "step": rec.step, "label": rec.label,
+                        "ignored": not self.session.agent.uses_feedback}
             if kind == "pause":
                 self.paused = True
             elif kind == "resume":
