@@ -345,6 +345,38 @@ def test_browser_shows_the_agents_questions_under_a_label_budget(tmp_path):
     assert all(np.array_equal(again.posterior_arrays()[k], rec["final"][k]) for k in rec["final"])
 
 
+def test_a_page_that_reloads_mid_session_shows_its_history(tmp_path):
+    pw, exe = _chromium()
+    runner = LiveRunner(SessionConfig("pendulum", "ktd-fb", seed=1, window=6), steps_per_second=30.0,
+                        session_id="reload")
+    with _server(runner) as (url, _), pw.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=exe, headless=True, args=["--no-sandbox"])
+        page = browser.new_context(bypass_csp=True).new_page()
+        page.goto(url)
+        page.wait_for_function("window.ktdfb.frame !== null", timeout=15000)
+        _drive(page, runner, 6, lambda s, a: pendulum_heuristic(s) == a)
+        page.wait_for_function("window.ktdfb.frame.finished >= 2", timeout=30000)
+        page.click("#pause")
+        page.wait_for_function("window.ktdfb.ui.paused && window.ktdfb.pending.length === 0", timeout=10000)
+        before = page.evaluate("({curve: window.ktdfb.curve.filter((p, i, c) => p[1] > 0 && (i === 0 || "
+                               "p[1] !== c[i - 1][1])),"
+                               " marks: window.ktdfb.marks.map((m) => [m.step, m.good]),"
+                               " accepted: +accepted.textContent, finished: +finished.textContent})")
+        page.reload()
+        page.wait_for_function("window.ktdfb.history !== undefined && window.ktdfb.frame !== null", timeout=15000)
+        after = page.evaluate("({curve: window.ktdfb.curve, marks: window.ktdfb.marks.map((m) => [m.step, m.good]),"
+                              " accepted: +accepted.textContent, refused: +refused.textContent,"
+                              " finished: +finished.textContent})")
+        browser.close()
+    # the curve's episode ends, the label ticks and the counters are those the page had
+    ends = [list(p) for p in runner.curve]
+    assert before["curve"] == ends and after["curve"][:len(ends)] == ends
+    assert after["curve"][len(ends):] in ([], [[runner.session.t, runner.session.finished]])
+    assert after["finished"] == before["finished"] == runner.session.finished > 0
+    assert sorted(map(tuple, after["marks"])) == sorted(map(tuple, before["marks"])) == sorted(runner.marks)
+    assert after["accepted"] == before["accepted"] == len(runner.marks) > 0 and after["refused"] == runner.refused
+
+
 @pytest.mark.slow
 def test_scripted_person_through_the_page_learns_like_the_simulated_trainer(tmp_path):
     # the pendulum, 1000 steps at 40 steps/s: the person gives the reference's verdict

@@ -9,6 +9,7 @@ import io
 import json
 import os
 import pathlib
+import signal
 import subprocess
 import sys
 
@@ -194,7 +195,7 @@ def test_a_users_gymnasium_task_runs_through_the_api_run_and_live(tmp_path, caps
 
     runner = LiveRunner(SessionConfig(CARTPOLE, "ktd-fb-unknown", seed=0, window=3), token="t")
     frame = runner.advance()
-    assert frame["domain"] == CARTPOLE and len(frame["state"]) == 4 and frame["action_name"] in ("0", "1")
+    assert frame["domain"] == CARTPOLE and len(frame["state"]) == 4 and frame["action_name"] in ("push left", "push right")
 
 
 @pytest.mark.parametrize("domain,match", [
@@ -288,8 +289,9 @@ def test_ktdfb_live_end_to_end_saves_the_agent(tmp_path):
         token = re.search(r"open http://127\.0\.0\.1:\d+/\?token=(\S+)", line).group(1)
         frames = 0
         with websockets.connect(f"ws://127.0.0.1:{port}/ws?token={token}") as ws:
-            while json.loads(ws.recv(timeout=60))["type"] != "ended":
-                frames += 1
+            while (m := json.loads(ws.recv(timeout=60)))["type"] != "ended":
+                frames += m["type"] == "frame"
+        assert "step limit" in m["why"] and any(c.startswith("ktdfb evaluate") for c in m["commands"])
         out, err = proc.communicate(timeout=60)
     finally:
         proc.kill()
@@ -297,7 +299,40 @@ def test_ktdfb_live_end_to_end_saves_the_agent(tmp_path):
     with Store(store, readonly=True) as st:
         (sid,) = st.session_ids()
         rec = st.session(sid)
-    assert rec["steps"] == 15 and rec["agent"] is not None and f"replay with: ktdfb replay {sid}" in out
+    assert rec["steps"] == 15 and rec["agent"] is not None and f"ktdfb replay {sid} --store" in out
+    assert "ended (the step limit" in out and "Traceback" not in err
     with Store(store, readonly=True) as st:
         agent, domain = load_trained(sid, store=st)
     assert domain == "pendulum" and agent.t == 15
+
+
+@pytest.mark.parametrize("sig,why", [(signal.SIGTERM, "SIGTERM"), (signal.SIGINT, "Ctrl-C")])
+def test_a_signal_ends_a_live_session_saved_and_said_without_a_traceback(tmp_path, sig, why):
+    pytest.importorskip("uvicorn")
+    websockets = pytest.importorskip("websockets.sync.client")
+    import re
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    store = tmp_path / "live.sqlite"
+    proc = subprocess.Popen([sys.executable, "-m", "ktdfb.cli", "live", "pendulum", "--port", str(port),
+                             "--steps-per-second", "30", "--store", str(store)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        token = re.search(r"token=(\S+)", proc.stdout.readline()).group(1)
+        with websockets.connect(f"ws://127.0.0.1:{port}/ws?token={token}") as ws:
+            while json.loads(ws.recv(timeout=60)).get("step", 0) < 10:
+                pass
+            proc.send_signal(sig)
+            while (m := json.loads(ws.recv(timeout=60)))["type"] != "ended":
+                pass
+        out, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert m["why"] == why and len(m["commands"]) == 3
+    assert proc.returncode == 0 and "Traceback" not in err and f"ended ({why})" in out, (out, err)
+    with Store(store, readonly=True) as st:
+        (sid,) = st.session_ids()
+        assert st.session(sid)["steps"] == m["t"] >= 10

@@ -168,9 +168,9 @@ def _parser():
     p.add_argument("--version", action="version", version=f"ktdfb {__version__}")
     sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser, metavar="COMMAND")
 
-    def command(name, help, parents=()):
-        return sub.add_parser(name, parents=list(parents), help=help, description=help, epilog=_EXAMPLES[name],
-                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    def command(name, help, parents=(), more=""):
+        return sub.add_parser(name, parents=list(parents), help=help, description=help + more,
+                              epilog=_EXAMPLES[name], formatter_class=argparse.RawDescriptionHelpFormatter)
 
     _sweep_commands(command)
     _live_command(command)
@@ -219,7 +219,10 @@ def _sweep_commands(command):
 
 def _live_command(command):
     """``live``: a person labels in the browser."""
-    lv = command("live", "a person gives the feedback in the browser (needs ktdfb[live])")
+    lv = command("live", "a person gives the feedback in the browser (needs ktdfb[live])",
+                 more=". End a session with Ctrl-C (or SIGTERM) in this terminal, or with --max-steps N: either "
+                      "way it is saved in --store, the page says why it ended, and the commands that watch, "
+                      "evaluate and replay it are printed (on the page too)")
     lv.add_argument("domain", type=_domain, metavar="DOMAIN",
                     help=f"{', '.join(DOMAIN_NAMES)}, or package.module:name of a DomainPreset")
     lv.add_argument("--agent", choices=AGENT_NAMES, default="ktd-fb-unknown",
@@ -478,6 +481,9 @@ def cmd_run(args) -> int:
         variant += (f" label budget {args.label_budget:g} ({args.query})"
                     + (f", {labels_mean:.1f} labels per trial" if labels_mean is not None else ""))
     spread = f"{m:.2f} +- {se:.2f} (s.e., {len(per)} trials)" if len(per) > 1 else f"{m:.2f} (1 trial)"
+    goal = resolve_preset(args.domain).goal
+    if goal and not args.json:
+        print(f"{args.domain}: {goal}")
     print(f"{args.domain} {args.agent}{variant} rho=({args.rho_tp}, {args.rho_tn}): finished episodes ({counts}, "
           f"{better}) in {args.steps} steps: {spread}"
           + (f"; the posterior overflowed in {len(overflowed)} trial(s), left out (seeds "
@@ -532,7 +538,7 @@ def cmd_live(args) -> int:
     try:
         import uvicorn  # noqa: F401  (checked before anything is bound or written)
 
-        from .live.server import LiveRunner, bind, is_loopback, latency_summary, serve
+        from .live.server import LiveRunner, bind, is_loopback, latency_line, serve
     except ImportError as e:
         raise SystemExit(f"ktdfb: error: the live trainer needs the 'live' extra: pip install 'ktdfb[live]' "
                          f"({e})") from None
@@ -568,13 +574,15 @@ def cmd_live(args) -> int:
         runner = LiveRunner(cfg, steps_per_second=args.steps_per_second, store=store, max_steps=args.max_steps)
         try:
             serve(runner, args.host, args.port, sock=sock)
-        except KeyboardInterrupt:
+        except KeyboardInterrupt:   # a signal before the server ran (or a second Ctrl-C)
+            runner.stop_reason = runner.stop_reason or "Ctrl-C"
             runner.finish()
         finally:
             sock.close()
-        print(f"session {runner.session_id}: {runner.session.t} steps, {runner.session.finished} finished "
-              f"episodes, {len(runner.latencies)} labels, latency {latency_summary(runner)}; "
-              f"replay with: ktdfb replay {runner.session_id} --store {args.store}")
+        print(f"session {runner.session_id} ended ({runner.stop_reason or 'the session stopped'}) after "
+              f"{runner.session.t} steps: {runner.session.finished} finished episodes ({runner.session.preset.counts}); "
+              f"{latency_line(runner)}; saved in {args.store}. Look at it with:\n  "
+              + "\n  ".join(runner.commands()))
     finally:
         store.close()
     return 0

@@ -67,6 +67,12 @@ class DomainPreset:
     not counted as a finished episode, and not terminal for the agent"""
     rbf_width: float = 1.0
     """RBF width in units of the centre spacing: not given by the paper; 1 everywhere"""
+    state_names: tuple | None = None
+    """a short name per state variable, for people (the live page, docs); None: s[0], s[1], ..."""
+    action_names: tuple | None = None
+    """a short name per action, for people (the live page); None: 0, 1, ..."""
+    goal: str | None = None
+    """the task in one line, for people (the live page, ``ktdfb run``)"""
     trainer_policy: Callable | None = None
     """the policy whose verdicts a simulated trainer gives, ``state -> action`` (a label
     says whether the agent's action is this policy's); None for the built-in domains,
@@ -77,6 +83,12 @@ class DomainPreset:
         return {"gamma": self.gamma, "sigma_r": self.sigma_r, "prior_mean": self.prior_mean,
                 "prior_var": self.prior_var, "bqlps_refit_labels": self.bqlps_refit_labels,
                 "grid_prune": self.grid_prune}
+
+    def state_name(self, i: int) -> str:
+        return self.state_names[i] if self.state_names and i < len(self.state_names) else f"s[{i}]"
+
+    def action_name(self, a: int) -> str:
+        return self.action_names[a] if self.action_names and a < len(self.action_names) else str(a)
 
     @property
     def better(self) -> str:
@@ -99,16 +111,23 @@ PRESETS = {
         # theta over the non-failed range; theta_dot: balancing stays within +-2, a
         # falling pendulum reaches ~5.5 rad/s: +-3 covers the states that matter
         rbf_low=(-math.pi / 2, -3.0), rbf_high=(math.pi / 2, 3.0), rbf_centres=(5, 5),
-        periodic=(False, False), prior_var=1.0, counts="failures"),
+        periodic=(False, False), prior_var=1.0, counts="failures",
+        state_names=("theta", "theta_dot"), action_names=("push left", "no push", "push right"),
+        goal="keep the pendulum upright by pushing its cart (a fall, |theta| > pi/2, is a failure)"),
     "mountain-car": DomainPreset(
         env_id="ktdfb/MountainCar-v0", env_kwargs={"start": "1998"}, n_actions=3,
         rbf_low=(-1.2, -0.07), rbf_high=(0.5, 0.07), rbf_centres=(5, 5),
-        periodic=(False, False), prior_var=0.1),
+        periodic=(False, False), prior_var=0.1,
+        state_names=("position", "velocity"), action_names=("throttle left", "coast", "throttle right"),
+        goal="drive the underpowered car up the right hill to the flag (x >= 0.5), rocking to gain speed"),
     "acrobot": DomainPreset(
         env_id="ktdfb/Acrobot-v0", env_kwargs={"integrator": "rk4", "start": "gymnasium"}, n_actions=3,
         rbf_low=(-math.pi, -math.pi, -4 * math.pi, -9 * math.pi),
         rbf_high=(math.pi, math.pi, 4 * math.pi, 9 * math.pi), rbf_centres=(4, 4, 4, 4),
-        periodic=(True, True, False, False), prior_var=1.0),
+        periodic=(True, True, False, False), prior_var=1.0,
+        state_names=("theta1", "theta2", "theta1_dot", "theta2_dot"),
+        action_names=("torque -1", "torque 0", "torque +1"),
+        goal="swing the two-link arm's tip above the bar by torquing its middle joint"),
     # Table 1: 332 features per action, N(-20, I), sigma_r = sqrt(10).  332 = 4 x 83: four
     # 1-D RBFs on each of the 82 observations (theta wrapped, periodic) and the tip-to-target
     # distance (octopus_inputs; ranges in envs/octopus.py), normalised to sum 1 (GUESS,
@@ -117,7 +136,10 @@ PRESETS = {
         env_id="ktdfb/OctopusArm-v0", env_kwargs={}, n_actions=8,
         rbf_low=tuple(OCTOPUS_INPUT_LOW), rbf_high=tuple(OCTOPUS_INPUT_HIGH), rbf_centres=(4,),
         periodic=(True,) + (False,) * 82, prior_var=1.0, prior_mean=-20.0, sigma_r=math.sqrt(10.0),
-        rbf_inputs=octopus_inputs, episode_limit=1500, bqlps_refit_labels=500, grid_prune=1e-9),
+        rbf_inputs=octopus_inputs, episode_limit=1500, bqlps_refit_labels=500, grid_prune=1e-9,
+        action_names=("rotate CCW", "rotate CW", "dorsal base half", "transverse base half", "ventral base half",
+                      "dorsal tip half", "transverse tip half", "ventral tip half"),
+        goal="touch the target with the arm's tip by contracting its muscles (1500 steps, then a restart)"),
 }
 
 
@@ -229,6 +251,12 @@ def check_preset(preset: DomainPreset, name: str = "the preset") -> None:
     shape = getattr(obs, "shape", None)
     if shape is None or len(shape) != 1:
         raise ValueError(f"{name}: the observations must be a vector (a Box of shape (k,)), got {obs}")
+    for field, n in (("state_names", shape[0]), ("action_names", preset.n_actions)):
+        names = getattr(preset, field)
+        if names is not None and (len(names) != n or not all(isinstance(x, str) for x in names)):
+            raise ValueError(f"{name}: {field} must be None or {n} strings, got {names!r}"[:300])
+    if preset.goal is not None and not isinstance(preset.goal, str):
+        raise ValueError(f"{name}: goal must be None or one line of text, got {preset.goal!r}"[:300])
     k = len(preset.rbf_low) if preset.rbf_inputs is not None else shape[0]
     want = {"rbf_low": k, "rbf_high": k, "periodic": k,
             "rbf_centres": 1 if preset.rbf_inputs is not None else k}

@@ -12,8 +12,13 @@ Protocol (JSON over ``/ws?token=T``; every message from the page carries ``token
   (``ignored``: the agent learns from rewards only and does not use it) and
   ``{"type": "ack", "state": {"paused", "sps", "control"}}`` for pause / resume / speed;
   ``{"type": "error", "message"}`` for a refused message (which changes nothing);
-  ``{"type": "ended"}`` at the end, ``{"type": "stopped", "message"}`` if an error
-  stopped the session.  The session steps only while a page is connected.
+  ``{"type": "history", "t", "finished", "goal", "state_names", "curve" ([step, finished]
+  at each episode end),
+  "marks" ([step, label] of each accepted label), "accepted", "refused", "questions"}``
+  first on every connection (a page that reloads shows the session so far);
+  ``{"type": "ended", "t", "finished", "why" (the step limit, Ctrl-C or SIGTERM),
+  "commands" (watch, evaluate and replay of the session, or null without a store)}`` at
+  the end, ``{"type": "stopped", "message"}`` if an error stopped the session.  The session steps only while a page is connected.
 * page -> server: ``{"type": "label", "step": int, "good": bool, "token"}``,
   ``{"type": "pause" | "resume", "token"}``, ``{"type": "speed", "sps": number, "token"}``.
   Nothing else is accepted: no paths, no code, no unknown fields.
@@ -32,8 +37,10 @@ import io
 import json
 import math
 import secrets
+import signal
 import sys
 import time
+from collections import deque
 
 import numpy as np
 
@@ -42,17 +49,11 @@ from .._checks import positive_int
 from ..session import LabelRefused, Session, SessionConfig
 
 __all__ = ["LiveRunner", "make_app", "serve", "bind", "is_loopback", "token_matches", "served_hosts",
-           "FOREIGN_ORIGIN"]
+           "FOREIGN_ORIGIN", "latency_summary", "latency_line"]
 
 MAX_MESSAGE = 512          # bytes: every valid message is far smaller
+SPEED_WINDOW = 20          # steps over which the achieved speed is measured
 MIN_SPS, MAX_SPS = 0.2, 60.0
-ACTION_NAMES = {
-    "pendulum": ("push left", "no push", "push right"),
-    "mountain-car": ("throttle left", "coast", "throttle right"),
-    "acrobot": ("torque -1", "torque 0", "torque +1"),
-    "octopus": ("rotate CCW", "rotate CW", "dorsal base half", "transverse base half", "ventral base half",
-                "dorsal tip half", "transverse tip half", "ventral tip half"),
-}
 
 
 def _install_hint(e):
@@ -158,6 +159,11 @@ class LiveRunner:
         self.latencies: list[tuple[int, float, float]] = []   # (step, label received, update applied)
         self.refused = 0
         self.page_delays: list[float] = []   # key press on the page -> label received (s)
+        self.stop_reason = None
+        """why the session ended: 'the step limit (N steps)', 'Ctrl-C', 'SIGTERM' (None while it runs)"""
+        self._step_times: deque = deque(maxlen=SPEED_WINDOW)
+        self.curve: list[tuple[int, int]] = []   # (step, finished episodes) at each episode end
+        self.marks: list[tuple[int, bool]] = []  # (step, label) of every accepted label, for a page that reconnects
         self.questions = {"asked": 0, "answered": 0, "missed": 0}
         """under a label budget: steps the agent asked about, and of the closed ones, those
         that got a label before they closed and those that did not"""
@@ -171,24 +177,58 @@ class LiveRunner:
         rho = None
         if hasattr(s.agent, "rho_posterior"):
             rho = s.agent.rho_posterior().round(6).tolist()
-        names = ACTION_NAMES.get(s.config.domain, ())
         opened = s.open_steps
         return {"type": "frame", "domain": s.config.domain, "step": rec.step,
                 "state": [float(x) for x in rec.state], "action": rec.action,
-                "action_name": names[rec.action] if rec.action < len(names) else str(rec.action),
+                "action_name": s.preset.action_name(rec.action),
                 "reward": rec.reward, "finished": s.finished, "t": s.t,
                 "open": [opened[0], opened[-1]] if opened else [rec.step, rec.step],
                 "paused": self.paused, "sps": self.sps, "control": self.control, "window": s.config.window,
+                "sps_achieved": None if self.achieved_sps is None else round(self.achieved_sps, 2),
                 "counts": s.preset.counts, "better": s.preset.better, "scene": _scene(s.config.domain, rec.state),
                 "asked": rec.asked, "questions": dict(self.questions) if s.asker is not None else None,
                 "rho": rho, "rho_grid": list(s.agent.config.rho_grid) if rho is not None else None}
 
     def advance(self) -> dict:
         """One step, its closed steps logged; returns the frame to show."""
+        finished = self.session.finished
         rec = self.session.step()
+        self._step_times.append(time.perf_counter())
+        if self.session.finished != finished:
+            self.curve.append((self.session.t, self.session.finished))
         self.questions["asked"] += bool(rec.asked)
         self._log_closed()
         return self.frame(rec)
+
+    @property
+    def achieved_sps(self) -> float | None:
+        """Steps per second over the last :data:`SPEED_WINDOW` steps (None: too few yet)."""
+        t = self._step_times
+        return (len(t) - 1) / (t[-1] - t[0]) if len(t) >= 3 and t[-1] > t[0] else None
+
+    def history_message(self) -> dict:
+        """What a page that (re)connects needs to show the session as it is: the learning
+        curve, the label ticks and the counters."""
+        s = self.session
+        n = int(np.prod(s.env.observation_space.shape))
+        return {"type": "history", "t": s.t, "finished": s.finished, "curve": self.curve,
+                "goal": s.preset.goal, "state_names": [s.preset.state_name(i) for i in range(n)],
+                "marks": self.marks, "accepted": len(self.marks), "refused": self.refused,
+                "questions": dict(self.questions) if self.session.asker is not None else None}
+
+    def commands(self) -> list[str] | None:
+        """The commands that look at this session afterwards (with a store)."""
+        if self.store is None:
+            return None
+        sid, store = self.session_id, self.store.path
+        dom = self.session.config.domain
+        extra = "" if ":" not in dom else f" --domain {dom}"
+        return [f"ktdfb watch {sid} --store {store} --gif {sid}.gif{extra}",
+                f"ktdfb evaluate {sid} --store {store}{extra}", f"ktdfb replay {sid} --store {store}{extra}"]
+
+    def ended_message(self) -> dict:
+        return {"type": "ended", "t": self.session.t, "finished": self.session.finished,
+                "why": self.stop_reason or "the session stopped", "commands": self.commands()}
 
     @property
     def done_stepping(self) -> bool:
@@ -229,6 +269,7 @@ class LiveRunner:
             kind = msg["type"]
             if kind == "label":
                 rec = self.session.label(msg["step"], msg["good"])
+                self.marks.append((rec.step, rec.label))
                 if "sent" in msg:
                     self.page_delays.append(rec.label_wall - msg["sent"] / 1000.0)
                 # an agent that learns from rewards only (KTD) logs the label and ignores it
@@ -263,14 +304,17 @@ class LiveRunner:
     async def _run(self):
         next_t = time.perf_counter()
         while not self.ended:
-            if self.done_stepping:
-                # the last steps stay open for late labels, as any step does
-                await asyncio.sleep((self.session.config.window + 1) / self.sps)
+            if self.done_stepping or self.stop_reason is not None:
+                if self.stop_reason is None:
+                    self.stop_reason = f"the step limit ({self.max_steps} steps, --max-steps)"
+                    # the last steps stay open for late labels, as any step does
+                    await asyncio.sleep((self.session.config.window + 1) / self.sps)
                 self.finish()
                 break
             if self.paused or not self.clients:   # nobody watching: the clock holds
                 await asyncio.sleep(0.02)
                 next_t = time.perf_counter()
+                self._step_times.clear()        # the speed is the speed while stepping
                 continue
             frame = self.advance()
             await self.broadcast(frame)
@@ -279,7 +323,7 @@ class LiveRunner:
             if delay < -1.0:            # far behind (a slow step): do not try to catch up
                 next_t = time.perf_counter()
             await asyncio.sleep(max(delay, 0.0))
-        await self.broadcast({"type": "ended", "t": self.session.t, "finished": self.session.finished})
+        await self.broadcast(self.ended_message())
 
     async def broadcast(self, msg: dict):
         text = json.dumps(msg)
@@ -330,8 +374,11 @@ def make_app(runner: LiveRunner, hosts=()):
         await websocket.accept()
         runner.clients.add(websocket)
         try:
+            await websocket.send_text(json.dumps(runner.history_message()))   # a page that reloads sees the session so far
             if runner.session.current is not None:
                 await websocket.send_text(json.dumps(runner.frame(runner.session.current)))
+            if runner.ended:
+                await websocket.send_text(json.dumps(runner.ended_message()))
             while True:
                 message = await websocket.receive()
                 if message["type"] == "websocket.disconnect":
@@ -483,12 +530,27 @@ def serve(runner: LiveRunner, host: str = "127.0.0.1", port: int = 8000, *, sock
               f"{runner.session.config.agent}); open {page_url(runner, sock)}", flush=True)
     named = f"[{host}]" if ":" in host else host
     config = uvicorn.Config(make_app(runner, hosts=(named,)), log_level="warning", lifespan="on")
-    server = uvicorn.Server(config)
+
+    class Server(uvicorn.Server):
+        def handle_exit(self, sig, frame):
+            # Ctrl-C or SIGTERM: the session ends as at its step limit (saved, the pages told
+            # why), then the server stops; a second Ctrl-C stops it at once
+            if runner.stop_reason is not None and sig == signal.SIGINT:
+                self.force_exit = True
+            runner.stop_reason = runner.stop_reason or {signal.SIGINT: "Ctrl-C",
+                                                         signal.SIGTERM: "SIGTERM"}.get(sig, f"signal {sig}")
+
+    server = Server(config)
 
     async def main():
         serve_task = asyncio.create_task(server.serve(sockets=[sock]))
-        while not runner.ended and not serve_task.done():
+        while not serve_task.done():
+            if runner.ended or (runner.stop_reason is not None and not runner.clients):
+                break
             await asyncio.sleep(0.1)
+        await asyncio.sleep(0.2)          # the last frames and the end message reach the pages
+        if not runner.ended:
+            runner.finish()
         server.should_exit = True
         await serve_task
 
@@ -508,3 +570,13 @@ def latency_summary(runner: LiveRunner) -> dict:
     return {"labels": int(lat.size), "median_s": float(np.median(lat)), "p95_s": float(np.percentile(lat, 95)),
             "max_s": float(lat.max()), "expected_s": runner.session.config.window / runner.sps
             if math.isfinite(runner.sps) else None}
+
+
+def latency_line(runner: LiveRunner) -> str:
+    """:func:`latency_summary` as a short line for a person."""
+    s = latency_summary(runner)
+    if not s["labels"]:
+        return "no labels"
+    expected = f" (the window's {s['expected_s']:.2f} s expected)" if s["expected_s"] is not None else ""
+    return (f"{s['labels']} labels, each applied {s['median_s']:.2f} s after it arrived (median; 95% within "
+            f"{s['p95_s']:.2f} s, at most {s['max_s']:.2f} s){expected}")
