@@ -529,15 +529,15 @@ def test_live_server_answers_hostile_clients_without_tracebacks(capfd):
             assert closed.value.rcvd.code == 4401
         with websockets.connect(base + runner.token) as ws:
             ws.send(b"\x00\x01binary")
-            replies = [json.loads(ws.recv(timeout=10)) for _ in range(2)]
+            replies = [json.loads(ws.recv(timeout=10)) for _ in range(3)]   # history, frame, the error
             err = [r for r in replies if r["type"] == "error"]
             assert err and "binary" in err[0]["message"]
             ws.send(json.dumps({"type": "pause", "token": "s\u00e9cret"}))
-            while (r := json.loads(ws.recv(timeout=10)))["type"] == "frame":
+            while (r := json.loads(ws.recv(timeout=10)))["type"] in ("frame", "history"):
                 pass
             assert r["type"] == "error" and "token" in r["message"]
             ws.send(json.dumps({"type": "pause", "token": runner.token}))   # the connection still works
-            while (r := json.loads(ws.recv(timeout=10)))["type"] == "frame":
+            while (r := json.loads(ws.recv(timeout=10)))["type"] in ("frame", "history"):
                 pass
             assert r == {"type": "ack", "state": {"paused": True, "sps": 5.0, "control": 1}}
         with urllib.request.urlopen(url) as resp:

@@ -75,8 +75,8 @@ def _session_store(tmp_path, *, steps=30, finish=True, name="live.sqlite"):
         st.add_labels("S", recs)
         if finish:
             buf = io.BytesIO()
-            sess.agent.save(buf, domain="pendulum")
-            st.finish_session("S", sess.t, sess.finished, sess.posterior_arrays(), agent=buf.getvalue())
+            digest = sess.agent.save(buf, domain="pendulum")
+            st.finish_session("S", sess.t, sess.finished, digest, agent=buf.getvalue())
     return path
 
 
@@ -186,7 +186,7 @@ def test_a_page_of_another_origin_cannot_drive_a_session():
             host = origin.removeprefix("http://")
             with websockets.connect(f"ws://{host}/ws?token={runner.token}", origin=origin) as ws:
                 ws.send(json.dumps({"type": "pause", "token": runner.token}))
-                while (r := json.loads(ws.recv(timeout=10)))["type"] == "frame":
+                while (r := json.loads(ws.recv(timeout=10)))["type"] in ("frame", "history"):
                     pass
                 assert r["type"] == "ack"
         # every answer carries the security headers; a foreign Host is refused
@@ -391,16 +391,20 @@ def test_an_agent_file_is_checked_before_anything_it_describes_is_allocated(tmp_
 @pytest.mark.parametrize("change,match", [
     ({"arrays": {"extra": np.zeros(3)}}, "does not save"),
     ({"meta": [1, 2]}, "not a JSON object"),
-    ({"arrays": {"Sigma": np.zeros((3, 3))}}, "shape"),
+    ({"arrays": {"Sigma_tril": np.zeros(6)}}, "shape"),
     ({"arrays": {"mu": np.full(75, np.nan)}}, "not finite"),
     ({"meta": {"agent": "dqn"}}, "unknown agent"),
     ({"meta": {"config": {"gamma": "0.9"}}}, "gamma"),
     ({"meta": {"t": -1}}, "t must be >= 0"),
     ({"meta": {"n_actions": 2}}, "2 actions"),
-    ({"drop": ["Sigma"]}, "lacks the array 'Sigma'"),
+    ({"drop": ["Sigma_tril"]}, "lacks the array 'Sigma_tril'"),
+    ({"arrays": {"Sigma": np.eye(75)}, "drop": ["Sigma_tril"]}, None),     # a file of before: still read
 ])
 def test_a_hostile_agent_file_is_one_line(tmp_path, capsys, change, match):
     bad = _npz_with(tmp_path / "bad.npz", _pendulum_agent(tmp_path), **change)
+    if match is None:
+        assert main(["evaluate", str(bad), "--episodes", "1"]) == 0
+        return
     with pytest.raises(SystemExit) as e:
         main(["evaluate", str(bad), "--episodes", "1"])
     assert match in _one_line(e, capsys, 2)

@@ -174,8 +174,7 @@ def test_store_log_and_bit_for_bit_replay(tmp_path):
         assert row["step"] == r.step and row["action"] == r.action and row["label"] == r.label
         assert np.array_equal(row["state"], r.state) and row["closed_wall"] >= row["label_wall"]
     again = replay_session(rec)
-    mine = again.posterior_arrays()
-    assert all(np.array_equal(mine[k], rec["final"][k]) for k in mine)
+    assert rec["final"] is None and again.agent.posterior_digest() == rec["final_digest"]
     assert main(["replay", "s1", "--store", str(path)]) == 0
     with pytest.raises(SystemExit, match="no session 'nope'"):
         main(["replay", "nope", "--store", str(path)])
@@ -291,8 +290,7 @@ def test_browser_keyboard_labels_reach_the_agent_and_the_store_at_20_steps_per_s
     assert np.abs(runner.session.agent.mu - mu).max() < 1e-9
     assert np.abs(runner.session.agent.Sigma - Sigma).max() < 1e-9
     # and replay from the store gives the final posterior bit for bit
-    again = replay_session(rec).posterior_arrays()
-    assert all(np.array_equal(again[k], rec["final"][k]) for k in again)
+    assert replay_session(rec).agent.posterior_digest() == rec["final_digest"]
     # each label was applied at its own step's update: the history records it there
     labelled = {r.step: r.label for r in runner.history if r.label is not None}
     assert labelled == {lab["step"]: lab["good"] for lab in sent}
@@ -342,7 +340,7 @@ def test_browser_shows_the_agents_questions_under_a_label_budget(tmp_path):
     # replay: the same questions and the same posterior, bit for bit
     again = replay_session(rec)
     assert again.asked_steps == asked
-    assert all(np.array_equal(again.posterior_arrays()[k], rec["final"][k]) for k in rec["final"])
+    assert again.agent.posterior_digest() == rec["final_digest"]
 
 
 def test_a_page_that_reloads_mid_session_shows_its_history(tmp_path):

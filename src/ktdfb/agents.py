@@ -28,6 +28,8 @@ the agent as it was.
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import json
 import math
 import os
@@ -38,6 +40,7 @@ import scipy.optimize
 
 from . import tmvn
 from ._checks import positive_int
+from ._linalg import mirror_lower
 from ._posterior import Posterior, PosteriorGrid, PostView
 from ._saved import read_saved
 from .exploration import EXPLORATION_RULES
@@ -291,9 +294,11 @@ class KTDAgent:
         return self.config.rho_tp, self.config.rho_tn
 
     def greedy(self, state) -> int:
-        """argmax_a of the posterior mean (no exploration)."""
-        q_mean, _ = self.q_posterior(state)
-        return int(np.argmax(q_mean))
+        """argmax_a of the posterior mean (no exploration): the means alone, no pass over Sigma."""
+        return int(np.argmax(self._q_mean(self._phi(state))))
+
+    def _q_mean(self, Phi) -> np.ndarray:
+        return Phi @ self.post.mu
 
     def _check_transition(self, action, reward, next_action, terminal, feedback):
         def check_action(name, a, allow_none=False):
@@ -355,18 +360,31 @@ class KTDAgent:
     def _arrays(self) -> dict:
         return {"mu": self.post.mu, "Sigma": self.post.full()}
 
-    def _set_arrays(self, arrays) -> None:
-        self.post = Posterior(arrays["mu"], arrays["Sigma"])
+    def _saved_arrays(self) -> dict:
+        """What :meth:`save` writes: Sigma as its packed lower triangle (half the bytes)."""
+        return {"mu": self.post.mu, "Sigma_tril": tril_pack(self.post.L)}
 
-    def save(self, path, *, domain: str | None = None) -> None:
+    def _set_arrays(self, arrays) -> None:
+        Sigma = arrays["Sigma"] if "Sigma" in arrays else tril_unpack(arrays["Sigma_tril"], self.dim)
+        self.post = Posterior(arrays["mu"], Sigma)
+
+    def save(self, path, *, domain: str | None = None) -> str:
         """Write the posterior and settings to a numpy ``.npz`` file (a path or a binary
-        file); ``domain``: the preset it learned on, recorded for
-        :func:`ktdfb.evaluation.load_trained`."""
+        file): Sigma as its packed lower triangle, and with unknown accuracy only the grid
+        points still alive; ``domain``: the preset it learned on, recorded for
+        :func:`ktdfb.evaluation.load_trained`.  Returns :meth:`posterior_digest`."""
         meta = {"agent": self.name, "config": asdict(self.config), "n_actions": self.n_actions,
                 "dim": self.dim, "t": self.t}
         if domain is not None:
             meta["domain"] = domain
-        np.savez(path, meta=np.array(json.dumps(meta)), **self._arrays())
+        arrays = self._saved_arrays()
+        np.savez(path, meta=np.array(json.dumps(meta)), **arrays)
+        return _digest(arrays)
+
+    def posterior_digest(self) -> str:
+        """SHA-256 of the posterior as :meth:`save` writes it (names, shapes, dtypes and
+        bytes): equal digests are equal posteriors bit for bit."""
+        return _digest(self._saved_arrays())
 
     @classmethod
     def load(cls, path, features, *, seed=None):
@@ -389,9 +407,12 @@ class KTDAgent:
 
     @classmethod
     def _saved_shapes(cls, meta, headers, features) -> dict:
-        """The arrays :meth:`save` writes, ``{name: (shape, dtype kind, required)}``."""
+        """The arrays :meth:`save` writes, ``{name: (shape, dtype kind, required)}``
+        (a file written before triangles were packed holds the full ``Sigma``)."""
         d = meta["dim"]
-        return {"mu": ((d,), "f", True), "Sigma": ((d, d), "f", True)}
+        if "Sigma" in headers:
+            return {"mu": ((d,), "f", True), "Sigma": ((d, d), "f", True)}
+        return {"mu": ((d,), "f", True), "Sigma_tril": ((d * (d + 1) // 2,), "f", True)}
 
     @classmethod
     def _check_saved(cls, meta, arrays) -> None:
@@ -555,6 +576,9 @@ class UnknownRhoKTDFBAgent(KTDAgent):
         S = np.einsum("n,nij->ij", w, Sigmas) + (mus.T * w) @ mus - np.outer(m, m)
         return 0.5 * (S + S.T)
 
+    def _q_mean(self, Phi) -> np.ndarray:
+        return self.weights @ (self._grid.mus @ Phi.T)      # as q_posterior's mean
+
     def q_posterior(self, state):
         Phi = self._phi(state)
         w = self.weights
@@ -621,13 +645,28 @@ class UnknownRhoKTDFBAgent(KTDAgent):
             out["alive"] = self.alive
         return out
 
+    def _saved_arrays(self):
+        g = self._grid
+        out = {"mus": g.mus, "Sigmas_tril": np.stack([tril_pack(g.L(i)) for i in range(g.mus.shape[0])]),
+               "log_weights": self.log_weights}
+        if self.alive.size < len(self.config.rho_grid) ** 2:   # only the points still alive
+            out["alive"] = self.alive
+        return out
+
     def _set_arrays(self, arrays):
         g = np.asarray(self.config.rho_grid, dtype=float)
         tp, tn = (a.ravel() for a in np.meshgrid(g, g, indexing="ij"))
         # a pruned grid names its surviving points; else every point survives
         self.alive = np.array(arrays["alive"], dtype=np.int64) if "alive" in arrays else np.arange(tp.size)
         self.rho_tp_grid, self.rho_tn_grid = tp[self.alive], tn[self.alive]
-        self._grid = PosteriorGrid(arrays["mus"], arrays["Sigmas"])
+        if "Sigmas" in arrays:
+            Sigmas = arrays["Sigmas"]
+        else:
+            packed = arrays["Sigmas_tril"]
+            Sigmas = np.empty((packed.shape[0], self.dim, self.dim))
+            for i in range(packed.shape[0]):
+                tril_unpack(packed[i], self.dim, out=Sigmas[i])
+        self._grid = PosteriorGrid(arrays["mus"], Sigmas)
         self.log_weights = np.array(arrays["log_weights"], dtype=float)
 
     @classmethod
@@ -637,8 +676,9 @@ class UnknownRhoKTDFBAgent(KTDAgent):
         m = m[0]
         if not 1 <= m <= n:
             raise ValueError(f"a saved unknown-accuracy agent holds 1 to {n} grid points, not {m}")
-        return {"mus": ((m, d), "f", True), "Sigmas": ((m, d, d), "f", True), "log_weights": ((m,), "f", True),
-                "alive": ((m,), "i", m < n)}
+        cov = ({"Sigmas": ((m, d, d), "f", True)} if "Sigmas" in headers
+               else {"Sigmas_tril": ((m, d * (d + 1) // 2), "f", True)})
+        return {"mus": ((m, d), "f", True), **cov, "log_weights": ((m,), "f", True), "alive": ((m,), "i", m < n)}
 
     @classmethod
     def _check_saved(cls, meta, arrays) -> None:
@@ -779,7 +819,13 @@ class BQLPSAgent(KTDAgent):
                                        args=(Phis, acts, good), options={"maxiter": self.config.bqlps_maxiter})
 
     def _arrays(self):
-        out = super()._arrays()
+        return {**super()._arrays(), **self._label_arrays()}
+
+    def _saved_arrays(self):
+        return {**super()._saved_arrays(), **self._label_arrays()}
+
+    def _label_arrays(self):
+        out = {}
         n = self.n_labels
         out["v"] = self.v
         out["hist_phi"] = self._hist_phi[:n].copy()
@@ -833,6 +879,33 @@ def load_agent(path, features, *, seed=None):
     (:meth:`KTDAgent.load`)."""
     meta, arrays = _read_agent_file(path, features)
     return AGENTS[meta["agent"]]._restore(meta, arrays, features, seed)
+
+
+def _digest(arrays: dict) -> str:
+    h = hashlib.sha256()
+    for name, a in sorted(arrays.items()):
+        a = np.ascontiguousarray(a)
+        h.update(f"{name}:{a.dtype.str}:{a.shape};".encode())
+        h.update(memoryview(a).cast("B"))
+    return h.hexdigest()
+
+
+@functools.lru_cache(maxsize=4)
+def _tril_index(d: int):
+    return np.tril_indices(d)
+
+
+def tril_pack(L: np.ndarray) -> np.ndarray:
+    """The lower triangle of the square ``L`` as a vector, row by row."""
+    return L[_tril_index(L.shape[0])]
+
+
+def tril_unpack(packed: np.ndarray, d: int, out: np.ndarray | None = None) -> np.ndarray:
+    """The symmetric (d, d) matrix whose lower triangle, row by row, is ``packed``."""
+    S = np.empty((d, d)) if out is None else out
+    S[_tril_index(d)] = packed
+    mirror_lower(S)
+    return S
 
 
 def _action_blocked(features, n_actions, dim) -> bool:

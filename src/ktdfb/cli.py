@@ -712,7 +712,7 @@ def cmd_replay(args) -> int:
             raise SystemExit(f"ktdfb: error: {e}") from None
     finally:
         store.close()
-    unfinished = rec["final"] is None or rec["steps"] is None
+    unfinished = (rec["final"] is None and rec.get("final_digest") is None) or rec["steps"] is None
     last = max(rec["labels"], default=0)
     try:
         sess = replay_session(rec, domain=args.domain, steps=last if unfinished else None)
@@ -723,8 +723,11 @@ def cmd_replay(args) -> int:
               f"stopped): replayed its {sess.t} steps up to its last logged label, with {len(rec['labels'])} "
               f"labels, {sess.finished} finished episodes; nothing to compare it with")
         return 0
-    mine = sess.posterior_arrays()
-    same = set(mine) == set(rec["final"]) and all(np.array_equal(mine[k], rec["final"][k]) for k in mine)
+    if rec.get("final_digest") is not None:      # the stored agent's posterior, by its digest
+        same = sess.agent.posterior_digest() == rec["final_digest"]
+    else:                                       # a store of before 0.10: the posterior's arrays
+        mine = sess.posterior_arrays()
+        same = set(mine) == set(rec["final"]) and all(np.array_equal(mine[k], rec["final"][k]) for k in mine)
     print(f"session {args.session}: replayed {sess.t} steps with {len(rec['labels'])} labels, "
           f"{sess.finished} finished episodes (logged {rec['finished']}); final posterior "
           f"{'identical bit for bit' if same else 'DIFFERS'}")

@@ -48,7 +48,13 @@ _SESSION_SCHEMA = (
         PRIMARY KEY (session, step))""",
     """CREATE TABLE IF NOT EXISTS session_asked (
         session TEXT NOT NULL, step INTEGER NOT NULL, PRIMARY KEY (session, step))""",
+    # a session's saved agent in parts (an octopus agent passes SQLite's 1 GB blob limit)
+    """CREATE TABLE IF NOT EXISTS session_chunks (
+        session TEXT NOT NULL, part INTEGER NOT NULL, data BLOB NOT NULL, PRIMARY KEY (session, part))""",
 )
+CHUNK = 128 * 2**20
+"""bytes per part of a session's saved agent"""
+_DIGEST = b"sha256:"
 # explicit column order (a store migrated by ALTER TABLE has the later columns last as well)
 _SELECT = ("key, domain, agent, rho_tp, rho_tn, seed, steps, finished, episode_ends, wall_s, counts, version, "
            "restarts, platform, variant, overflow, cpu_s, label_budget, query, labels")
@@ -109,7 +115,7 @@ def _make_tables(conn: sqlite3.Connection) -> None:
         return {row[1] for row in conn.execute(f"PRAGMA table_info({table})")}
 
     if (set(_SELECT.split(", ")) <= columns("trials") and "agent" in columns("sessions")
-            and columns("session_labels") and columns("session_asked")):
+            and columns("session_labels") and columns("session_asked") and columns("session_chunks")):
         return
     conn.execute("BEGIN IMMEDIATE")
     conn.execute(_SCHEMA)
@@ -239,6 +245,7 @@ class Store:
             raise StoreError(f"store {path} cannot be read: {e}") from None
         self._has_sessions = "sessions" in tables
         self._has_asked = "session_asked" in tables
+        self._has_chunks = "session_chunks" in tables
         self._session_agent = self._has_sessions and "agent" in {
             row[1] for row in self.conn.execute("PRAGMA table_info(sessions)")}
         # a store written before a column was added: the column's default in its place
@@ -332,15 +339,27 @@ class Store:
             with self.conn:
                 self.conn.executemany("INSERT INTO session_asked VALUES (?,?)", rows)
 
-    def finish_session(self, session_id: str, steps: int, finished: int, final: dict,
-                       agent: bytes | None = None) -> None:
-        """Record the session's length and final posterior (arrays, stored as .npz bytes),
-        and the trained agent (``agent.save`` bytes, for ``ktdfb watch`` / ``evaluate``)."""
-        buf = io.BytesIO()
-        np.savez(buf, **final)
+    def finish_session(self, session_id: str, steps: int, finished: int, final, agent: bytes | None = None) -> None:
+        """Record the session's length, its final posterior and the trained agent
+        (``agent.save`` bytes, for ``ktdfb watch`` / ``evaluate``) in one transaction.
+        ``final``: the posterior's digest (``agent.save``'s return: the agent is then the one
+        copy of the posterior, stored in parts of :data:`CHUNK` bytes), or, as stores before
+        0.10 did, a dict of its arrays (stored as .npz bytes)."""
+        if isinstance(final, str):
+            blob = _DIGEST + final.encode()
+        else:
+            buf = io.BytesIO()
+            np.savez(buf, **final)
+            blob = buf.getvalue()
+        view = memoryview(agent) if agent is not None else None
         with self.conn:
+            self.conn.execute("DELETE FROM session_chunks WHERE session = ?", (session_id,))
+            if view is not None:
+                self.conn.executemany("INSERT INTO session_chunks VALUES (?,?,?)",
+                                      ((session_id, i, view[o:o + CHUNK])
+                                       for i, o in enumerate(range(0, len(view), CHUNK))))
             self.conn.execute("UPDATE sessions SET steps = ?, finished = ?, final = ?, agent = ? WHERE id = ?",
-                              (steps, finished, buf.getvalue(), agent, session_id))
+                              (steps, finished, blob, None, session_id))
 
     def session(self, session_id: str) -> dict:
         """{'id', 'config', 'created', 'steps', 'finished', 'final' (arrays or None), 'labels'
@@ -373,7 +392,18 @@ class Store:
         for name, v in (("final", final), ("agent", agent)):
             if v is not None and not isinstance(v, bytes):
                 raise ValueError(f"{name} must be a blob")
-        arrays = None if final is None else _arrays_of(final)
+        digest = None
+        if final is not None and final.startswith(_DIGEST):
+            digest, arrays = final[len(_DIGEST):].decode("ascii", "replace"), None
+            if len(digest) != 64 or any(c not in "0123456789abcdef" for c in digest):
+                raise ValueError("final must be a SHA-256 digest")
+        else:
+            arrays = None if final is None else _arrays_of(final)
+        if agent is None and (not self.readonly or self._has_chunks):
+            parts = self._query("SELECT data FROM session_chunks WHERE session = ? ORDER BY part", (sid,))
+            if parts and any(not isinstance(d, bytes) for (d,) in parts):
+                raise ValueError("the saved agent's parts must be blobs")
+            agent = b"".join(d for (d,) in parts) if parts else None
         rows = []
         for s, st, a, lab, lw, cw in self._query(
                 "SELECT step, state, action, label, label_wall, closed_wall FROM session_labels "
@@ -394,7 +424,8 @@ class Store:
             asked = [_typed(t, int, "an asked step") for (t,) in self._query(
                 "SELECT step FROM session_asked WHERE session = ? ORDER BY step", (sid,))]
         return {"id": sid, "config": config, "created": _typed(created, float, "created"), "steps": steps,
-                "finished": finished, "final": arrays, "labels": {r["step"]: r["label"] for r in rows},
+                "finished": finished, "final": arrays, "final_digest": digest,
+                "labels": {r["step"]: r["label"] for r in rows},
                 "label_rows": rows, "version": _typed(version, str, "version"), "agent": agent, "asked": asked}
 
     def session_ids(self) -> list[str]:

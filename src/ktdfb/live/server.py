@@ -255,10 +255,10 @@ class LiveRunner:
         self._log_closed()
         self.ended = True
         if self.store is not None:
-            buf = io.BytesIO()
-            self.session.agent.save(buf, domain=self.session.config.domain)
-            self.store.finish_session(self.session_id, self.session.t, self.session.finished,
-                                      self.session.posterior_arrays(), agent=buf.getvalue())
+            buf = io.BytesIO()   # the agent is the one copy of the posterior; its digest checks a replay
+            digest = self.session.agent.save(buf, domain=self.session.config.domain)
+            self.store.finish_session(self.session_id, self.session.t, self.session.finished, digest,
+                                      agent=buf.getbuffer())
 
     def handle(self, text: str) -> dict | None:
         """Apply one page message; returns the reply (ack or error)."""
