@@ -768,3 +768,29 @@ def test_a_collapsed_grid_point_of_negligible_weight_leaves_the_grid(monkeypatch
             with pytest.raises(ValueError, match="lost positive definiteness"):
                 agent.observe(np.zeros(2), 0, 0.0, np.zeros(2), 1, False, feedback=True)
             assert calls == [9] and agent.alive.size == 9
+
+
+@pytest.mark.parametrize("name", ["ktd", "ktd-fb", "ktd-fb-unknown", "bql-ps"])
+def test_the_greedy_policy_of_a_saved_agent_acts_as_the_agent_does(tmp_path, name):
+    import io
+
+    from ktdfb.experiments.runner import TrialConfig
+    from ktdfb.presets import PRESETS
+    from ktdfb.session import Session
+
+    sess = Session(TrialConfig.of("acrobot", name, 0.8, 0.7, seed=1).session)
+    from ktdfb.references import reference_policy
+    from ktdfb.trainers import SimulatedTrainer
+
+    trainer = SimulatedTrainer(reference_policy("acrobot"), 0.8, 0.7, seed=sess.trainer_seed)
+    for _ in range(120):
+        sess.step(trainer)
+    buf = io.BytesIO()
+    sess.agent.save(buf, domain="acrobot")
+    feats = PRESETS["acrobot"].features()
+    full, greedy = ag.load_agent(buf.getvalue(), feats), ag.load_greedy(buf.getvalue(), feats)
+    rng = np.random.default_rng(0)
+    states = rng.uniform(-3, 3, size=(200, 4))
+    assert [greedy.greedy(s) for s in states] == [full.greedy(s) for s in states] == \
+        [sess.agent.greedy(s) for s in states]
+    assert greedy.name == name

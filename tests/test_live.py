@@ -424,9 +424,14 @@ def test_browser_pause_resume_labels_speed_and_drawing(tmp_path):
         page = browser.new_page(viewport={"width": 1100, "height": 760})   # the page's own CSP applies
         page.goto(url)
         _until(page, "window.ktdfb.frame !== null && window.ktdfb.frame.step >= 2", 20)
+        # the achieved speed is shown beside the asked one
+        _until(page, "document.getElementById('status').textContent.includes('achieved')", 20)
+        box = "(() => { const r = document.getElementById('faster').getBoundingClientRect(); return [r.x, r.y]; })()"
+        where = page.evaluate(box)
         # pause (space) shows its state, stops the clock; resume (the button) starts it again
         page.keyboard.press(" ")
         _until(page, "document.getElementById('pauseLabel').textContent === 'resume'")
+        assert page.evaluate(box) == where          # the controls do not move when a button's text changes
         _wait(lambda: runner.paused, what="the server pausing")
         _until(page, "document.getElementById('status').textContent.includes('paused')")
         t_paused = runner.session.t

@@ -127,13 +127,14 @@ def read_meta(source) -> dict:
             raise ValueError(f"{where} is not a readable saved agent ({e})") from None
 
 
-def read_saved(source, *, n_actions: int, dim: int, shapes) -> tuple[dict, dict]:
+def read_saved(source, *, n_actions: int, dim: int, shapes, only=None) -> tuple[dict, dict]:
     """(meta, arrays) of the saved agent ``source`` (a path, bytes or a binary file),
     checked against the features' ``n_actions`` and ``dim`` before any array is read.
     ``shapes(meta, headers)``: the agent class's expected members, ``{name: (shape,
     dtype kind, required)}``, given the meta and ``{name: shape}`` of the file's headers
     (an agent whose array lengths vary, such as a pruned grid, reads its lengths from
-    there and bounds them).  ValueError, one line, for anything else."""
+    there and bounds them).  ``only``: read these arrays alone (the others are checked
+    from their headers but not read).  ValueError, one line, for anything else."""
     zf, where = _open(source)
     with zf:
         try:
@@ -156,7 +157,8 @@ def read_saved(source, *, n_actions: int, dim: int, shapes) -> tuple[dict, dict]
                 if got != shape or dtype.kind != kind:
                     raise _Refused(f"{where}: array {name!r} has shape {got} and dtype {dtype}, "
                                    f"expected {shape} of kind {kind!r}")
-                arrays[name] = _read_member(zf, members[name], where, name)
+                if only is None or name in only:
+                    arrays[name] = _read_member(zf, members[name], where, name)
         except _Refused as e:
             raise ValueError(str(e)) from None
         except (zipfile.BadZipFile, OSError, EOFError) as e:

@@ -57,6 +57,8 @@ __all__ = [
     "AGENTS",
     "make_agent",
     "load_agent",
+    "load_greedy",
+    "GreedyPolicy",
 ]
 
 
@@ -881,6 +883,33 @@ def load_agent(path, features, *, seed=None):
     return AGENTS[meta["agent"]]._restore(meta, arrays, features, seed)
 
 
+class GreedyPolicy:
+    """What acting greedily needs of a saved agent, and no more: its posterior means (the
+    grid's means and weights with unknown accuracy), not its covariances.  ``greedy``
+    gives the action the full agent's :meth:`KTDAgent.greedy` gives."""
+
+    def __init__(self, name, features, mus, log_weights=None):
+        self.name, self.features = name, features
+        self.mus = np.atleast_2d(mus)
+        self.weights = None if log_weights is None else np.exp(log_weights - np.logaddexp.reduce(log_weights))
+        self.t = None
+
+    def greedy(self, state) -> int:
+        Phi = np.asarray(self.features(state), dtype=float)
+        if self.weights is None:
+            return int(np.argmax(Phi @ self.mus[0]))
+        return int(np.argmax(self.weights @ (self.mus @ Phi.T)))
+
+
+def load_greedy(path, features) -> GreedyPolicy:
+    """The :class:`GreedyPolicy` of a saved agent: the file checked as :func:`load_agent`
+    checks it, but only its means (and grid weights) read."""
+    meta, arrays = _read_agent_file(path, features, only=("mu", "mus", "log_weights"))
+    if "mus" in arrays:
+        return GreedyPolicy(meta["agent"], features, arrays["mus"], arrays["log_weights"])
+    return GreedyPolicy(meta["agent"], features, arrays["mu"])
+
+
 def _digest(arrays: dict) -> str:
     h = hashlib.sha256()
     for name, a in sorted(arrays.items()):
@@ -914,7 +943,7 @@ def _action_blocked(features, n_actions, dim) -> bool:
             and features.n_features * n_actions == dim)
 
 
-def _read_agent_file(path, features):
+def _read_agent_file(path, features, only=None):
     """(meta with its config an AgentConfig, arrays) of a saved agent, checked
     (:func:`ktdfb._saved.read_saved`): the agent's name, its settings, every array's shape
     against ``features`` and the values its class checks.  ValueError, one line."""
@@ -939,8 +968,11 @@ def _read_agent_file(path, features):
         return AGENTS[meta["agent"]]._saved_shapes(meta, headers, features)
 
     try:
-        meta, arrays = read_saved(path, n_actions=n_actions, dim=dim, shapes=shapes)
-        AGENTS[meta["agent"]]._check_saved(meta, arrays)
+        meta, arrays = read_saved(path, n_actions=n_actions, dim=dim, shapes=shapes, only=only)
+        if only is None:
+            AGENTS[meta["agent"]]._check_saved(meta, arrays)
+        elif "log_weights" in arrays:
+            UnknownRhoKTDFBAgent._check_saved(meta, arrays)
     except ValueError as e:
         msg = str(e)
         raise ValueError(msg if msg.startswith(str(where)) else f"{where}: {msg}") from None

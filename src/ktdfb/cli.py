@@ -751,7 +751,7 @@ def _trained(args):
         raise _bad_argument(f"--store {args.store}: no such file")
     store = _open_store(args.store, readonly=True) if args.store is not None else None
     try:
-        return load_trained(args.source, store=store, seed=args.seed, domain=args.domain)
+        return load_trained(args.source, store=store, seed=args.seed, domain=args.domain, greedy_only=True)
     except (ValueError, StoreError) as e:
         raise _bad_argument(str(e)) from None
     finally:

@@ -18,7 +18,7 @@ import numpy as np
 
 from ._checks import positive_int
 from ._saved import read_meta
-from .agents import load_agent
+from .agents import load_agent, load_greedy
 from .presets import preset_named_by_data, resolve_preset
 
 __all__ = ["Evaluation", "agent_file_name", "load_trained", "evaluate", "watch", "save_trained"]
@@ -35,7 +35,8 @@ def save_trained(agent, domain: str, path) -> None:
     agent.save(path, domain=domain)
 
 
-def load_trained(source, *, store=None, seed: int | None = None, domain: str | None = None):
+def load_trained(source, *, store=None, seed: int | None = None, domain: str | None = None,
+                 greedy_only: bool = False):
     """(agent, domain) of a saved agent: ``source`` is an ``.npz`` written by
     :func:`save_trained` (or ``agent.save(path, domain=...)``), or, with ``store`` (a
     :class:`ktdfb.experiments.store.Store`), the id of a finished live session in it.
@@ -43,7 +44,9 @@ def load_trained(source, *, store=None, seed: int | None = None, domain: str | N
     The file or store is data: the domain it names is looked up among the built-in ones
     and never imported (:func:`ktdfb.presets.preset_named_by_data`); an agent of a user's
     own domain loads only when the caller names that domain as ``domain``.  The arrays are
-    checked against the domain's features before they are read (:func:`ktdfb.agents.load_agent`)."""
+    checked against the domain's features before they are read (:func:`ktdfb.agents.load_agent`).
+    ``greedy_only``: a :class:`ktdfb.agents.GreedyPolicy` of the means alone (what
+    :func:`evaluate` and :func:`watch` need), not the agent with its covariances."""
     if store is not None:
         rec = store.session(str(source))
         if rec.get("agent") is None:
@@ -61,6 +64,8 @@ def load_trained(source, *, store=None, seed: int | None = None, domain: str | N
         if named is None:
             raise ValueError(f"{path} does not say its domain (save it with agent.save(path, domain=...))")
     preset = preset_named_by_data(named, domain=domain, source=what)
+    if greedy_only:
+        return load_greedy(data, preset.features()), named
     return load_agent(data, preset.features(), seed=seed), named
 
 
