@@ -15,6 +15,7 @@ at its end :class:`UnsavedTrials` says how many trials are there.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import itertools
 import multiprocessing as mp
 import os
 import pathlib
@@ -30,6 +31,8 @@ from .store import StoreError, append_csv_export
 __all__ = ["run_sweep", "UnsavedTrials", "DiskFull", "unsaved_path"]
 
 _WATCH_INTERVAL_S = 0.25
+IN_FLIGHT_PER_WORKER = 2
+"""trials submitted ahead per worker: the rest of a sweep waits in its plan, not in the pool"""
 
 
 class UnsavedTrials(StoreError):
@@ -338,14 +341,22 @@ def _dispatch(todo, absorb, progress, *, jobs, address, save_dir):
         except ImportError:
             raise ImportError("--address needs the cluster extra: pip install 'ktdfb[cluster]'") from None
         client = address if hasattr(address, "submit") else Client(address)
-        # in-trial progress does not cross the cluster: the count moves as trials finish
-        futs = client.map(_cluster_trial, todo, [save_dir] * len(todo), pure=False)
+        # in-trial progress does not cross the cluster: the count moves as trials finish;
+        # trials are submitted as others finish, a few per worker at a time
+        window = max(IN_FLIGHT_PER_WORKER * len(client.scheduler_info().get("workers", {}) or [0]), 8)
         by_key = {c.key: c for c in todo}
+        queue = iter(todo)
+        futs = [client.submit(_cluster_trial, c, save_dir, pure=False) for c in itertools.islice(queue, window)]
+        done = as_completed(futs)
         try:
-            for fut in as_completed(futs):
+            for fut in done:
                 rec = fut.result()
                 absorb(rec)
                 progress.trial_done(by_key[rec["key"]])
+                for c in itertools.islice(queue, 1):
+                    nxt = client.submit(_cluster_trial, c, save_dir, pure=False)
+                    futs.append(nxt)
+                    done.add(nxt)
         except BaseException:
             client.cancel(futs)   # the cluster's workers finish nothing more for this sweep
             raise
@@ -365,14 +376,26 @@ def _dispatch(todo, absorb, progress, *, jobs, address, save_dir):
     ex = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_worker,
                                 initargs=(os.getpid(), queue))
     try:
-        futs = {ex.submit(_pool_trial, c, save_dir): c for c in todo}
-        pending = set(futs)
+        # submitted as others finish, a few per worker at a time: a sweep of many trials
+        # holds only those in flight in the pool
+        plan = iter(todo)
+        futs = {}
+
+        def top_up():
+            for c in itertools.islice(plan, max(0, IN_FLIGHT_PER_WORKER * jobs - len(pending))):
+                fut = ex.submit(_pool_trial, c, save_dir)
+                futs[fut] = c
+                pending.add(fut)
+
+        pending: set = set()
+        top_up()
         while pending:
             done, pending = cf.wait(pending, timeout=0.5, return_when=cf.FIRST_COMPLETED)
             _drain(queue, progress)
             for fut in done:
                 absorb(fut.result())
-                progress.trial_done(futs[fut])
+                progress.trial_done(futs.pop(fut))
+            top_up()
         ex.shutdown(wait=True)
     except BaseException:   # an interrupt, or a failed trial: stop every worker before returning
         _terminate_workers(ex)
