@@ -2,10 +2,11 @@
 replay take, per domain: a session of the default agent (unknown accuracy) stepped
 without a page or labels, then finished as ``ktdfb live`` finishes it.
 
-Run:  .venv/bin/python benchmarks/session_sizes.py [DOMAIN ...] [--steps 100]
+Run:  .venv/bin/python benchmarks/session_sizes.py [DOMAIN ...] [--steps 100] [--label-every K]
 
-With no label given no grid point is pruned: the store then holds all 36 covariance
-triangles, the most a session of that length can hold.
+With no label every grid point holds the same posterior, stored once; ``--label-every K``
+labels every K-th step with the trainer's reference verdict (the posteriors then differ,
+and the points that labels have not pruned are stored each).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import time
 
 from ktdfb.experiments.store import Store
 from ktdfb.live.server import LiveRunner
+from ktdfb.references import reference_policy
 from ktdfb.session import SessionConfig
 
 
@@ -32,8 +34,10 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("domains", nargs="*", default=["pendulum", "mountain-car", "acrobot", "octopus"])
     ap.add_argument("--steps", type=int, default=100)
+    ap.add_argument("--label-every", type=int, default=0, help="label every K-th step (default 0: none)")
     args = ap.parse_args()
     folder = pathlib.Path(tempfile.mkdtemp())
+    print(f"labels: {'every ' + str(args.label_every) + ' steps' if args.label_every else 'none'}")
     print(f"| domain | store after {args.steps} steps (MB) | finish (s) | evaluate --episodes 5 (s) | replay (s) |")
     print("|---|---|---|---|---|")
     for dom in args.domains:
@@ -41,8 +45,12 @@ def main():
         with Store(path) as st:
             runner = LiveRunner(SessionConfig(dom, "ktd-fb-unknown", window=10), store=st, session_id="s",
                                 max_steps=args.steps)
+            policy = reference_policy(dom) if args.label_every else None
             for _ in range(args.steps):
-                runner.advance()
+                frame = runner.advance()
+                if policy is not None and frame["step"] % args.label_every == 0:
+                    rec = runner.session.current
+                    runner.session.label(rec.step, int(policy(rec.state)) == rec.action)
             t0 = time.time()
             runner.finish()
             finish = time.time() - t0

@@ -648,9 +648,20 @@ class UnknownRhoKTDFBAgent(KTDAgent):
         return out
 
     def _saved_arrays(self):
+        # each distinct triangle once: until the first label every grid point holds the same
+        # posterior (reward-only updates do not depend on rho), and a point's index says which
         g = self._grid
-        out = {"mus": g.mus, "Sigmas_tril": np.stack([tril_pack(g.L(i)) for i in range(g.mus.shape[0])]),
-               "log_weights": self.log_weights}
+        rows, index, seen = [], np.empty(g.mus.shape[0], dtype=np.int64), {}
+        for i in range(g.mus.shape[0]):
+            packed = tril_pack(g.L(i))
+            key = hashlib.sha256(memoryview(packed).cast("B")).digest()
+            if key not in seen or not np.array_equal(rows[seen[key]], packed):
+                seen[key] = len(rows)
+                rows.append(packed)
+            index[i] = seen[key]
+        out = {"mus": g.mus, "Sigmas_tril": np.stack(rows), "log_weights": self.log_weights}
+        if len(rows) < g.mus.shape[0]:
+            out["Sigmas_index"] = index
         if self.alive.size < len(self.config.rho_grid) ** 2:   # only the points still alive
             out["alive"] = self.alive
         return out
@@ -665,9 +676,10 @@ class UnknownRhoKTDFBAgent(KTDAgent):
             Sigmas = arrays["Sigmas"]
         else:
             packed = arrays["Sigmas_tril"]
-            Sigmas = np.empty((packed.shape[0], self.dim, self.dim))
-            for i in range(packed.shape[0]):
-                tril_unpack(packed[i], self.dim, out=Sigmas[i])
+            index = arrays.get("Sigmas_index", np.arange(packed.shape[0]))
+            Sigmas = np.empty((index.size, self.dim, self.dim))
+            for i, j in enumerate(index.tolist()):
+                tril_unpack(packed[j], self.dim, out=Sigmas[i])
         self._grid = PosteriorGrid(arrays["mus"], Sigmas)
         self.log_weights = np.array(arrays["log_weights"], dtype=float)
 
@@ -678,8 +690,11 @@ class UnknownRhoKTDFBAgent(KTDAgent):
         m = m[0]
         if not 1 <= m <= n:
             raise ValueError(f"a saved unknown-accuracy agent holds 1 to {n} grid points, not {m}")
+        u = (headers.get("Sigmas_tril") or (m,))[0] if "Sigmas_index" in headers else m
+        if not 1 <= u <= m:
+            raise ValueError(f"a saved unknown-accuracy agent holds 1 to {m} distinct covariances, not {u}")
         cov = ({"Sigmas": ((m, d, d), "f", True)} if "Sigmas" in headers
-               else {"Sigmas_tril": ((m, d * (d + 1) // 2), "f", True)})
+               else {"Sigmas_tril": ((u, d * (d + 1) // 2), "f", True), "Sigmas_index": ((m,), "i", u < m)})
         return {"mus": ((m, d), "f", True), **cov, "log_weights": ((m,), "f", True), "alive": ((m,), "i", m < n)}
 
     @classmethod
@@ -688,6 +703,9 @@ class UnknownRhoKTDFBAgent(KTDAgent):
         alive = arrays.get("alive")
         if alive is not None and (alive.min() < 0 or alive.max() >= n or (np.diff(alive) <= 0).any()):
             raise ValueError(f"alive must be increasing grid indices in [0, {n})")
+        index = arrays.get("Sigmas_index")
+        if index is not None and (index.min() < 0 or index.max() >= arrays["Sigmas_tril"].shape[0]):
+            raise ValueError("Sigmas_index must name rows of Sigmas_tril")
         lw = arrays["log_weights"]
         if np.isnan(lw).any() or (lw == np.inf).any() or not np.isfinite(lw).any():
             raise ValueError("log_weights must be log-probabilities (no NaN or +inf, one finite at least)")
