@@ -468,3 +468,23 @@ def test_browser_pause_resume_labels_speed_and_drawing(tmp_path):
         time.sleep(0.8)
         assert runner.session.t == t_closed
         browser.close()
+
+
+def test_a_large_agent_is_stored_in_parts_and_read_back_whole(tmp_path, monkeypatch):
+    from ktdfb.experiments import store as store_module
+
+    monkeypatch.setattr(store_module, "CHUNK", 1000)      # parts of 1000 bytes: an octopus agent's 1 GB, in small
+    runner = LiveRunner(SessionConfig("pendulum", "ktd-fb-unknown", window=2), session_id="big",
+                        store=Store(tmp_path / "s.sqlite"), max_steps=30)
+    for _ in range(30):
+        frame = runner.advance()
+        runner.session.label(frame["step"], frame["action"] == 1)
+    runner.finish()
+    buf = __import__("io").BytesIO()
+    runner.session.agent.save(buf, domain="pendulum")
+    runner.store.close()
+    with Store(tmp_path / "s.sqlite", readonly=True) as st:
+        rec = st.session("big")
+        (parts,) = st._query("SELECT count(*) FROM session_chunks")[0]
+    assert parts > 10 and rec["agent"] == buf.getvalue()
+    assert replay_session(rec).agent.posterior_digest() == rec["final_digest"]

@@ -64,3 +64,11 @@ def test_each_preset_mistake_is_one_line_naming_the_field(mymod, capsys, name, c
         main(["run", name, "ktd-fb", "--steps", "20", "--trials", "1", "--jobs", "1", "--quiet"])
     assert match in _one_line(e, capsys)
     assert e.value.code == code or (code == 1 and isinstance(e.value.code, str))
+
+
+def test_the_built_in_presets_pass_their_own_check_and_name_what_people_see():
+    from ktdfb.presets import PRESETS, check_preset
+
+    for name, preset in PRESETS.items():
+        check_preset(preset, name)
+        assert preset.goal and len(preset.action_names) == preset.n_actions and preset.state_names

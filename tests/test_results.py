@@ -387,3 +387,23 @@ def test_the_octopus_adversarial_check_on_the_page_holds_in_the_records():
     for seed, r in adversarial.items():
         assert ones[seed]["config"]["steps"] >= r["config"]["steps"]
         assert _truncation_mismatch(r, ones[seed]) is None, seed
+
+
+def test_report_puts_a_legend_in_every_figure2_panel_and_names_each_differing_seed_once(tmp_path, monkeypatch):
+    pytest.importorskip("matplotlib")
+    import matplotlib.axes
+
+    from ktdfb.experiments.report import report_stored
+    from ktdfb.experiments.runner import TrialConfig, run_trial
+
+    legends = []
+    real = matplotlib.axes.Axes.legend
+    monkeypatch.setattr(matplotlib.axes.Axes, "legend", lambda self, *a, **k: legends.append(self) or real(self, *a, **k))
+    recs = [run_trial(TrialConfig.of(d, "ktd", seed=s, steps=60)) for d in ("pendulum", "mountain-car") for s in (0, 1)]
+    other = {**recs[0], "platform": "another machine", "finished": recs[0]["finished"] + 1,
+             "episode_ends": recs[0]["episode_ends"] + [60] if 60 not in recs[0]["episode_ends"] else [1]}
+    differing = [(other, recs[0]), (other, recs[0])]     # one trial met twice (two stores)
+    _, written, skipped, _, note = report_stored(recs, ["pendulum", "mountain-car"], tmp_path, differing,
+                                                 command="test")
+    assert skipped is None and len(legends) == 2 and len(set(map(id, legends))) == 2
+    assert note.count("ktd seed 0") == 1

@@ -105,6 +105,11 @@ class DomainPreset:
                                 periodic=self.periodic, width=self.rbf_width)
 
 
+# the octopus' observation (envs/octopus.py): the base's angle and angular speed, then
+# (x, y, vx, vy) of upper nodes 1..10 and of lower nodes 1..10
+OCTOPUS_STATE_NAMES = ("theta", "omega") + tuple(
+    f"{side}{i} {q}" for side in ("upper", "lower") for i in range(1, 11) for q in ("x", "y", "vx", "vy"))
+
 PRESETS = {
     "pendulum": DomainPreset(
         env_id="ktdfb/InvertedPendulum-v0", env_kwargs={"noise": 10.0}, n_actions=3,
@@ -137,6 +142,7 @@ PRESETS = {
         rbf_low=tuple(OCTOPUS_INPUT_LOW), rbf_high=tuple(OCTOPUS_INPUT_HIGH), rbf_centres=(4,),
         periodic=(True,) + (False,) * 82, prior_var=1.0, prior_mean=-20.0, sigma_r=math.sqrt(10.0),
         rbf_inputs=octopus_inputs, episode_limit=1500, bqlps_refit_labels=500, grid_prune=1e-9,
+        state_names=OCTOPUS_STATE_NAMES,
         action_names=("rotate CCW", "rotate CW", "dorsal base half", "transverse base half", "ventral base half",
                       "dorsal tip half", "transverse tip half", "ventral tip half"),
         goal="touch the target with the arm's tip by contracting its muscles (1500 steps, then a restart)"),
