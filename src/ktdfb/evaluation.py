@@ -94,8 +94,9 @@ class Evaluation:
     def summary(self) -> str:
         what = "failed" if self.counts == "failures" else "reached the goal"
         better = "longer is better" if self.counts == "failures" else "shorter is better"
-        return (f"{self.domain}: {self.episodes} greedy episodes, {sum(self.finished)} {what}; episode length "
-                f"{self.mean_length:.1f} +- {self.se_length:.1f} steps (s.e.; {better})")
+        spread = f" +- {self.se_length:.1f} steps (s.e.; {better})" if self.episodes > 1 else f" steps ({better})"
+        return (f"{self.domain}: {self.episodes} greedy episode{'s' if self.episodes > 1 else ''}, "
+                f"{sum(self.finished)} {what}; episode length {self.mean_length:.1f}{spread}")
 
 
 def _greedy_episode(agent, env, seed, max_steps, on_frame=None):
