@@ -1,0 +1,109 @@
+"""What a first run costs in compiled kernels: numba's compile time per kernel on an empty
+cache, and the wall time of ``ktdfb run DOMAIN AGENT --steps 20 --trials 1 --jobs 1`` per
+built-in domain and agent, cold (an empty numba cache of its own) and warm (that cache
+filled by the cold run).
+
+Run:  .venv/bin/python benchmarks/compile.py [--domains ...] [--agents ...] [--kernels-only | --runs-only]
+
+The kernels part runs, in one fresh process with an empty cache, a 20-step trial of every
+domain and agent asked for, and records each compilation numba reports (its
+``numba:compile`` events): a kernel's time includes the kernels it compiles inside it,
+so the table gives each kernel's own time (its time less its nested compilations) and
+its total.  Each run of the runs part is a fresh process with ``NUMBA_CACHE_DIR`` set to a
+folder of its own.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+DOMAINS = ("pendulum", "mountain-car", "acrobot", "octopus")
+AGENTS = ("ktd", "ktd-fb", "ktd-fb-unknown", "bql-ps")
+
+_KERNELS = """
+import json, sys, time
+from numba.core import event
+from ktdfb.experiments.runner import TrialConfig, run_trial
+
+stack, own, total = [], {}, {}
+
+class Listener(event.Listener):
+    def on_start(self, ev):
+        stack.append([time.perf_counter(), 0.0])
+
+    def on_end(self, ev):
+        t0, inner = stack.pop()
+        dt = time.perf_counter() - t0
+        d = ev.data.get("dispatcher")
+        name = getattr(getattr(d, "py_func", None), "__qualname__", str(d))
+        mod = getattr(getattr(d, "py_func", None), "__module__", "")
+        key = f"{mod}.{name}"
+        own[key] = own.get(key, 0.0) + dt - inner
+        total[key] = total.get(key, 0.0) + dt
+        if stack:
+            stack[-1][1] += dt
+
+event.install_listener("numba:compile", Listener())
+for domain, agent in json.loads(sys.argv[1]):
+    t0 = time.perf_counter()
+    run_trial(TrialConfig.of(domain, agent, seed=0, steps=20))
+    print(json.dumps({"run": [domain, agent], "s": time.perf_counter() - t0}), flush=True)
+print(json.dumps({"own": own, "total": total}))
+"""
+
+
+def _env(cache):
+    return {**os.environ, "NUMBA_CACHE_DIR": cache}
+
+
+def kernels(pairs):
+    with tempfile.TemporaryDirectory() as cache:
+        out = subprocess.run([sys.executable, "-c", _KERNELS, json.dumps(pairs)], capture_output=True, text=True,
+                             env=_env(cache), check=True)
+    lines = [json.loads(x) for x in out.stdout.strip().splitlines()]
+    for r in lines[:-1]:
+        print(f"first 20-step trial of {r['run'][0]} {r['run'][1]} in the same process: {r['s']:.1f} s")
+    own, total = lines[-1]["own"], lines[-1]["total"]
+    print(f"\n{len(own)} kernels compiled, {sum(own.values()):.1f} s in all\n")
+    print("| kernel | own compile (s) | with its nested kernels (s) |\n|---|---|---|")
+    for k in sorted(own, key=own.get, reverse=True):
+        print(f"| {k} | {own[k]:.2f} | {total[k]:.2f} |")
+
+
+def runs(pairs):
+    print("| domain | agent | cold (s) | warm (s) |\n|---|---|---|---|")
+    for domain, agent in pairs:
+        with tempfile.TemporaryDirectory() as cache:
+            argv = [sys.executable, "-m", "ktdfb.cli", "run", domain, agent, "--steps", "20", "--trials", "1",
+                    "--jobs", "1", "--quiet"]
+            times = []
+            for _ in range(2):
+                t0 = time.perf_counter()
+                subprocess.run(argv, capture_output=True, check=True, env=_env(cache))
+                times.append(time.perf_counter() - t0)
+        print(f"| {domain} | {agent} | {times[0]:.1f} | {times[1]:.1f} |", flush=True)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--domains", nargs="+", default=list(DOMAINS))
+    ap.add_argument("--agents", nargs="+", default=list(AGENTS))
+    ap.add_argument("--kernels-only", action="store_true")
+    ap.add_argument("--runs-only", action="store_true")
+    args = ap.parse_args()
+    pairs = [[d, a] for d in args.domains for a in args.agents]
+    if not args.runs_only:
+        kernels(pairs)
+        print()
+    if not args.kernels_only:
+        runs(pairs)
+
+
+if __name__ == "__main__":
+    main()
