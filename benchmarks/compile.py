@@ -49,7 +49,7 @@ class Listener(event.Listener):
         if stack:
             stack[-1][1] += dt
 
-event.install_listener("numba:compile", Listener())
+event.register("numba:compile", Listener())
 for domain, agent in json.loads(sys.argv[1]):
     t0 = time.perf_counter()
     run_trial(TrialConfig.of(domain, agent, seed=0, steps=20))

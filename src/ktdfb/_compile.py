@@ -8,6 +8,11 @@ import pathlib
 
 __all__: list[str] = []
 
+# the first run of each built-in domain and agent on an empty cache, in seconds, on a
+# 2-core machine (benchmarks/compile.py, docs/performance.md "First run"): most of it is
+# numba compiling the feedback kernel and the truncated-normal engine it calls
+FIRST_RUN_S = {"ktd": 5, "ktd-fb": 51, "ktd-fb-unknown": 84, "bql-ps": 36}
+
 # the modules that define cached kernels (numba writes MODULE.FUNCTION-LINE.pyXY.nbi
 # beside them, in __pycache__)
 _KERNEL_MODULES = ("_special", "_linalg", "_feedback_kernels", "tmvn/_small_linalg", "tmvn/_quad", "tmvn/_exact",
@@ -26,3 +31,9 @@ def kernels_cached() -> bool:
         if not any(cache.glob(f"{name}.*.nbi")):
             return False
     return True
+
+
+def first_run_estimate(agents) -> int:
+    """Seconds the kernels of a first run of ``agents`` take to compile, about (the most
+    measured over the built-in domains: :data:`FIRST_RUN_S`)."""
+    return max((FIRST_RUN_S.get(a, max(FIRST_RUN_S.values())) for a in agents), default=0)

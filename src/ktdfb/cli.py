@@ -433,7 +433,7 @@ def _sweep(cfgs, args) -> dict:
         raise _bad_argument(f"--spill {args.spill}: " + ("needs --store" if args.store is None
                                                          else "not a writable folder"))
     client = _connect(args.address) if args.address else None
-    _say_if_compiling(args.quiet)
+    _say_if_compiling(args.quiet, {c.agent for c in cfgs})
     store = _open_store(args.store)
     try:
         return run_sweep(cfgs, store=store, jobs=args.jobs, address=client, quiet=args.quiet,
@@ -568,7 +568,7 @@ def cmd_live(args) -> int:
         if e.errno in (None, errno.EADDRNOTAVAIL):
             raise _bad_argument(e.strerror or str(e)) from None
         raise SystemExit(f"ktdfb: error: {e.strerror}") from None
-    _say_if_compiling()
+    _say_if_compiling(agents=(args.agent,))
     store = _open_store(args.store)
     try:
         runner = LiveRunner(cfg, steps_per_second=args.steps_per_second, store=store, max_steps=args.max_steps)
@@ -734,12 +734,15 @@ def cmd_replay(args) -> int:
     return 0 if same else 1
 
 
-def _say_if_compiling(quiet=False):
-    """Say so before numba compiles the kernels (minutes, once; then they load from its cache)."""
-    from ._compile import kernels_cached
+def _say_if_compiling(quiet=False, agents=()):
+    """Say so, and about how long it takes, before numba compiles the kernels (once; then
+    they load from its cache)."""
+    from ._compile import first_run_estimate, kernels_cached
 
     if not quiet and not kernels_cached():
-        print("ktdfb: compiling kernels (first run only; a few minutes, then cached)", file=sys.stderr, flush=True)
+        est = first_run_estimate(agents or AGENT_NAMES)
+        print(f"ktdfb: compiling kernels (first run only on this machine, then loaded from numba's cache): "
+              f"about {est} s on 2 cores, more where workers compile side by side", file=sys.stderr, flush=True)
 
 
 def _trained(args):
