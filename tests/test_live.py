@@ -209,6 +209,16 @@ def _server(runner):
         th.join(10)
 
 
+def _open_page(p, exe, url):
+    """A headless Chromium showing the page at ``url`` once its first frame has arrived
+    (the harness evaluates scripts, so the page's CSP is bypassed): (browser, page)."""
+    browser = p.chromium.launch(executable_path=exe, headless=True, args=["--no-sandbox"])
+    page = browser.new_context(bypass_csp=True).new_page()
+    page.goto(url)
+    page.wait_for_function("window.ktdfb.frame !== null", timeout=15000)
+    return browser, page
+
+
 def _chromium():
     pw = pytest.importorskip("playwright.sync_api", reason="the browser test needs playwright: "
                              "pip install 'ktdfb[browser-test]'")
@@ -348,10 +358,7 @@ def test_a_page_that_reloads_mid_session_shows_its_history(tmp_path):
     runner = LiveRunner(SessionConfig("pendulum", "ktd-fb", seed=1, window=6), steps_per_second=30.0,
                         session_id="reload")
     with _server(runner) as (url, _), pw.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=exe, headless=True, args=["--no-sandbox"])
-        page = browser.new_context(bypass_csp=True).new_page()
-        page.goto(url)
-        page.wait_for_function("window.ktdfb.frame !== null", timeout=15000)
+        browser, page = _open_page(p, exe, url)
         _drive(page, runner, 6, lambda s, a: pendulum_heuristic(s) == a)
         page.wait_for_function("window.ktdfb.frame.finished >= 2", timeout=30000)
         page.click("#pause")
@@ -383,10 +390,7 @@ def test_scripted_person_through_the_page_learns_like_the_simulated_trainer(tmp_
     runner = LiveRunner(SessionConfig("pendulum", "ktd-fb", 1.0, 1.0, seed=5, window=10),
                         steps_per_second=40.0, max_steps=n)
     with _server(runner) as (url, _), pw.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=exe, headless=True, args=["--no-sandbox"])
-        page = browser.new_context(bypass_csp=True).new_page()
-        page.goto(url)
-        page.wait_for_function("window.ktdfb.frame !== null", timeout=15000)
+        browser, page = _open_page(p, exe, url)
         _drive(page, runner, 120, lambda s, a: pendulum_heuristic(s) == a)
         page.wait_for_function("window.ktdfb.ended !== undefined", timeout=15000)
         browser.close()

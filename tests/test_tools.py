@@ -269,21 +269,27 @@ env.close()
     assert shape.strip() == "(300, 240, 3" and int(inked) > 500
 
 
-def test_ktdfb_live_end_to_end_saves_the_agent(tmp_path):
-    """The command itself: bind, print the address, step while a page is connected, end at
-    --max-steps, store the session with its agent (then evaluate reads it)."""
-    pytest.importorskip("uvicorn")
-    websockets = pytest.importorskip("websockets.sync.client")
-    import re
+def _live_command(tmp_path, *options):
+    """``ktdfb live pendulum`` on a free port with a store in tmp_path: (process, port, store)."""
     import socket
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     store = tmp_path / "live.sqlite"
-    proc = subprocess.Popen([sys.executable, "-m", "ktdfb.cli", "live", "pendulum", "--port", str(port), "--max-steps",
-                             "15", "--steps-per-second", "30", "--window", "2", "--store", str(store)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, "-m", "ktdfb.cli", "live", "pendulum", "--port", str(port), *options,
+                             "--store", str(store)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return proc, port, store
+
+
+def test_ktdfb_live_end_to_end_saves_the_agent(tmp_path):
+    """The command itself: bind, print the address, step while a page is connected, end at
+    --max-steps, store the session with its agent (then evaluate reads it)."""
+    pytest.importorskip("uvicorn")
+    websockets = pytest.importorskip("websockets.sync.client")
+    import re
+
+    proc, port, store = _live_command(tmp_path, "--max-steps", "15", "--steps-per-second", "30", "--window", "2")
     try:
         line = proc.stdout.readline()
         token = re.search(r"open http://127\.0\.0\.1:\d+/\?token=(\S+)", line).group(1)
@@ -311,15 +317,8 @@ def test_a_signal_ends_a_live_session_saved_and_said_without_a_traceback(tmp_pat
     pytest.importorskip("uvicorn")
     websockets = pytest.importorskip("websockets.sync.client")
     import re
-    import socket
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    store = tmp_path / "live.sqlite"
-    proc = subprocess.Popen([sys.executable, "-m", "ktdfb.cli", "live", "pendulum", "--port", str(port),
-                             "--steps-per-second", "30", "--store", str(store)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc, port, store = _live_command(tmp_path, "--steps-per-second", "30")
     try:
         token = re.search(r"token=(\S+)", proc.stdout.readline()).group(1)
         with websockets.connect(f"ws://127.0.0.1:{port}/ws?token={token}") as ws:
