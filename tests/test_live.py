@@ -492,3 +492,43 @@ def test_a_large_agent_is_stored_in_parts_and_read_back_whole(tmp_path, monkeypa
         (parts,) = st._query("SELECT count(*) FROM session_chunks")[0]
     assert parts > 10 and rec["agent"] == buf.getvalue()
     assert replay_session(rec).agent.posterior_digest() == rec["final_digest"]
+
+
+def test_a_posterior_over_the_limit_keeps_its_means_and_replay_rebuilds_it(tmp_path, monkeypatch, capsys):
+    from ktdfb.agents import load_agent, load_greedy
+    from ktdfb.cli import main
+    from ktdfb.evaluation import load_trained
+    from ktdfb.live import server as server_module
+    from ktdfb.presets import resolve_preset
+
+    monkeypatch.setattr(server_module, "SESSION_AGENT_BYTES", 1000)   # every posterior is over it
+    path = tmp_path / "s.sqlite"
+    runner = LiveRunner(SessionConfig("pendulum", "ktd-fb-unknown", window=2), session_id="m",
+                        store=Store(path), max_steps=40)
+    for _ in range(40):
+        frame = runner.advance()
+        runner.session.label(frame["step"], frame["action"] == 1)
+    runner.finish()
+    whole = runner.session.agent
+    runner.store.close()
+    with Store(path, readonly=True) as st:
+        rec = st.session("m")
+        store_size = len(rec["agent"])
+        # the means and weights only: greedy acting is the agent's, the covariances are absent
+        policy, _ = load_trained("m", store=st, greedy_only=True)
+        with pytest.raises(ValueError, match="means only.*replay m --store .*--save-agent"):
+            load_trained("m", store=st)
+    features = resolve_preset("pendulum").features()
+    with pytest.raises(ValueError, match="means only"):
+        load_agent(rec["agent"], features)
+    assert store_size < sum(a.nbytes for a in whole._saved_arrays().values()) / 10
+    states = np.random.default_rng(1).uniform(-1, 1, size=(50, 2))
+    assert [policy.greedy(s) for s in states] == [whole.greedy(s) for s in states] == \
+        [load_greedy(rec["agent"], features).greedy(s) for s in states]
+    out = tmp_path / "rebuilt.npz"
+    assert main(["replay", "m", "--store", str(path), "--save-agent", str(out)]) == 0
+    assert "identical bit for bit" in capsys.readouterr().out
+    rebuilt = load_agent(out, features)
+    assert rebuilt.posterior_digest() == rec["final_digest"] == whole.posterior_digest()
+    with pytest.raises(SystemExit):      # never over the store it reads
+        main(["replay", "m", "--store", str(path), "--save-agent", str(path)])

@@ -12,7 +12,7 @@ import pytest
 
 from ktdfb.experiments.runner import TrialConfig, run_trial
 from ktdfb.experiments.store import Store, read_csv_export
-from ktdfb.queries import Asker, binary_entropy, label_information, prob_action_optimal
+from ktdfb.queries import SPEND, Asker, allowance, binary_entropy, label_information, prob_action_optimal
 
 
 def _mutual_information(p, rho_tp, rho_tn):
@@ -65,34 +65,53 @@ class _Fixed:
         return 1.0, 1.0
 
 
+def test_the_schedule_spends_early_and_reaches_the_budget_at_the_horizon():
+    H, B = 2000, 0.1
+    A = np.array([allowance(t, B, H)[0] for t in range(1, 3 * H)])
+    assert A[H - 1] == pytest.approx(B * H) and np.all(np.diff(A) > 0)
+    assert np.allclose(A[H:], B * np.arange(H + 1, 3 * H))          # even pacing after the horizon
+    assert A[H // 4 - 1] == pytest.approx(B * H * 0.25 ** SPEND)    # half the budget by about a sixth
+    assert allowance(100, B, H, early=False) == (B * 100, B)
+    t = np.arange(1, H)                     # the rate is the schedule's slope, capped at one step per step
+    rate = np.array([allowance(int(x), B, H)[1] for x in t])
+    assert np.allclose(rate, np.minimum(1.0, B * SPEND * (t / H) ** (SPEND - 1.0)))
+
+
 @pytest.mark.parametrize("budget", [0.02, 0.05, 0.1, 0.2, 0.5])
 @pytest.mark.parametrize("scores", ["random", "rising", "falling", "constant", "bursts"])
-def test_the_pacer_spends_its_budget_within_ten_percent_and_never_overspends(budget, scores):
+@pytest.mark.parametrize("query", ["uncertainty", "random"])
+def test_the_pacer_spends_its_budget_within_ten_percent_and_never_overspends(budget, scores, query):
     T = 2000
     rng = np.random.default_rng(7)
     p = {"random": rng.uniform(0.01, 0.99, T), "rising": np.linspace(0.5, 0.999, T),
          "falling": np.linspace(0.999, 0.5, T), "constant": np.full(T, 0.7),
          "bursts": np.where((np.arange(T) // 100) % 5 == 0, 0.5, 0.999)}[scores]
-    asker, agent = Asker(budget, "uncertainty", seed=1), _Fixed(p)
+    asker, agent = Asker(budget, query, seed=1, horizon=T), _Fixed(p)
     asked = []
     for t in range(1, T + 1):
         asked.append(asker.ask(agent, None, 1))
-        assert sum(asked) <= budget * t + 1e-9
+        # at most the schedule's allowance: early for a score, even for the random rule
+        assert sum(asked) <= allowance(t, budget, T, early=query != "random")[0] + 1e-9
     assert abs(sum(asked) - budget * T) <= 0.1 * budget * T, sum(asked)
 
 
 def test_the_pacer_asks_about_the_highest_scoring_steps():
     rng = np.random.default_rng(3)
     p = rng.uniform(0.5, 0.9999, 5000)
-    asker = Asker(0.1, "uncertainty", seed=0)
+    asker = Asker(0.1, "uncertainty", seed=0, horizon=p.size)
     agent = _Fixed(p)
     asked = np.array([asker.ask(agent, None, 1) for _ in range(p.size)])
     h = np.array([binary_entropy(x) for x in p])
-    assert h[asked].mean() > np.quantile(h, 0.8)      # the asked steps are the top scores, near enough
+    # the schedule opens by asking every step; over the last four fifths, where it asks
+    # about (1 - 0.2^SPEND) / 0.8 B of the steps (6%), the asked steps are the top scores
+    late = np.arange(p.size) >= p.size // 5
+    share = (1 - 0.2**SPEND) / 0.8 * 0.1
+    assert asked[:50].all() and abs(asked[late].mean() - share) < 0.1 * share
+    assert h[asked & late].mean() > np.quantile(h[late], 0.8)
 
 
 @pytest.mark.parametrize("agent", ["ktd-fb", "ktd-fb-unknown", "bql-ps"])
-@pytest.mark.parametrize("query", ["active", "random"])
+@pytest.mark.parametrize("query", ["active", "early", "random"])
 def test_a_trial_under_a_budget_asks_its_share_and_its_trainer_answers_only_that(agent, query):
     cfg = TrialConfig.of("pendulum", agent, 0.8, 0.7, seed=2, steps=600, label_budget=0.1, query=query)
     rec = run_trial(cfg)

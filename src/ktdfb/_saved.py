@@ -89,11 +89,13 @@ def _meta(zf, members, where) -> dict:
         v = meta.get(key)
         if not isinstance(v, kind) or isinstance(v, bool):
             raise _Refused(f"{where}: meta {key} must be a {kind.__name__}, got {v!r}"[:200])
-    extra = set(meta) - {"agent", "config", "n_actions", "dim", "t", "domain"}
+    extra = set(meta) - {"agent", "config", "n_actions", "dim", "t", "domain", "means_only"}
     if extra:
         raise _Refused(f"{where}: meta has unknown fields {sorted(extra)}"[:200])
     if "domain" in meta and not isinstance(meta["domain"], str):
         raise _Refused(f"{where}: meta domain must be a string")
+    if "means_only" in meta and meta["means_only"] is not True:
+        raise _Refused(f"{where}: meta means_only must be true where present")
     if meta["t"] < 0:
         raise _Refused(f"{where}: meta t must be >= 0, got {meta['t']}")
     return meta

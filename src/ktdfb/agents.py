@@ -370,18 +370,27 @@ class KTDAgent:
         Sigma = arrays["Sigma"] if "Sigma" in arrays else tril_unpack(arrays["Sigma_tril"], self.dim)
         self.post = Posterior(arrays["mu"], Sigma)
 
-    def save(self, path, *, domain: str | None = None) -> str:
+    def save(self, path, *, domain: str | None = None, means_only: bool = False,
+             max_bytes: int | None = None) -> str:
         """Write the posterior and settings to a numpy ``.npz`` file (a path or a binary
         file): Sigma as its packed lower triangle, and with unknown accuracy only the grid
         points still alive; ``domain``: the preset it learned on, recorded for
-        :func:`ktdfb.evaluation.load_trained`.  Returns :meth:`posterior_digest`."""
+        :func:`ktdfb.evaluation.load_trained`.  ``means_only`` (or a posterior of more than
+        ``max_bytes``): write what greedy acting needs (the means, and the grid's weights)
+        and no covariance: such a file loads as a :class:`GreedyPolicy`
+        (:func:`load_greedy`), not as an agent.  Returns :meth:`posterior_digest` (of the
+        whole posterior, either way)."""
         meta = {"agent": self.name, "config": asdict(self.config), "n_actions": self.n_actions,
                 "dim": self.dim, "t": self.t}
         if domain is not None:
             meta["domain"] = domain
         arrays = self._saved_arrays()
+        digest = _digest(arrays)
+        if means_only or (max_bytes is not None and sum(a.nbytes for a in arrays.values()) > max_bytes):
+            meta["means_only"] = True
+            arrays = {k: v for k, v in arrays.items() if not k.startswith("Sigma")}
         np.savez(path, meta=np.array(json.dumps(meta)), **arrays)
-        return _digest(arrays)
+        return digest
 
     def posterior_digest(self) -> str:
         """SHA-256 of the posterior as :meth:`save` writes it (names, shapes, dtypes and
@@ -983,7 +992,12 @@ def _read_agent_file(path, features, only=None):
             raise ValueError(f"settings that are not an agent's ({e})"[:300]) from None
         if len(meta["config"].rho_grid) > MAX_RHO_GRID:
             raise ValueError(f"rho_grid of {len(meta['config'].rho_grid)} values (at most {MAX_RHO_GRID})")
-        return AGENTS[meta["agent"]]._saved_shapes(meta, headers, features)
+        want = AGENTS[meta["agent"]]._saved_shapes(meta, headers, features)
+        if meta.get("means_only"):
+            if only is None:
+                raise ValueError(MEANS_ONLY)
+            want = {k: v for k, v in want.items() if not k.startswith("Sigma")}
+        return want
 
     try:
         meta, arrays = read_saved(path, n_actions=n_actions, dim=dim, shapes=shapes, only=only)
@@ -996,6 +1010,10 @@ def _read_agent_file(path, features, only=None):
         raise ValueError(msg if msg.startswith(str(where)) else f"{where}: {msg}") from None
     return meta, arrays
 
+
+MEANS_ONLY = ("holds the means only (what greedy acting needs), not the covariances: load it with "
+              "load_greedy, or rebuild the whole agent by replaying its session (ktdfb replay ID --store "
+              "STORE --save-agent PATH)")
 
 MAX_RHO_GRID = 21
 """the longest ``rho_grid`` a saved agent may have (21 values: a grid of step 0.05 over

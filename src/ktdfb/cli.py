@@ -269,6 +269,10 @@ def _store_commands(command):
     rp = command("replay", "re-run a logged live session and compare its final posterior")
     rp.add_argument("session", help="the session id (ktdfb live prints it)")
     rp.add_argument("--store", type=pathlib.Path, required=True, help="the live store that logged it")
+    rp.add_argument("--save-agent", type=pathlib.Path, default=None, metavar="PATH",
+                    help="write the replayed agent, covariances and all, to PATH (.npz) when it matches the "
+                         "logged one bit for bit (a session whose posterior was too large to store keeps "
+                         "its means only)")
     _domain_option(rp)
 
 
@@ -547,7 +551,8 @@ def cmd_live(args) -> int:
     _check_store_path(args.store)
     try:
         cfg = SessionConfig(args.domain, args.agent, args.rho_tp, args.rho_tn, args.seed, args.window,
-                            label_budget=args.label_budget, query=args.query).validate()
+                            label_budget=args.label_budget, query=args.query,
+                            horizon=args.max_steps if args.label_budget < 1.0 else None).validate()
     except ValueError as e:
         raise _bad_argument(str(e)) from None
     try:
@@ -704,6 +709,10 @@ def cmd_replay(args) -> int:
 
     if not args.store.is_file():
         raise _bad_argument(f"no store at {args.store}")
+    if args.save_agent is not None:
+        _refuse_overlap({"--save-agent": args.save_agent}, {"--store": args.store})
+        if args.save_agent.is_dir() or not args.save_agent.parent.is_dir():
+            raise _bad_argument(f"--save-agent {args.save_agent} must be a file in a folder that exists")
     store = _open_store(args.store, readonly=True)
     try:
         try:
@@ -722,6 +731,9 @@ def cmd_replay(args) -> int:
         print(f"session {args.session} did not finish (no final posterior was logged: its process was "
               f"stopped): replayed its {sess.t} steps up to its last logged label, with {len(rec['labels'])} "
               f"labels, {sess.finished} finished episodes; nothing to compare it with")
+        if args.save_agent is not None:
+            print(f"ktdfb: not writing --save-agent {args.save_agent}: an unfinished session has no logged "
+                  "agent to check the replay against", file=sys.stderr)
         return 0
     if rec.get("final_digest") is not None:      # the stored agent's posterior, by its digest
         same = sess.agent.posterior_digest() == rec["final_digest"]
@@ -731,6 +743,15 @@ def cmd_replay(args) -> int:
     print(f"session {args.session}: replayed {sess.t} steps with {len(rec['labels'])} labels, "
           f"{sess.finished} finished episodes (logged {rec['finished']}); final posterior "
           f"{'identical bit for bit' if same else 'DIFFERS'}")
+    if args.save_agent is not None:
+        if not same:
+            print(f"ktdfb: not writing --save-agent {args.save_agent}: the replayed agent is not the logged one",
+                  file=sys.stderr)
+        else:
+            with written_whole(args.save_agent) as tmp:
+                with open(tmp, "wb") as fh:
+                    sess.agent.save(fh, domain=sess.config.domain)
+            print(f"wrote the agent to {args.save_agent}")
     return 0 if same else 1
 
 

@@ -55,6 +55,7 @@ def load_trained(source, *, store=None, seed: int | None = None, domain: str | N
         from .session import SessionConfig
 
         data, named, what = rec["agent"], SessionConfig.from_dict(rec["config"]).domain, f"session {source!r}"
+        data = bytes(data) if isinstance(data, memoryview) else data
     else:
         path = pathlib.Path(source)
         if not path.is_file():
@@ -66,6 +67,12 @@ def load_trained(source, *, store=None, seed: int | None = None, domain: str | N
     preset = preset_named_by_data(named, domain=domain, source=what)
     if greedy_only:
         return load_greedy(data, preset.features()), named
+    if store is not None and read_meta(data).get("means_only"):
+        from .experiments.store import SESSION_AGENT_BYTES
+
+        raise ValueError(f"session {source!r} kept its agent's means only (its posterior was over "
+                         f"{SESSION_AGENT_BYTES // 2**20} MiB): rebuild the whole agent with ktdfb replay {source} "
+                         f"--store {store.path} --save-agent PATH, then load PATH")
     return load_agent(data, preset.features(), seed=seed), named
 
 

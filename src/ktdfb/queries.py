@@ -20,19 +20,26 @@ rule               score of the step
                    label carries about whether a is optimal (eq. 1 of docs/agents.md); 0 for
                    an uninformative trainer (rho = 0.5), h(p) for a perfect one
 ``"uncertainty"``  h(p): how unsure the agent is that a is optimal, whatever the trainer
-``"random"``       a uniform draw: B of the steps, chosen uniformly
+``"early"``        a uniform draw, paced early (the schedule without a score)
+``"random"``       a uniform draw, paced evenly: B of the steps, chosen uniformly
 =================  ========================================================================
 
 With unknown accuracy the rates are the posterior means of rho_tp and rho_tn over the
 grid (the label's information about optimality, the accuracy marginalised).
 
-The pacer.  Let t be the steps offered so far and n the questions asked; the step is
-asked about when it is owed (n + 1 <= B t) and either its score reaches the threshold
-tau or the agent has fallen ``BEHIND`` questions behind (n + 1 + BEHIND <= B t).  So n
-never exceeds B t and never falls more than ``BEHIND`` + 1 below it: over T steps the
-share asked is within (BEHIND + 1) / T of B.  tau tracks the (1 - B)-quantile of log10
-of the scores (tau <- tau + ETA ([score >= tau] - B), a stochastic-approximation
-quantile), so that the questions go to the highest-scoring steps as they come.
+The pacer.  Labels are worth most while the agent knows least, so the budget is spent
+early: over a horizon of H steps (the trial's length; :data:`DEFAULT_HORIZON` where none
+is known) the questions allowed by step t are A(t) = B H (t / H)^SPEND (SPEND =
+:data:`SPEND`), B t after H, so A(H) = B H.  Let n be the questions asked so far; the
+step is asked about when it is owed one (n + 1 <= A(t)) and either its score reaches the
+threshold tau or the agent has fallen ``BEHIND`` questions behind (n + 1 + BEHIND <=
+A(t)).  So n never exceeds A(t) and never falls more than ``BEHIND`` + 1 below it: a
+trial of H steps asks B H within ``BEHIND`` + 1 questions.  tau tracks the (1 - r)-quantile
+of log10 of the scores, r = min(1, A'(t)) the rate the schedule asks for at step t
+(tau <- tau + ETA ([score >= tau] - r), a stochastic-approximation quantile), so that the
+questions go to the highest-scoring steps as they come.  The ``random`` rule is paced
+evenly instead, A(t) = B t: B of the steps, chosen uniformly; ``early`` is the same
+uniform draw under the early schedule (what the schedule alone is worth).
 """
 
 from __future__ import annotations
@@ -44,14 +51,18 @@ import numpy as np
 from . import tmvn
 from .feedback import difference_matrix
 
-__all__ = ["QUERY_RULES", "DEFAULT_QUERY", "Asker", "binary_entropy", "label_information", "check_budget"]
+__all__ = ["QUERY_RULES", "DEFAULT_QUERY", "DEFAULT_HORIZON", "SPEND", "Asker", "allowance", "binary_entropy", "label_information", "check_budget"]
 
-QUERY_RULES = ("active", "uncertainty", "random")
+QUERY_RULES = ("active", "uncertainty", "early", "random")
 DEFAULT_QUERY = "active"
 BEHIND = 2
 """questions the pacer may fall behind its budget before it asks whatever the score"""
 ETA = 0.05
 """the threshold's step, in decades of the score"""
+SPEND = 0.4
+"""the early schedule's exponent: A(t) = B H (t / H)^SPEND questions by step t"""
+DEFAULT_HORIZON = 2000
+"""the horizon of a session whose length is not known (a live session without a step limit)"""
 _FLOOR = 1e-300
 
 
@@ -63,6 +74,15 @@ def check_budget(label_budget, query) -> tuple[float, str]:
     if query not in QUERY_RULES:
         raise ValueError(f"query must be one of {', '.join(QUERY_RULES)}, got {query!r}"[:200])
     return float(label_budget), query
+
+
+def allowance(t: int, budget: float, horizon: int, early: bool = True) -> tuple[float, float]:
+    """(A(t), r(t)): the questions the pacer allows by step t, and the rate min(1, A'(t))
+    it asks for there; even pacing (``early=False``) is A(t) = B t, r = B."""
+    if not early or t >= horizon:
+        return budget * t, budget
+    x = t / horizon
+    return budget * horizon * x ** SPEND, min(1.0, budget * SPEND * x ** (SPEND - 1.0))
 
 
 def binary_entropy(x: float) -> float:
@@ -95,8 +115,12 @@ class Asker:
     ``asked``: steps seen and questions asked so far; ``scores``: the last score.
     """
 
-    def __init__(self, label_budget: float, query: str, *, seed=None):
+    def __init__(self, label_budget: float, query: str, *, seed=None, horizon: int | None = None):
         self.budget, self.query = check_budget(label_budget, query)
+        if horizon is not None and (isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer))
+                                    or horizon < 1):
+            raise ValueError(f"horizon must be a positive integer, got {horizon!r}"[:200])
+        self.horizon = DEFAULT_HORIZON if horizon is None else int(horizon)
         self.rng = np.random.default_rng(seed)
         self.offered = self.asked = 0
         self.tau = math.log10(max(self.budget, 1e-3)) - 1.0   # a start the quantile moves from
@@ -105,7 +129,7 @@ class Asker:
     def score_of(self, agent, state, action) -> float:
         """The rule's score of asking about ``action`` in ``state`` (what ``agent.act``
         last computed for it: :meth:`ktdfb.agents.KTDAgent.q_of_last_act`)."""
-        if self.query == "random":
+        if self.query in ("random", "early"):
             return float(self.rng.random())
         q_mean, q_cov = agent.q_of_last_act(state)
         p = prob_action_optimal(q_mean, q_cov, int(action), self.rng)
@@ -121,9 +145,10 @@ class Asker:
             self.asked += 1
             return True
         self.score = self.score_of(agent, state, action)
+        allowed, rate = allowance(self.offered, self.budget, self.horizon, self.query != "random")
         above = math.log10(max(self.score, _FLOOR)) >= self.tau
-        self.tau += ETA * ((1.0 if above else 0.0) - self.budget)
-        owed = self.budget * self.offered - self.asked
+        self.tau += ETA * ((1.0 if above else 0.0) - rate)
+        owed = allowed - self.asked
         ask = owed >= 1.0 - 1e-9 and (above or owed >= 1.0 + BEHIND - 1e-9)
         self.asked += ask
         return ask

@@ -24,7 +24,8 @@ import time
 
 import numpy as np
 
-__all__ = ["Store", "StoreError", "check_store_path", "read_csv_export", "read_records", "append_csv_export"]
+__all__ = ["Store", "StoreError", "check_store_path", "read_csv_export", "read_records", "append_csv_export",
+           "SESSION_AGENT_BYTES"]
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS trials (
@@ -52,6 +53,10 @@ _SESSION_SCHEMA = (
     """CREATE TABLE IF NOT EXISTS session_chunks (
         session TEXT NOT NULL, part INTEGER NOT NULL, data BLOB NOT NULL, PRIMARY KEY (session, part))""",
 )
+SESSION_AGENT_BYTES = 16 * 2**20
+"""the largest posterior a session keeps whole (its covariances' distinct packed triangles
+and its means); a larger one is kept as its means and grid weights (what ``watch`` and
+``evaluate`` use) with the digest of the whole, which ``replay --save-agent`` rebuilds"""
 CHUNK = 128 * 2**20
 """bytes per part of a session's saved agent"""
 _DIGEST = b"sha256:"

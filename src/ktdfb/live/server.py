@@ -46,6 +46,7 @@ import numpy as np
 
 from .. import __version__
 from .._checks import positive_int
+from ..experiments.store import SESSION_AGENT_BYTES
 from ..session import LabelRefused, Session, SessionConfig
 
 __all__ = ["LiveRunner", "make_app", "serve", "bind", "is_loopback", "token_matches", "served_hosts",
@@ -255,8 +256,11 @@ class LiveRunner:
         self._log_closed()
         self.ended = True
         if self.store is not None:
-            buf = io.BytesIO()   # the agent is the one copy of the posterior; its digest checks a replay
-            digest = self.session.agent.save(buf, domain=self.session.config.domain)
+            # the agent is the one copy of the posterior, its digest checks a replay; a posterior
+            # over SESSION_AGENT_BYTES keeps its means only (replay --save-agent rebuilds it)
+            buf = io.BytesIO()
+            digest = self.session.agent.save(buf, domain=self.session.config.domain,
+                                             max_bytes=SESSION_AGENT_BYTES)
             self.store.finish_session(self.session_id, self.session.t, self.session.finished, digest,
                                       agent=buf.getbuffer())
 
