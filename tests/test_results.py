@@ -241,9 +241,11 @@ def test_committed_records_of_this_platform_rerun_bit_for_bit(per_cell):
     the same steps (the truncation property the store relies on).  The records folder
     holds only records the current code reproduces (a version that changes results
     removes the ones it invalidates: CHANGELOG.md), whatever version wrote them.
-    Records of other platforms cannot be checked here.  The octopus' unknown-accuracy
-    agent (36 posteriors of d = 2656 before its grid thins: minutes for 200 steps) is
-    rerun under -m slow only."""
+    Records of other platforms cannot be checked here.  A trial under a label budget is
+    rerun whole (its questions are spread over its length), one per domain and agent in
+    the default run.  The octopus' unknown-accuracy agent (36 posteriors of d = 2656 before
+    its grid thins: minutes for 200 steps), and under a budget the octopus and the
+    unknown-accuracy agent (minutes per trial), are rerun under -m slow only."""
     import dataclasses
 
     from ktdfb.experiments.runner import TrialConfig, numerics_platform, run_trial
@@ -254,19 +256,24 @@ def test_committed_records_of_this_platform_rerun_bit_for_bit(per_cell):
     if not mine:
         pytest.skip("no committed record names this machine's platform")
 
+    def asks(r):
+        return r["config"].get("label_budget", 1.0) < 1.0
+
     def checked_steps(r):
-        return max(200, r["episode_ends"][0])
+        # under a label budget the questions are spread over the whole trial: rerun it all
+        return r["config"]["steps"] if asks(r) else max(200, r["episode_ends"][0])
 
     # quickest: the fewest steps to check, the lowest seed among equals
     order = (lambda r: (checked_steps(r), r["config"]["seed"])) if per_cell == 1 else (lambda r: r["config"]["seed"])
     sample = {}
     for r in sorted(mine, key=order):
         c = r["config"]
-        if per_cell == 1 and (c["domain"], c["agent"]) == ("octopus", "ktd-fb-unknown"):
+        if per_cell == 1 and ((c["domain"], c["agent"]) == ("octopus", "ktd-fb-unknown") or (
+                asks(r) and (c["domain"] == "octopus" or c["agent"] == "ktd-fb-unknown"))):
             continue
-        sample.setdefault((c["domain"], c["agent"]), [])
-        if len(sample[c["domain"], c["agent"]]) < per_cell:
-            sample[c["domain"], c["agent"]].append(r)
+        group = sample.setdefault((c["domain"], c["agent"], asks(r)), [])
+        if len(group) < per_cell:
+            group.append(r)
     for group in sample.values():
         for r in group:
             n = checked_steps(r)

@@ -28,11 +28,11 @@ With unknown accuracy the rates are the posterior means of rho_tp and rho_tn ove
 grid (the label's information about optimality, the accuracy marginalised).
 
 The pacer.  Labels are worth most while the agent knows least, so the budget is spent
-early: over a horizon of H steps (:data:`DEFAULT_HORIZON`, the classic trial's length)
-the questions allowed by step t are A(t) = B H (t / H)^SPEND (SPEND = :data:`SPEND`), and
-B t after H, so A(H) = B H and every step after H is paced evenly.  H does not depend on
-the run's length: a trial of N steps asks the same questions as the first N steps of a
-longer one (the truncation property the store relies on).  Let n be the questions asked so far; the
+early: over a horizon of H steps (the trial's length, a live session's step limit;
+:data:`DEFAULT_HORIZON` where none is known) the questions allowed by step t are
+A(t) = B H (t / H)^SPEND (SPEND = :data:`SPEND`), B t after H, so A(H) = B H.  The
+questions of a trial so depend on its length: under a budget, a trial of N steps is not
+the first N steps of a longer one (every step asked, it is).  Let n be the questions asked so far; the
 step is asked about when it is owed one (n + 1 <= A(t)) and either its score reaches the
 threshold tau or the agent has fallen ``BEHIND`` questions behind (n + 1 + BEHIND <=
 A(t)).  So n never exceeds A(t) and never falls more than ``BEHIND`` + 1 below it: a
@@ -64,7 +64,7 @@ ETA = 0.05
 SPEND = 0.4
 """the early schedule's exponent: A(t) = B H (t / H)^SPEND questions by step t"""
 DEFAULT_HORIZON = 2000
-"""the steps over which the pacer spends early (then evenly)"""
+"""the horizon of a session whose length is not known (a live session without a step limit)"""
 _FLOOR = 1e-300
 
 

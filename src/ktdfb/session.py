@@ -65,6 +65,9 @@ class SessionConfig:
     query: str = DEFAULT_QUERY
     """the rule that picks the steps to ask about under a budget below 1
     (:data:`ktdfb.queries.QUERY_RULES`)"""
+    horizon: int | None = None
+    """under a label budget: the steps the budget is spread over (a trial's length, a live
+    session's step limit); None: :data:`ktdfb.queries.DEFAULT_HORIZON`"""
 
     def validate(self) -> "SessionConfig":
         resolve_preset(self.domain)    # ValueError naming it: neither built in nor importable
@@ -84,6 +87,9 @@ class SessionConfig:
         if not (isinstance(self.window, int) and not isinstance(self.window, bool) and self.window >= 0):
             raise ValueError(f"window must be a non-negative integer, got {self.window!r}")
         check_budget(self.label_budget, self.query)
+        if self.horizon is not None and not (isinstance(self.horizon, int) and not isinstance(self.horizon, bool)
+                                             and 1 <= self.horizon <= SEED_MAX):
+            raise ValueError(f"horizon must be a positive integer or None, got {self.horizon!r}"[:200])
         if self.label_budget < 1.0 and not AGENTS[self.agent].uses_feedback:
             raise ValueError(f"agent {self.agent!r} takes no labels: a label budget below 1 is for the agents "
                              "that learn from feedback")
@@ -165,7 +171,8 @@ class Session:
                     "seed": agent_seed, **(agent_overrides or {})}
         self.agent = make_agent(config.agent, self.preset.features(), **settings)
         self.on_close = on_close
-        self.asker = Asker(config.label_budget, config.query, seed=asker_seed) if config.asks else None
+        self.asker = (Asker(config.label_budget, config.query, seed=asker_seed, horizon=config.horizon)
+                      if config.asks else None)
         self.labels_given = 0
         """labels the agent has absorbed (a trainer's answer, or a person's label)"""
         self.asked_steps: list[int] = []

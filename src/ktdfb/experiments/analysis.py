@@ -134,7 +134,8 @@ def _truncation_mismatch(short, long) -> str | None:
 
 def longest_trials(records, differing: list | None = None) -> list[dict]:
     """One trial per (domain, agent, rho, seed): the longest (a seed run for 2000 steps and
-    again for 5000 is the same trial, truncated, and counts once); of equal length, the one
+    again for 5000 is the same trial, truncated, and counts once; not under a label budget,
+    whose runs of different lengths are different trials); of equal length, the one
     of the newest code.  Each other run of the same code (shorter, or as long: the same
     key twice) is checked against the longest: on the same platform (:func:`same_platform`)
     a mismatch is an error (ValueError); on another platform, or where a record does not
@@ -143,8 +144,11 @@ def longest_trials(records, differing: list | None = None) -> list[dict]:
     by_trial = defaultdict(list)
     for r in records:
         c = r["config"]
+        # under a label budget the questions are spread over the trial's length, so runs of
+        # different lengths are different trials (every step asked, the shorter is a prefix)
         by_trial[c["domain"], c["agent"], c["rho_tp"], c["rho_tn"], c["seed"], c.get("variant", ""),
-                 c.get("label_budget", 1.0), c.get("query", "")].append(r)
+                 c.get("label_budget", 1.0), c.get("query", ""),
+                 None if every_step_asked(r) else c["steps"]].append(r)
     out = []
     for rs in by_trial.values():
         same_code = defaultdict(list)   # the runs of one configuration and code, any length

@@ -4,9 +4,10 @@ the labels given, when the agent asks its trainer about a share B of the steps
 
 A cell is (domain, agent, trainer accuracy, query rule, B), read at the section's horizon
 (:data:`STEPS`: 2000 steps on the classic domains, 4000 on the octopus) from per-trial
-records at the default settings: a trial longer than the horizon counts its first
-:data:`STEPS` steps (B = 1, every step asked, is the paper's trial and the same for both
-rules).  Every output is a pure function of the records, as the rest of the page.
+records at the default settings.  Under a budget a cell holds trials of the horizon's
+length (the questions are spread over the trial: :mod:`ktdfb.queries`); at B = 1, every
+step asked (the paper's trial, the same for both rules), a longer trial counts its first
+:data:`STEPS` steps.  Every output is a pure function of the records, as the rest of the page.
 """
 
 from __future__ import annotations
@@ -35,9 +36,9 @@ def _cell_of(record):
     c = record["config"]
     if c.get("variant") or record.get("overflow") or c["domain"] not in STEPS:
         return None
-    if c["steps"] < STEPS[c["domain"]]:
-        return None
     b = float(c.get("label_budget", 1.0))
+    if c["steps"] < STEPS[c["domain"]] or (b < 1.0 and c["steps"] != STEPS[c["domain"]]):
+        return None
     return c["domain"], c["agent"], (c["rho_tp"], c["rho_tn"]), (c.get("query") or "") if b < 1.0 else "", b
 
 

@@ -19,6 +19,7 @@ transition is not terminal for the agent (the arm did not reach a terminal state
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 import importlib.resources
@@ -179,12 +180,14 @@ def run_trial(cfg: TrialConfig, *, progress=None, save_agent=None) -> dict:
     (:func:`ktdfb.evaluation.save_trained`).
     """
     cfg.validate()
+    # a budget is spread over the trial (its key already names the length)
+    session = dataclasses.replace(cfg.session, horizon=cfg.steps) if cfg.session.asks else cfg.session
     if cfg.variant:
         v = find_variant(cfg.domain, cfg.variant)
-        sess = Session(cfg.session, preset=v.preset(), agent_overrides=v.agent_changes)
+        sess = Session(session, preset=v.preset(), agent_overrides=v.agent_changes)
         policy = v.trainer_policy() if sess.agent.uses_feedback else None
     else:
-        sess = Session(cfg.session)
+        sess = Session(session)
         policy = reference_policy(cfg.domain) if sess.agent.uses_feedback else None
     trainer = None if policy is None else SimulatedTrainer(policy, cfg.rho_tp, cfg.rho_tn, seed=sess.trainer_seed,
                                                            n_actions=sess.agent.n_actions)
