@@ -17,7 +17,7 @@ import tempfile
 __all__ = ["REPORT_FILES", "overlap", "written_whole"]
 
 REPORT_FILES = ("table2.md", "table2.csv", "figure2.png", "figure2.csv", "figure3.png", "figure3.csv",
-                "deviations.md", "deviations.csv")
+                "deviations.md", "deviations.csv", "fewer_labels.csv", "fewer_labels.png")
 """the files ``report`` and ``reproduce`` may write into their ``--out`` folder"""
 
 _SIDECARS = ("", "-wal", "-shm", "-journal")

@@ -551,8 +551,7 @@ def cmd_live(args) -> int:
     _check_store_path(args.store)
     try:
         cfg = SessionConfig(args.domain, args.agent, args.rho_tp, args.rho_tn, args.seed, args.window,
-                            label_budget=args.label_budget, query=args.query,
-                            horizon=args.max_steps if args.label_budget < 1.0 else None).validate()
+                            label_budget=args.label_budget, query=args.query).validate()
     except ValueError as e:
         raise _bad_argument(str(e)) from None
     try:

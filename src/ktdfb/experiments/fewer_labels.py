@@ -204,7 +204,8 @@ def figure(cs, path) -> bool:
         ax.set_xlabel("labels given per trial")
         ax.set_ylabel("finished episodes")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=6, loc="best")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=6, loc="best")
     fig.tight_layout()
     fig.savefig(path, dpi=100, metadata={"Software": None})
     plt.close(fig)

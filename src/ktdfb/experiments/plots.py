@@ -11,7 +11,8 @@ __all__ = ["draw_curve", "figure2", "figure2_axes", "figure3", "figure3_panel", 
 AGENT_STYLE = {"ktd-fb": ("KTD+FB", "tab:red"), "ktd-fb-unknown": ("KTD+FB (unknown rho)", "tab:orange"),
                "bql-ps": ("BQL+PS", "tab:blue"), "ktd": ("KTD", "tab:gray")}
 TITLES = {"pendulum": "Inverted pendulum (failures)", "mountain-car": "Mountain car (successes)",
-          "acrobot": "Acrobot (successes)", "octopus": "Octopus arm (successes)"}
+          "acrobot": "Acrobot (successes)", "octopus": "Octopus arm (successes)",
+          "octopus (2 sub-steps)": "Octopus arm, paper's scale (successes)"}
 
 
 def pyplot():

@@ -25,13 +25,27 @@ import re
 import statistics
 from dataclasses import dataclass, field
 
+from . import fewer_labels, paper_scale
 from .analysis import PAPER_TABLE2, every_step_asked, finished_at, horizons, mean_se, pooled, welch_from_stats
 
-__all__ = ["AGENTS", "DOMAINS", "Cell", "Summary", "claims", "deviations", "deviations_markdown", "figure2_curves", "figure3_adversarial", "figure3_ktd", "figure3_points",
+__all__ = ["AGENTS", "DOMAINS", "PAPER_SCALE", "PAPER_SCALE_SETTINGS", "SETTINGS", "claims_both", "setting", "Cell", "Summary", "claims", "deviations", "deviations_markdown", "figure2_curves", "figure3_adversarial", "figure3_ktd", "figure3_points",
            "fill_page", "read_summaries", "render", "seeds_text", "table2_cells", "table2_markdown",
            "write_results"]
 
 DOMAINS = ("pendulum", "mountain-car", "acrobot", "octopus")
+PAPER_SCALE = "octopus (2 sub-steps)"
+"""the octopus at the paper's own scale: the control step of 2 RK4 sub-steps (the 2009
+release's 25 are the default), the one setting found that gives the paper's counts"""
+PAPER_SCALE_VARIANT = "control step of 2 RK4 sub-steps (2009 release: 25)"
+SETTINGS = DOMAINS + (PAPER_SCALE,)
+"""the rows of Table 2 and the panels of the figures: each domain at its default settings,
+and the octopus again at the paper's scale"""
+_SETTING = {PAPER_SCALE: ("octopus", PAPER_SCALE_VARIANT)}
+
+
+def setting(name: str) -> tuple[str, str]:
+    """(domain, variant) of a setting of :data:`SETTINGS` (a domain: its default settings)."""
+    return _SETTING.get(name, (name, ""))
 AGENTS = ("ktd-fb", "ktd-fb-unknown", "ktd", "bql-ps")
 LABELS = {"ktd-fb": "KTD+FB", "ktd-fb-unknown": "KTD+FB (unknown rho)", "ktd": "KTD", "bql-ps": "BQL+PS"}
 # the pendulum counts failures: fewer is better; the other domains count successes
@@ -149,7 +163,9 @@ def _valid_to(r, steps) -> bool:
 
 
 def _of_cell(records, domain, agent, rho, variant):
-    """The records of one cell: (domain, agent, rho) at the settings of ``variant``."""
+    """The records of one cell: (domain, agent, rho) at the settings of ``variant``
+    (``domain`` may be a setting of :data:`SETTINGS`, which names its variant)."""
+    domain, variant = (domain, variant) if variant else setting(domain)
     return (r for r in records
             if (r["config"]["domain"], r["config"]["agent"], r["config"].get("variant", "")) == (domain, agent, variant)
             and (r["config"]["rho_tp"], r["config"]["rho_tn"]) == rho)
@@ -173,12 +189,16 @@ def _summary(summaries, figure, domain, agent, step, rho=(1.0, 1.0), variant="")
     return None
 
 
-def table2_cells(records, summaries=(), domains=DOMAINS) -> dict:
+def _horizons(name: str) -> dict:
+    return horizons(setting(name)[0])
+
+
+def table2_cells(records, summaries=(), domains=SETTINGS) -> dict:
     """{(domain, agent): Cell} at Table 2's horizon (2000 steps, octopus 4000), perfect
     trainer; ``records`` one per trial (:func:`ktdfb.experiments.analysis.longest_trials`)."""
     cells = {}
     for d in domains:
-        h = horizons(d)["table2"]
+        h = _horizons(d)["table2"]
         for a in AGENTS:
             values = {s: finished_at(r, h) for s, r in _perfect(records, d, a, h).items()}
             cells[d, a] = _combine(values, _summary(summaries, "table2", d, a, h))
@@ -189,8 +209,8 @@ def figure2_curves(records, summaries) -> dict:
     """{(domain, agent): [(step, Cell), ...]} every :data:`FIGURE2_EVERY` steps up to
     Figure 2's horizon (5000 steps, octopus 12000); a curve needs trials of that length."""
     out = {}
-    for d in DOMAINS:
-        h = horizons(d)["figure2"]
+    for d in SETTINGS:
+        h = _horizons(d)["figure2"]
         for a in AGENTS:
             recs = _perfect(records, d, a, h)
             rows = []
@@ -207,11 +227,12 @@ def figure3_points(records, summaries) -> dict:
     """{(domain, rho): Cell} of KTD+FB with rho_tp = rho_tn = rho at Figure 3's horizon
     (2000 steps, octopus 12000)."""
     out = {}
-    for d in DOMAINS:
-        h = horizons(d)["figure3"]
-        rhos = {r["config"]["rho_tp"] for r in records if r["config"]["domain"] == d
+    for d in SETTINGS:
+        h = _horizons(d)["figure3"]
+        dom, variant = setting(d)
+        rhos = {r["config"]["rho_tp"] for r in records if r["config"]["domain"] == dom
                 and r["config"]["agent"] == "ktd-fb" and r["config"]["rho_tp"] == r["config"]["rho_tn"]
-                and not r["config"].get("variant") and _valid_to(r, h)}
+                and r["config"].get("variant", "") == variant and _valid_to(r, h)}
         rhos |= {s.rho[0] for s in summaries if s.figure == "figure3" and s.domain == d}
         if len(rhos) < 2:
             continue
@@ -255,13 +276,19 @@ def deviations(records, summaries) -> list[tuple[str, str, int, dict]]:
 
 
 def _better(domain, a: Cell, b: Cell) -> bool:
-    return a.mean < b.mean if domain in FEWER_IS_BETTER else a.mean > b.mean
+    return a.mean < b.mean if setting(domain)[0] in FEWER_IS_BETTER else a.mean > b.mean
 
 
-def _beats(cells, other) -> tuple[str, str]:
-    """KTD+FB against ``other`` in every domain: the verdict and the evidence."""
+def _settings_of(cells) -> list[str]:
+    """The settings ``cells`` ({(setting, ...): ...}) holds, in :data:`SETTINGS`' order."""
+    have = {k[0] for k in cells}
+    return [d for d in SETTINGS if d in have]
+
+
+def _beats(cells, other, settings=DOMAINS) -> tuple[str, str]:
+    """KTD+FB against ``other`` in every setting: the verdict and the evidence."""
     held, missing, evidence = [], [], []
-    for d in DOMAINS:
+    for d in settings:
         fb, ot = cells[d, "ktd-fb"], cells[d, other]
         if fb.trials < 2 or ot.trials < 2:
             missing.append(d)
@@ -275,11 +302,11 @@ def _beats(cells, other) -> tuple[str, str]:
     return verdict, "; ".join(evidence)
 
 
-def _unknown_close(cells) -> tuple[str, str]:
+def _unknown_close(cells, settings=DOMAINS) -> tuple[str, str]:
     """The unknown-accuracy agent within 20% of the known-accuracy agent (the paper's own
-    Table 2 gap is up to 16%, pendulum) in every domain."""
+    Table 2 gap is up to 16%, pendulum) in every setting."""
     held, evidence = [], []
-    for d in DOMAINS:
+    for d in settings:
         fb, un = cells[d, "ktd-fb"], cells[d, "ktd-fb-unknown"]
         if fb.trials < 2 or un.trials < 2:
             evidence.append(f"{d}: not yet measured")
@@ -288,7 +315,7 @@ def _unknown_close(cells) -> tuple[str, str]:
         p = welch_from_stats(fb.stats, un.stats)
         held.append(abs(ratio - 1) <= 0.2)
         evidence.append(f"{d} ratio {ratio:.3f}, p = {p:.2g}")
-    measured = len(held) == len(DOMAINS)
+    measured = len(held) == len(settings)
     verdict = "not held" if not all(held) else ("held" if measured else "held where measured")
     return verdict, "; ".join(evidence)
 
@@ -297,11 +324,11 @@ def _same(a: Cell, b: Cell) -> bool:
     return a.trials == b.trials and a.mean == b.mean and (a.se == b.se or (math.isnan(a.se) and math.isnan(b.se)))
 
 
-def _exact(pairs) -> tuple[str, str]:
+def _exact(pairs, settings=DOMAINS) -> tuple[str, str]:
     """Exact equalities between Figure 3 points (or a Table 2 cell): ``pairs`` gives, per
-    domain, the two (Cell, label) to compare."""
+    setting, the two (Cell, label) to compare."""
     held, evidence = [], []
-    for d in DOMAINS:
+    for d in settings:
         got = pairs(d)
         if got is None:
             evidence.append(f"{d}: not yet measured")
@@ -310,16 +337,16 @@ def _exact(pairs) -> tuple[str, str]:
         ok = _same(a, b)
         held.append(ok)
         evidence.append(f"{d} {la} {a.mean:.2f} {'=' if ok else '!='} {lb} {b.mean:.2f} ({a.trials} trials)")
-    verdict = "not held" if not all(held) else ("held exactly" if len(held) == len(DOMAINS) else "held exactly where measured")
+    verdict = "not held" if not all(held) else ("held exactly" if len(held) == len(settings) else "held exactly where measured")
     return verdict, "; ".join(evidence)
 
 
-def _improves(points) -> tuple[str, str]:
-    """KTD+FB's count improves with rho from 0.5 to 1 in every domain: rho = 1 is better
+def _improves(points, settings=DOMAINS) -> tuple[str, str]:
+    """KTD+FB's count improves with rho from 0.5 to 1 in every setting: rho = 1 is better
     than rho = 0.5 (p < ALPHA), and no step of 0.1 is significantly worse (a plateau near
     rho = 1 is not a fall)."""
     held, evidence = [], []
-    for d in DOMAINS:
+    for d in settings:
         up = sorted((rho, c) for (dd, rho), c in points.items() if dd == d and rho >= 0.5)
         if len(up) < 2 or up[0][0] != 0.5 or up[-1][0] != 1.0:   # the claim spans rho 0.5 to 1
             evidence.append(f"{d}: not yet measured")
@@ -336,7 +363,7 @@ def _improves(points) -> tuple[str, str]:
         held.append(ok)
         evidence.append(f"{d} " + " -> ".join(f"{c.mean:.2f}" for _, c in up) + f" (rho 0.5 vs 1: p = {p_all:.2g}"
                         + "".join(f"; falls {ra:g} to {rb:g}" for ra, rb in falls) + ")")
-    verdict = "not held" if not all(held) else ("held" if len(held) == len(DOMAINS) else "held where measured")
+    verdict = "not held" if not all(held) else ("held" if len(held) == len(settings) else "held where measured")
     return verdict, "; ".join(evidence)
 
 
@@ -345,11 +372,11 @@ def figure3_ktd(records, cells, points) -> dict:
     Table 2 cell where the two horizons agree (the classic domains), else KTD's records over
     the seeds of the rho = 0.5 point (the octopus: 12000 steps against Table 2's 4000)."""
     out = {}
-    for d in DOMAINS:
+    for d in SETTINGS:
         if (d, 0.5) not in points:
             continue
-        h = horizons(d)["figure3"]
-        if h == horizons(d)["table2"]:
+        h = _horizons(d)["figure3"]
+        if h == _horizons(d)["table2"]:
             out[d] = cells[d, "ktd"]
             continue
         seeds = _perfect(records, d, "ktd-fb", h, (0.5, 0.5)).keys()
@@ -370,8 +397,8 @@ def figure3_adversarial(records, points) -> dict:
     4000) each rho = 0 trial beside the same seed at rho = 1, at Figure 3's horizon, or at
     Table 2's where no rho = 0 trial reaches Figure 3's (the label then names the step)."""
     out = {}
-    for d in DOMAINS:
-        fig3, table2 = horizons(d)["figure3"], horizons(d)["table2"]
+    for d in SETTINGS:
+        fig3, table2 = _horizons(d)["figure3"], _horizons(d)["table2"]
         if fig3 == table2:
             if (d, 0.0) in points and (d, 1.0) in points:
                 out[d] = ((points[d, 0.0], "rho 0"), (points[d, 1.0], "rho 1"))
@@ -387,23 +414,41 @@ def figure3_adversarial(records, points) -> dict:
     return out
 
 
-def claims(cells, points, ktd3, adversarial) -> list[tuple[str, str, str]]:
-    """The claims of the paper's Sec. 5: [(claim, verdict, evidence)]; ``ktd3``: KTD at
-    Figure 3's horizon, :func:`figure3_ktd`; ``adversarial``: rho = 0 beside rho = 1,
-    :func:`figure3_adversarial`."""
+def claims(cells, points, ktd3, adversarial, settings=DOMAINS) -> list[tuple[str, str, str]]:
+    """The claims of the paper's Sec. 5 over ``settings``: [(claim, verdict, evidence)];
+    ``ktd3``: KTD at Figure 3's horizon, :func:`figure3_ktd`; ``adversarial``: rho = 0
+    beside rho = 1, :func:`figure3_adversarial`."""
 
     def half_vs_ktd(d):
         return None if (d, 0.5) not in points or d not in ktd3 else \
             ((points[d, 0.5], "rho 0.5"), (ktd3[d], "KTD"))
 
     return [
-        ("KTD+FB beats BQL+PS in every domain (Table 2)", *_beats(cells, "bql-ps")),
-        ("KTD+FB beats KTD in every domain (Table 2)", *_beats(cells, "ktd")),
-        ("unknown accuracy is close to known (Table 2; here: within 20%)", *_unknown_close(cells)),
-        ("rho = 0.5 reduces KTD+FB to KTD (Fig. 3)", *_exact(half_vs_ktd)),
-        ("an adversarial trainer (rho = 0) teaches as much as a perfect one (Fig. 3)", *_exact(adversarial.get)),
-        ("learning improves with the trainer's accuracy (Fig. 3, rho 0.5 to 1; no significant fall)", *_improves(points)),
+        ("KTD+FB beats BQL+PS in every domain (Table 2)", *_beats(cells, "bql-ps", settings)),
+        ("KTD+FB beats KTD in every domain (Table 2)", *_beats(cells, "ktd", settings)),
+        ("unknown accuracy is close to known (Table 2; here: within 20%)", *_unknown_close(cells, settings)),
+        ("rho = 0.5 reduces KTD+FB to KTD (Fig. 3)", *_exact(half_vs_ktd, settings)),
+        ("an adversarial trainer (rho = 0) teaches as much as a perfect one (Fig. 3)",
+         *_exact(adversarial.get, settings)),
+        ("learning improves with the trainer's accuracy (Fig. 3, rho 0.5 to 1; no significant fall)",
+         *_improves(points, settings)),
     ]
+
+
+PAPER_SCALE_SETTINGS = ("pendulum", "mountain-car", "acrobot", PAPER_SCALE)
+"""the paper's own scale: the classic domains, and the octopus at the setting that gives
+the paper's counts"""
+
+
+def claims_both(cells, points, ktd3, adversarial) -> list[tuple[str, str, str, str]]:
+    """[(claim, verdict at the default settings, verdict at the paper's scale, evidence)]:
+    each claim over the four domains at their defaults, and again with the octopus at the
+    paper's scale (:data:`PAPER_SCALE_SETTINGS`; its evidence is the octopus part, the
+    classic domains' being the same)."""
+    default = claims(cells, points, ktd3, adversarial)
+    scale = claims(cells, points, ktd3, adversarial, PAPER_SCALE_SETTINGS)
+    octo = claims(cells, points, ktd3, adversarial, (PAPER_SCALE,))
+    return [(c, v, v2, f"{e}; {e2}") for (c, v, e), (_, v2, _), (_, _, e2) in zip(default, scale, octo)]
 
 
 # ---------------------------------------------------------------- rendering
@@ -425,7 +470,7 @@ def _csv(rows) -> str:
     return buf.getvalue()
 
 
-def table2_markdown(cells, domains=DOMAINS) -> tuple[str, str]:
+def table2_markdown(cells, domains=SETTINGS) -> tuple[str, str]:
     """Table 2 as Markdown (ours, the trials and where they come from, the paper's value,
     the ratio, Welch's p against KTD+FB) and as CSV: the one renderer of ``ktdfb report``,
     ``ktdfb reproduce`` and the results page."""
@@ -443,7 +488,7 @@ def table2_markdown(cells, domains=DOMAINS) -> tuple[str, str]:
                          f"{'-' if math.isnan(ratio) else f'{ratio:.2f}'} | {_p(p)} | {'; '.join(c.sources) or '-'} |")
             rows.append([d, a, repr(c.mean), repr(c.se), c.trials, repr(pm), repr(pse), repr(ratio), repr(p),
                          "; ".join(c.sources)])
-    at = ", ".join(f"{d} {horizons(d)['table2']}" for d in domains)
+    at = ", ".join(f"{d} {_horizons(d)['table2']}" for d in domains)
     note = ("\nCounts: pendulum failures (fewer is better), other domains successes (more is better); finished "
             f"episodes after the first steps ({at}) with a perfect trainer (rho_tp = rho_tn = 1). "
             "p: Welch's two-sided t-test against KTD+FB.\n")
@@ -464,8 +509,8 @@ def _figure3_csv(points) -> str:
 
 def _paper_stats(domain: str, agent: str) -> tuple[float, float, int]:
     """The paper's Table 2 cell as (mean, se, trials); nan where the paper has none."""
-    pm, pse = PAPER_TABLE2[domain].get(agent, (math.nan, math.nan))
-    return pm, pse, horizons(domain)["trials"]
+    pm, pse = PAPER_TABLE2[setting(domain)[0]].get(agent, (math.nan, math.nan))
+    return pm, pse, _horizons(domain)["trials"]
 
 
 def deviations_markdown(devs) -> tuple[str, str]:
@@ -498,8 +543,9 @@ def deviations_markdown(devs) -> tuple[str, str]:
 
 
 def _claims(items) -> str:
-    lines = ["| claim of the paper | verdict | evidence |", "|---|---|---|"]
-    lines += [f"| {c} | **{v}** | {e} |" for c, v, e in items]
+    lines = ["| claim of the paper | verdict (default settings) | verdict (the paper's scale: octopus at 2 "
+             "sub-steps) | evidence |", "|---|---|---|---|"]
+    lines += [f"| {c} | **{v}** | **{v2}** | {e} |" for c, v, v2, e in items]
     return "\n".join(lines) + "\n"
 
 
@@ -566,9 +612,10 @@ def _render(records, summaries, cells, curves, points) -> dict[str, str]:
     dev_md, dev_csv = deviations_markdown(deviations(records, summaries))
     return {"table2.md": t2_md, "table2.csv": t2_csv, "figure2.csv": _figure2_csv(curves),
             "figure3.csv": _figure3_csv(points), "deviations.md": dev_md, "deviations.csv": dev_csv,
-            "claims.md": _claims(claims(cells, points, figure3_ktd(records, cells, points),
-                                        figure3_adversarial(records, points))),
-            "cost.md": _cost(records)}
+            "claims.md": _claims(claims_both(cells, points, figure3_ktd(records, cells, points),
+                                             figure3_adversarial(records, points))),
+            "cost.md": _cost(records),
+            "paper_scale.md": paper_scale.markdown(records, AGENTS, PAPER_SCALE_VARIANT, LABELS)}
 
 
 def _compute(records, summaries):
@@ -585,7 +632,7 @@ def _figures(curves, points, out: pathlib.Path) -> list[str]:
     plt = pyplot()
     meta = {"Software": None}
     written = []
-    domains = [d for d in DOMAINS if any(k[0] == d for k in curves)]
+    domains = [d for d in SETTINGS if any(k[0] == d for k in curves)]
     if domains:
         fig, axes = plt.subplots(1, len(domains), figsize=(4.2 * len(domains), 3.4), squeeze=False)
         for ax, d in zip(axes[0], domains):
@@ -601,13 +648,13 @@ def _figures(curves, points, out: pathlib.Path) -> list[str]:
         fig.savefig(out / "figure2.png", dpi=100, metadata=meta)
         plt.close(fig)
         written.append("figure2.png")
-    domains = [d for d in DOMAINS if any(k[0] == d for k in points)]
+    domains = [d for d in SETTINGS if any(k[0] == d for k in points)]
     if domains:
         fig, axes = plt.subplots(1, len(domains), figsize=(4.2 * len(domains), 3.4), squeeze=False)
         for ax, d in zip(axes[0], domains):
             pts = sorted((rho, c) for (dd, rho), c in points.items() if dd == d)
             figure3_panel(ax, d, [r for r, _ in pts], [c.mean for _, c in pts],
-                          [float(np.nan_to_num(c.se)) for _, c in pts], horizons(d)["figure3"])
+                          [float(np.nan_to_num(c.se)) for _, c in pts], _horizons(d)["figure3"])
         fig.tight_layout()
         fig.savefig(out / "figure3.png", dpi=100, metadata=meta)
         plt.close(fig)
@@ -624,23 +671,32 @@ def fill_page(text: str, outputs: dict[str, str]) -> str:
     return _BLOCK.sub(lambda m: m.group(1) + outputs[m.group("name")] + m.group(4), text)
 
 
+_PAGE_ONLY = ("claims.md", "cost.md", "paper_scale.md", "fewer_labels.md", "fewer_labels_targets.md")
+"""the outputs only the page shows (the others are files of ``docs/results``)"""
+
+
 def write_results(records, summaries, out, page=None) -> tuple[list[str], str | None]:
     """Write :func:`render`'s files (all but ``claims.md`` and ``cost.md``, which only the page shows)
     and the figures into ``out``, and refill ``page``'s blocks; returns (the names written,
     why the figures were skipped or None), as :func:`ktdfb.experiments.report.write_report`."""
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    asked = fewer_labels.cells(records)                    # beyond the paper: under a label budget
     records = [r for r in records if every_step_asked(r)]   # the paper's setting: every step asked
     parts = _compute(records, summaries)
     outputs = _render(records, summaries, *parts)
+    outputs.update({"fewer_labels.md": fewer_labels.markdown(asked), "fewer_labels.csv": fewer_labels.csv_text(asked),
+                    "fewer_labels_targets.md": fewer_labels.targets_markdown(asked)})
     written = []
     for name, text in outputs.items():
-        if name not in ("claims.md", "cost.md"):
+        if name not in _PAGE_ONLY:
             (out / name).write_text(text, encoding="utf-8")
             written.append(name)
     skipped = None
     try:
         written += _figures(parts[1], parts[2], out)
+        if fewer_labels.figure(asked, out / "fewer_labels.png"):
+            written.append("fewer_labels.png")
     except ImportError as e:
         skipped = str(e)
     if page is not None:

@@ -144,6 +144,8 @@ class LiveRunner:
         if not (isinstance(steps_per_second, (int, float)) and MIN_SPS <= steps_per_second <= MAX_SPS):
             raise ValueError(f"steps_per_second must be in [{MIN_SPS}, {MAX_SPS}], got {steps_per_second!r}")
         positive_int("max_steps", max_steps, allow_none=True)
+        if config.asks and config.horizon is None and max_steps is not None:
+            config = dataclasses.replace(config, horizon=max_steps)   # the budget spread over the session
         self._closed: list = []
         self.history = [] if keep_history else None
         _warm_up(config)
