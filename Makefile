@@ -3,7 +3,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv install test test-slow demo results bench api-docs clean clean-cache
+.PHONY: venv install test test-slow lint demo results bench api-docs clean clean-cache
 
 venv: $(BIN)/python
 
@@ -19,6 +19,11 @@ install: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
+
+# the linter (ruff) and the type checker (mypy), configured in pyproject.toml
+lint: $(STAMP)
+	$(BIN)/ruff check src tests benchmarks docs
+	$(BIN)/mypy
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -m slow

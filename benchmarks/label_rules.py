@@ -39,7 +39,7 @@ def main():
             for rule in rules for s in range(first, stop)]
     runs = {}
     with cf.ProcessPoolExecutor(args.jobs) as pool:
-        for (d, b, rule, s), finished, labels in pool.map(_trial, [(d, b, "active" if r == "every step" else r, s)
+        for (d, b, rule, _), finished, labels in pool.map(_trial, [(d, b, "active" if r == "every step" else r, s)
                                                                      for d, b, r, s in jobs]):
             runs.setdefault((d, b, "every step" if b == 1.0 else rule), []).append((finished, labels))
     print(f"seeds {first}-{stop - 1}, 2000 steps, KTD+FB, perfect trainer")

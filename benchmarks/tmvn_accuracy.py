@@ -43,7 +43,7 @@ def main() -> None:
             e = errors(m, float(c["log_prob"]), np.array(c["t_mean"], float), np.array(c["t_cov"], float), sd)
             worst = np.maximum(worst, e)
         pmin = min(float(c["log_prob"]) for c in rows) / np.log(10)
-        print(f"{k:>2} {len(rows):>5} {'1e%.1f' % pmin:>14} {worst[0]:13.1e} {worst[1]:10.1e} {worst[2]:10.1e} {'':>8}")
+        print(f"{k:>2} {len(rows):>5} {f'1e{pmin:.1f}':>14} {worst[0]:13.1e} {worst[1]:10.1e} {worst[2]:10.1e} {'':>8}")
     rng = np.random.default_rng(2024)
     for k in (4, 5, 6, 7):
         worst = np.zeros(3)

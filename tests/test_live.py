@@ -230,9 +230,11 @@ def _chromium():
 
 def test_wrong_token_cannot_open_the_websocket():
     websockets = pytest.importorskip("websockets.sync.client")
+    from websockets.exceptions import ConnectionClosed, InvalidHandshake
+
     runner = _runner()
     with _server(runner) as (_, port):
-        with pytest.raises(Exception):
+        with pytest.raises((InvalidHandshake, ConnectionClosed)):
             with websockets.connect(f"ws://127.0.0.1:{port}/ws?token=guess") as ws:
                 ws.recv(timeout=5)
 

@@ -143,7 +143,7 @@ def test_areas_stay_in_the_documented_band_under_each_constant_action(action):
 def test_heuristic_touches_the_target_and_the_task_rewards():
     env = OctopusArmEnv()
     obs, _ = env.reset()
-    for n in range(1, 1501):
+    for n in range(1, 1501):  # noqa: B007 (n, the steps taken, is read after the loop)
         a = octopus_heuristic(obs)
         obs, r, term, trunc, info = env.step(a)
         if term:

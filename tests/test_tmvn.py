@@ -98,7 +98,7 @@ def test_diagonal_covariance_factorises(k):
 
 @pytest.mark.parametrize("k", [4, 5, 6, 7])
 def test_qmc_within_1e3_of_one_factor_oracle(k):
-    for lam, h, p, lp, ref_m, ref_c in random_one_factor_problems(k, 4, np.random.default_rng(100 + k)):
+    for lam, h, p, _lp, ref_m, ref_c in random_one_factor_problems(k, 4, np.random.default_rng(100 + k)):
         m = tmvn.truncated_moments(np.zeros(k), one_factor_corr(lam), h)
         assert abs(m.prob - p) <= 1e-3 * p
         assert np.abs(m.mean - ref_m).max() <= 1e-3

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from ktdfb.cli import _parser, main
-from ktdfb.evaluation import evaluate, load_trained, watch
+from ktdfb.evaluation import evaluate, load_trained
 from ktdfb.experiments.backends import Progress, run_sweep
 from ktdfb.experiments.runner import TrialConfig, run_trial
 from ktdfb.experiments.store import Store

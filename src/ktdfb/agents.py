@@ -107,7 +107,7 @@ class AgentConfig:
     history); fewer refits change the trajectory, since each stops at ``bqlps_maxiter``
     iterations (docs/agents.md, docs/performance.md)"""
 
-    def validate(self) -> "AgentConfig":
+    def validate(self) -> AgentConfig:
         def finite_pos(name, v, strict=True):
             if not (isinstance(v, (int, float)) and math.isfinite(v) and (v > 0 if strict else v >= 0)):
                 raise ValueError(f"{name} must be a finite number {'>' if strict else '>='} 0, got {v!r}")
@@ -218,8 +218,8 @@ class KTDAgent:
         if not callable(features):
             raise ValueError("features must be callable: state -> Phi_s of shape (n_actions, dim)")
         self.features = features
-        self.n_actions = int(n_actions if n_actions is not None else getattr(features, "n_actions"))
-        self.dim = int(dim if dim is not None else getattr(features, "dim"))
+        self.n_actions = int(n_actions if n_actions is not None else features.n_actions)
+        self.dim = int(dim if dim is not None else features.dim)
         if self.n_actions < 2 or self.dim < 1:
             raise ValueError(f"n_actions must be >= 2 and dim >= 1, got {self.n_actions}, {self.dim}")
         self.noise = ProcessNoise(cfg.noise_kind, cfg.noise_value)
@@ -942,7 +942,7 @@ def _digest(arrays: dict) -> str:
     for name, a in sorted(arrays.items()):
         a = np.ascontiguousarray(a)
         h.update(f"{name}:{a.dtype.str}:{a.shape};".encode())
-        h.update(memoryview(a).cast("B"))
+        h.update(a.data.cast("B"))
     return h.hexdigest()
 
 

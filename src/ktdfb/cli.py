@@ -586,7 +586,7 @@ def cmd_live(args) -> int:
         print(f"session {runner.session_id} ended ({runner.stop_reason or 'the session stopped'}) after "
               f"{runner.session.t} steps: {runner.session.finished} finished episodes ({runner.session.preset.counts}); "
               f"{latency_line(runner)}; saved in {args.store}. Look at it with:\n  "
-              + "\n  ".join(runner.commands()))
+              + "\n  ".join(runner.commands() or []))
     finally:
         store.close()
     return 0
@@ -611,7 +611,7 @@ def cmd_report(args) -> int:
     _refuse_overlap({"--out": _report_outputs(args.out)}, {**inputs, "--page": args.page})
     _refuse_overlap({"--page": args.page}, inputs)
     try:
-        differing = []
+        differing: list = []
         records = read_records(args.store, differing)
     except StoreError as e:
         raise SystemExit(f"ktdfb: error: {e}") from None

@@ -47,6 +47,7 @@ def load_trained(source, *, store=None, seed: int | None = None, domain: str | N
     checked against the domain's features before they are read (:func:`ktdfb.agents.load_agent`).
     ``greedy_only``: a :class:`ktdfb.agents.GreedyPolicy` of the means alone (what
     :func:`evaluate` and :func:`watch` need), not the agent with its covariances."""
+    named: str | None
     if store is not None:
         rec = store.session(str(source))
         if rec.get("agent") is None:

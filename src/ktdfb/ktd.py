@@ -49,7 +49,7 @@ class ProcessNoise:
             raise ValueError("ProcessNoise value must be 0 for kind 'none'")
 
     @classmethod
-    def coerce(cls, Sigma_w) -> "ProcessNoise":
+    def coerce(cls, Sigma_w) -> ProcessNoise:
         """None -> none; a float q -> q * I; a ProcessNoise as is."""
         if Sigma_w is None:
             return cls()

@@ -126,7 +126,7 @@ class Asker:
         self.rng = np.random.default_rng(seed)
         self.offered = self.asked = 0
         self.tau = math.log10(max(self.budget, 1e-3)) - 1.0   # a start the quantile moves from
-        self.score = None
+        self.score: float | None = None
 
     def score_of(self, agent, state, action) -> float:
         """The rule's score of asking about ``action`` in ``state`` (what ``agent.act``

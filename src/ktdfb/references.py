@@ -17,7 +17,9 @@ import math
 import pathlib
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -34,7 +36,7 @@ __all__ = ["REFERENCE_FEATURES", "reference_features", "LinearGreedyPolicy", "Li
 
 # Features of the KTD-trained references: finer grids than Table 1's (the reference
 # only has to be good; the learning agents keep the Table 1 features).
-REFERENCE_FEATURES = {
+REFERENCE_FEATURES: dict[str, dict[str, Any]] = {
     "mountain-car": dict(low=(-1.2, -0.07), high=(0.5, 0.07), n_centres=(10, 10), periodic=(False, False)),
     "acrobot": dict(low=(-np.pi, -np.pi, -4 * np.pi, -9 * np.pi), high=(np.pi, np.pi, 4 * np.pi, 9 * np.pi),
                     n_centres=(5, 5, 4, 4), periodic=(True, True, False, False)),
@@ -90,14 +92,14 @@ def train_reference(domain: str, steps: int, seed: int = 0, *, gamma: float | No
         raise ValueError(f"domain must be one of {sorted(REFERENCE_FEATURES)}, got {domain!r}")
     feats = reference_features(domain)
     gamma = REFERENCE_GAMMA[domain] if gamma is None else gamma
-    noise = dict(noise_kind="forgetting", noise_value=forgetting) if forgetting > 0 else {}
+    noise: dict[str, Any] = dict(noise_kind="forgetting", noise_value=forgetting) if forgetting > 0 else {}
     agent = KTDAgent(feats, gamma=gamma, sigma_r=0.5, prior_var=1.0, seed=seed, **noise)
     env = _make_env(domain)
     s, _ = env.reset(seed=seed)
     a = agent.act(s)
     episodes = 0
     t0 = time.time()
-    best = (math.inf, None, steps)
+    best: tuple[float, np.ndarray | None, int] = (math.inf, None, steps)
     limits = threadpool_limits(limits=1, user_api="blas")   # the same rounding on every machine
     for t in range(steps):
         s2, r, term, _, _ = env.step(a)
@@ -137,7 +139,7 @@ def evaluate_policy(policy, domain: str, episodes: int = 100, seed: int = 1000,
     lengths = []
     for e in range(episodes):
         s, _ = env.reset(seed=seed + e)
-        for n in range(1, cap + 1):
+        for n in range(1, cap + 1):  # noqa: B007 (n, the episode's length, is read after the loop)
             s, _, term, _, _ = env.step(policy(s))
             if term:
                 break
@@ -161,7 +163,7 @@ class LinearStatePolicy:
     """argmax_a W[a] . f(s) for a small state-feature map f (direct policy search)."""
 
     W: np.ndarray
-    feature_map: object = acrobot_policy_features
+    feature_map: Callable[[np.ndarray], np.ndarray] = acrobot_policy_features
 
     def __call__(self, state) -> int:
         return int(np.argmax(self.W @ self.feature_map(state)))
@@ -260,7 +262,7 @@ def main(argv=None) -> int:
         t0 = time.time()
         if args.select_every < 0:
             p.error("--select-every must be >= 0")
-        sel = {}
+        sel: dict[str, Any] = {}
         pol = train_reference(args.domain, args.steps, args.seed, gamma=args.gamma, forgetting=args.forgetting,
                               select_every=args.select_every, select_episodes=args.select_episodes, info=sel)
         quality = evaluate_policy(pol, args.domain)
@@ -279,21 +281,22 @@ def main(argv=None) -> int:
         if args.iterations < 1 or args.episodes < 1:
             p.error("--iterations and --episodes must be >= 1")
         t0 = time.time()
-        pol, hist = search_acrobot_policy(args.iterations, episodes=args.episodes, seed=args.seed)
+        search, hist = search_acrobot_policy(args.iterations, episodes=args.episodes, seed=args.seed)
         if args.out:
-            np.save(args.out, pol.W)
+            np.save(args.out, search.W)
         print(json.dumps({"search": "cross-entropy, 3 x 9 linear policy", "iterations": args.iterations,
                           "episodes_per_candidate": args.episodes, "seed": args.seed,
-                          "quality": evaluate_policy(pol, "acrobot"), "seconds": round(time.time() - t0)}))
+                          "quality": evaluate_policy(search, "acrobot"), "seconds": round(time.time() - t0)}))
         return 0
+    policy: Callable[[np.ndarray], int]
     if args.domain in ("pendulum", "octopus"):
-        pol = reference_policy(args.domain)
+        policy = reference_policy(args.domain)
     elif args.weights:
         with np.load(args.weights) as f:
-            pol = LinearGreedyPolicy(reference_features(args.domain), np.array(f["w"]))
+            policy = LinearGreedyPolicy(reference_features(args.domain), np.array(f["w"]))
     else:
-        pol = load_reference(args.domain)
-    print(json.dumps(evaluate_policy(pol, args.domain, args.episodes)))
+        policy = load_reference(args.domain)
+    print(json.dumps(evaluate_policy(policy, args.domain, args.episodes)))
     return 0
 
 

@@ -69,11 +69,11 @@ class SessionConfig:
     """under a label budget: the steps the budget is spread over (a trial's length, a live
     session's step limit); None: :data:`ktdfb.queries.DEFAULT_HORIZON`"""
 
-    def validate(self) -> "SessionConfig":
+    def validate(self) -> SessionConfig:
         resolve_preset(self.domain)    # ValueError naming it: neither built in nor importable
         return self.check_fields()
 
-    def check_fields(self) -> "SessionConfig":
+    def check_fields(self) -> SessionConfig:
         """Every field but the domain's preset checked (ValueError naming the field): what a
         configuration read from a store can be checked for before its domain is trusted."""
         if not isinstance(self.domain, str):
@@ -102,7 +102,7 @@ class SessionConfig:
 
 
     @classmethod
-    def from_dict(cls, data) -> "SessionConfig":
+    def from_dict(cls, data) -> SessionConfig:
         """The configuration a store logged (untrusted): a JSON object of this class's
         fields, each checked (:meth:`check_fields`); its domain is not resolved here
         (:func:`ktdfb.presets.preset_named_by_data` decides whether it may be).  ValueError,
@@ -281,7 +281,7 @@ class Session:
         return asdict(self.config)
 
 
-def replay_session(record: dict, *, domain: str | None = None, steps: int | None = None) -> "Session":
+def replay_session(record: dict, *, domain: str | None = None, steps: int | None = None) -> Session:
     """Re-run a logged session (``Store.session(id)``): the same configuration, the same
     labels on the same steps, the same number of steps (or the first ``steps``: an
     unfinished session up to its last logged step); returns the session after them.

@@ -338,7 +338,7 @@ def derivative(s, action) -> np.ndarray:
     buf = [np.empty(N_NODES) for _ in range(6)]
     out = np.empty(STATE_DIM)
     _derivative(s, action_m, TORQUE_COEF * (action[0] - action[1]), MASS, COMP_CORNERS, REST_AREA,
-                MUSCLE_P1, MUSCLE_P2, MUSCLE_REST, MUSCLE_GAINS, *buf, out)
+                MUSCLE_P1, MUSCLE_P2, MUSCLE_REST, MUSCLE_GAINS, *buf, out)  # type: ignore[call-arg]
     return out
 
 

@@ -67,7 +67,8 @@ def default_settings(records) -> tuple[list, list]:
     """(the trials at the default settings that ran to their end, the others): Table 2 and
     the figures are of the first; deviation variants and trials whose posterior overflowed
     go to the results page's deviations table."""
-    kept, aside = [], []
+    kept: list[dict] = []
+    aside: list[dict] = []
     for r in records:
         (aside if r["config"].get("variant") or r.get("overflow") or not every_step_asked(r) else kept).append(r)
     return kept, aside

@@ -47,7 +47,7 @@ def cells(records) -> dict:
     {seed: n}}}: each trial once by seed (a longer trial is read at the horizon; its labels
     are counted over the whole trial only where it is the horizon's length, so B = 1 trials
     longer than the horizon count B x the horizon)."""
-    out = defaultdict(lambda: {"finished": {}, "labels": {}})
+    out: dict = defaultdict(lambda: {"finished": {}, "labels": {}})
     for r in records:
         key = _cell_of(r)
         if key is None:

@@ -62,7 +62,7 @@ def report_stored(records, domains, out, differing: list, *, command: str):
     on the differing trials or '')."""
     versions = sorted({r.get("version", "?") for r in records})
     n_stored, records = len(records), longest_trials(records, differing)
-    named = {}       # each trial once, however many of its runs differ: (domain, agent, rho, seed)
+    named: dict = {}       # each trial once, however many of its runs differ: (domain, agent, rho, seed)
     for a, _ in differing:
         c = a["config"]
         named.setdefault((c["domain"], c["agent"], c["rho_tp"], c["rho_tn"], c["seed"]),

@@ -105,7 +105,7 @@ def seeds_text(seeds) -> str:
 
 
 def _parse_seeds(text: str) -> frozenset:
-    seeds = set()
+    seeds: set[int] = set()
     for part in text.split():
         lo, _, hi = part.partition("-")
         seeds.update(range(int(lo), int(hi or lo) + 1))
@@ -142,7 +142,7 @@ def _summary_counts(values: dict, summary: Summary | None) -> bool:
 def _combine(values: dict, summary: Summary | None) -> Cell:
     """One cell from its records' values {seed: finished episodes} and the summary of the
     same cell, if any, each seed once (module docstring)."""
-    if not _summary_counts(values, summary):
+    if summary is None or not _summary_counts(values, summary):
         cell = Cell(*mean_se(list(values.values())), len(values))
         if values:
             cell.sources.append(f"records {seeds_text(values)}")
@@ -251,7 +251,8 @@ def deviations(records, summaries) -> list[tuple[str, str, int, dict]]:
     the horizon (they are left out)."""
     from .variants import VARIANTS
 
-    rows, ran = [], {}
+    rows: list = []
+    ran: dict[str, set] = {}
     # the default rows last, once the agents each domain's variants ran are known
     for i, v in sorted(((i, v) for i, v in enumerate(VARIANTS) if v.domain in DOMAINS), key=lambda iv: iv[1].default):
         h = horizons(v.domain)["table2"]

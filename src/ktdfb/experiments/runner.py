@@ -65,12 +65,12 @@ class TrialConfig:
     @classmethod
     def of(cls, domain: str, agent: str, rho_tp: float = 1.0, rho_tn: float = 1.0, seed: int = 0,
            steps: int = 2000, *, variant: str = "", label_budget: float = 1.0,
-           query: str = DEFAULT_QUERY) -> "TrialConfig":
+           query: str = DEFAULT_QUERY) -> TrialConfig:
         return cls(SessionConfig(domain, agent, rho_tp, rho_tn, seed, label_budget=label_budget, query=query),
                    steps, variant)
 
     @classmethod
-    def from_record(cls, config: dict) -> "TrialConfig":
+    def from_record(cls, config: dict) -> TrialConfig:
         """The configuration of a record's ``config`` (:meth:`fields`)."""
         return cls.of(config["domain"], config["agent"], config["rho_tp"], config["rho_tn"], config["seed"],
                       config["steps"], variant=config.get("variant", ""),
@@ -84,7 +84,7 @@ class TrialConfig:
     label_budget = property(lambda self: self.session.label_budget)
     query = property(lambda self: self.session.query)
 
-    def validate(self) -> "TrialConfig":
+    def validate(self) -> TrialConfig:
         if not isinstance(self.session, SessionConfig):
             raise ValueError(f"session must be a SessionConfig, got {self.session!r}")
         self.session.validate()          # domain, agent, rho, seed

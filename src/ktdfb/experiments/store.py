@@ -649,7 +649,7 @@ def read_csv_export(path) -> list[dict]:
             for line, row in enumerate(reader, start=2):
                 try:
                     if None in row or any(v is None for v in row.values()):
-                        raise ValueError(f"{len(reader.fieldnames)} fields expected")
+                        raise ValueError(f"{len(reader.fieldnames or ())} fields expected")
                     if any("\x00" in v for v in row.values()):
                         raise ValueError("a field holds a NUL byte")
                     config = {"domain": row["domain"], "agent": row["agent"], "rho_tp": float(row["rho_tp"]),

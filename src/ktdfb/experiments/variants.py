@@ -141,7 +141,7 @@ def find_variant(domain: str, name: str) -> Variant:
                      f"settings), got {name!r}")
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _reference(domain: str, name: str):
     ref = find_variant(domain, name).reference
     if ref is None:

@@ -147,7 +147,7 @@ class LiveRunner:
         if config.asks and config.horizon is None and max_steps is not None:
             config = dataclasses.replace(config, horizon=max_steps)   # the budget spread over the session
         self._closed: list = []
-        self.history = [] if keep_history else None
+        self.history: list | None = [] if keep_history else None
         _warm_up(config)
         self.session = Session(config, on_close=self._closed.append)
         self.sps = float(steps_per_second)
@@ -162,7 +162,7 @@ class LiveRunner:
         self.latencies: list[tuple[int, float, float]] = []   # (step, label received, update applied)
         self.refused = 0
         self.page_delays: list[float] = []   # key press on the page -> label received (s)
-        self.stop_reason = None
+        self.stop_reason: str | None = None
         """why the session ended: 'the step limit (N steps)', 'Ctrl-C', 'SIGTERM' (None while it runs)"""
         self._step_times: deque = deque(maxlen=SPEED_WINDOW)
         self.curve: list[tuple[int, int]] = []   # (step, finished episodes) at each episode end
@@ -213,7 +213,7 @@ class LiveRunner:
         """What a page that (re)connects needs to show the session as it is: the learning
         curve, the label ticks and the counters."""
         s = self.session
-        n = int(np.prod(s.env.observation_space.shape))
+        n = int(np.prod(s.env.observation_space.shape or ()))
         return {"type": "history", "t": s.t, "finished": s.finished, "curve": self.curve,
                 "goal": s.preset.goal, "state_names": [s.preset.state_name(i) for i in range(n)],
                 "marks": self.marks, "accepted": len(self.marks), "refused": self.refused,
@@ -275,7 +275,7 @@ class LiveRunner:
             kind = msg["type"]
             if kind == "label":
                 rec = self.session.label(msg["step"], msg["good"])
-                self.marks.append((rec.step, rec.label))
+                self.marks.append((rec.step, bool(rec.label)))
                 if "sent" in msg:
                     self.page_delays.append(rec.label_wall - msg["sent"] / 1000.0)
                 # an agent that learns from rewards only (KTD) logs the label and ignores it
@@ -493,7 +493,7 @@ def is_loopback(host: str) -> bool:
         infos = socket.getaddrinfo(host, None, type=socket.SOCK_STREAM)
     except (socket.gaierror, UnicodeError) as e:
         raise OSError(f"--host {host!r} is not an address ({e})") from None
-    return bool(infos) and all(ipaddress.ip_address(i[4][0].split("%")[0]).is_loopback for i in infos)
+    return bool(infos) and all(ipaddress.ip_address(str(i[4][0]).split("%")[0]).is_loopback for i in infos)
 
 
 def bind(host: str = "127.0.0.1", port: int = 8000):
