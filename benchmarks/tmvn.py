@@ -40,7 +40,7 @@ def main() -> None:
         reps = 200 if k <= 3 else 15
         t = median_time(lambda: tmvn.truncated_moments(mean, cov, lower), reps)
         p = tmvn.upper_orthant_prob(mean, cov, lower)
-        # scipy: Pr(y >= lower) = Pr(-y <= -lower), with a fixed rng as algorithms.md advises
+        # scipy: Pr(y >= lower) = Pr(-y <= -lower), with a fixed rng as docs/algorithms.md advises
         mvn = multivariate_normal(mean=-mean, cov=cov)
         ts = median_time(lambda: mvn.cdf(-lower, rng=np.random.default_rng(0)), 5 if k >= 3 else 50)
         target = TARGET_US.get(k)

@@ -26,3 +26,26 @@ def test_the_api_landing_page_names_every_public_module():
     spec.loader.exec_module(build_api)
     missing = [m for m in build_api.MODULES[1:] if f":mod:`{m}`" not in ktdfb.__doc__]
     assert not missing, f"ktdfb's docstring (the API reference's landing page) does not name {missing}"
+
+
+ROOT = DOCS.parent
+
+
+def test_every_document_the_code_and_the_docs_cite_is_in_the_repository():
+    """A ``NAME.md`` named in a docstring or comment of the package or the benchmarks is a
+    file of the repository (from its root or in docs/), or one of the files and page blocks
+    ``make results`` writes; and every Markdown link of the docs to a local file resolves."""
+    from ktdfb._paths import REPORT_FILES
+    from ktdfb.experiments.results import _PAGE_ONLY
+
+    outputs = set(REPORT_FILES) | set(_PAGE_ONLY)
+    missing = []
+    for path in sorted([*(ROOT / "src").rglob("*.py"), *(ROOT / "benchmarks").glob("*.py")]):
+        for name in set(re.findall(r"[\w./-]*\w\.md\b", path.read_text())) - outputs:
+            if not ((ROOT / name).is_file() or (DOCS / name).is_file()):
+                missing.append(f"{path.relative_to(ROOT)}: {name}")
+    for page in [*sorted(DOCS.glob("*.md")), ROOT / "README.md"]:
+        for target in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", page.read_text()):
+            if "://" not in target and not (page.parent / target).exists():
+                missing.append(f"{page.relative_to(ROOT)}: link {target}")
+    assert not missing, missing

@@ -49,7 +49,7 @@ def sym_update(S, U, V, out):
     """out = S + (U V' + V U') / 2 for symmetric S (d, d), U, V (d, k); out may be S.
 
     One dsyr2k on a triangle and one tiled mirror: with U = G (C_y - S_y), V = G it
-    is the plane-truncation update G (C_y - S_y) G' (``algorithms.md`` Sec. 3).
+    is the plane-truncation update G (C_y - S_y) G' (``docs/algorithms.md`` Sec. 3).
     """
     if out is not S:
         np.copyto(out, S)

@@ -1,7 +1,7 @@
 """Scalar special functions of the standard normal, compiled with numba.
 
 Private helpers of :mod:`ktdfb.tmvn`: no input checks, scalars only.  Everything
-that can underflow is computed in log space (``algorithms.md`` Sec. 4: never
+that can underflow is computed in log space (``docs/algorithms.md`` Sec. 4: never
 ``1 - ndtr(h)``).
 
 Notation: ``npdf`` is the standard normal density (never called ``phi``, which is

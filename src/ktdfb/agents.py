@@ -1,6 +1,6 @@
 """Agents: thin stateful shells over :mod:`ktdfb.ktd` and :mod:`ktdfb.feedback`.
 
-One interface for every agent (SARSA order, ``algorithms.md`` Sec. 2)::
+One interface for every agent (SARSA order, ``docs/algorithms.md`` Sec. 2)::
 
     a = agent.act(s)                       # choose with the current posterior
     s2, r, terminal = env.step(a) ...      # the trainer may label (s, a)
@@ -101,7 +101,7 @@ class AgentConfig:
     bqlps_maxiter: int = 20
     """L-BFGS iterations per refit of the BQL+PS feedback policy"""
     bqlps_refit_labels: int = 0
-    """0 (the default, ``algorithms.md`` Sec. 6): BQL+PS refits after every label.  R > 0:
+    """0 (the default, ``docs/algorithms.md`` Sec. 6): BQL+PS refits after every label.  R > 0:
     after every label while it holds at most R, then after every (labels / R)-th, so
     that a label's refit cost stays that of an R-label history (a refit reads the whole
     history); fewer refits change the trajectory, since each stops at ``bqlps_maxiter``
@@ -498,7 +498,7 @@ class UnknownRhoKTDFBAgent(KTDAgent):
     weights are multiplied by the evidences Z_i and renormalised.  To act, the agent
     uses the moment-matched mixture of the grid posteriors (mean sum omega_i mu_i,
     covariance sum omega_i (Sigma_i + mu_i mu_i') - mu mu'): the paper does not say
-    how it acts; this is the principled default of ``algorithms.md`` Sec. 5.
+    how it acts; this is the principled default of ``docs/algorithms.md`` Sec. 5.
 
     The N*N posteriors are a :class:`ktdfb._posterior.PosteriorGrid` (one triangle per
     grid point), updated by one compiled feedback call for the whole grid and one fused
@@ -721,7 +721,7 @@ class UnknownRhoKTDFBAgent(KTDAgent):
 
 
 class BQLPSAgent(KTDAgent):
-    """BQL+PS baseline (Sec. 5; ``algorithms.md`` Sec. 6).
+    """BQL+PS baseline (Sec. 5; ``docs/algorithms.md`` Sec. 6).
 
     KTD for the rewards, plus a softmax feedback policy pi_v(s, a) = softmax_a(phi(s, a)' v)
     refitted after every label by L-BFGS (warm-started, ``bqlps_maxiter`` iterations) to

@@ -1,4 +1,4 @@
-"""Action selection from the Gaussian posterior of the Q-values (Sec. 5, ``algorithms.md`` Sec. 7).
+"""Action selection from the Gaussian posterior of the Q-values (Sec. 5, ``docs/algorithms.md`` Sec. 7).
 
 In state s the posterior of q = Phi_s w is N(q_mean, q_cov) with q_mean = Phi_s mu and
 q_cov = Phi_s Sigma Phi_s'.  All rules break ties uniformly at random with ``rng``.

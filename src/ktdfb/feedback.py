@@ -9,7 +9,7 @@ Pr(bad | a not optimal) = rho_tn (the paper prints rho_TF for rho_TP: a typo).
 The likelihood of the label is w_in on the orthant and w_out off it, with
 (w_in, w_out) = (rho_tp, 1 - rho_tn) for good and (1 - rho_tp, rho_tn) for bad.  The
 posterior of y is then a two-piece mixture, moment-matched to one Gaussian
-(``algorithms.md`` Sec. 3 "signed mixture", written here with positive weights only):
+(``docs/algorithms.md`` Sec. 3 "signed mixture", written here with positive weights only):
 
 * w_in >= w_out: N(m, S) with weight w_out plus the orthant-truncated part with
   weight (w_in - w_out) alpha;
@@ -40,7 +40,7 @@ __all__ = ["difference_matrix", "label_weights", "feedback_update", "feedback_y_
 
 
 def difference_matrix(n_actions: int, action: int) -> np.ndarray:
-    """D_a, (M - 1, M): row b is e_a - e_b for each b != a (``algorithms.md`` Sec. 1)."""
+    """D_a, (M - 1, M): row b is e_a - e_b for each b != a (``docs/algorithms.md`` Sec. 1)."""
     if n_actions < 2:
         raise ValueError(f"n_actions must be >= 2, got {n_actions}")
     if not 0 <= action < n_actions:
@@ -110,7 +110,7 @@ def feedback_update(mu, Sigma, Phi_s, action, good, rho_tp, rho_tn, *, rng=None)
 
     Returns
     -------
-    (mu, Sigma, log_evidence): new arrays and log Z (``algorithms.md`` Sec. 3).
+    (mu, Sigma, log_evidence): new arrays and log Z (``docs/algorithms.md`` Sec. 3).
     With w_in = w_out (e.g. rho_tp = rho_tn = 0.5) the label carries no information
     and (mu, Sigma) are returned unchanged (copies), log Z = log w_out.
     """

@@ -1,6 +1,6 @@
 """Kalman temporal difference learning, KTD-SARSA (Alg. 1 of Hong et al. 2016).
 
-Notation (``algorithms.md`` Sec. 1, settled once for the package):
+Notation (``docs/algorithms.md`` Sec. 1, settled once for the package):
 
 =========  ==========================================  ===========
 symbol     meaning                                     shape

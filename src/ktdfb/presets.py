@@ -136,7 +136,7 @@ PRESETS = {
     # Table 1: 332 features per action, N(-20, I), sigma_r = sqrt(10).  332 = 4 x 83: four
     # 1-D RBFs on each of the 82 observations (theta wrapped, periodic) and the tip-to-target
     # distance (octopus_inputs; ranges in envs/octopus.py), normalised to sum 1 (GUESS,
-    # specs/octopus.md Sec. 12).  Fig. 2 caption: restart with a failure after 1500 steps.
+    # docs/octopus.md Sec. 11).  Fig. 2 caption: restart with a failure after 1500 steps.
     "octopus": DomainPreset(
         env_id="ktdfb/OctopusArm-v0", env_kwargs={}, n_actions=8,
         rbf_low=tuple(OCTOPUS_INPUT_LOW), rbf_high=tuple(OCTOPUS_INPUT_HIGH), rbf_centres=(4,),

@@ -1,4 +1,4 @@
-"""The octopus arm's mechanics (2009 RL-competition model, ``specs/octopus.md`` Secs. 3-5, 7, 8).
+"""The octopus arm's mechanics (2009 RL-competition model, ``docs/octopus.md`` Secs. 1-3, 5, 6).
 
 Private to :mod:`ktdfb.envs.octopus`.  Two implementations of the same force law:
 
@@ -7,7 +7,7 @@ Private to :mod:`ktdfb.envs.octopus`.  Two implementations of the same force law
 * :func:`integrate` / :func:`_derivative`: the compiled path (numba, scalar loops, no
   allocation per stage) that runs the 25 RK4 sub-steps of an RL step in ~0.1 ms.
 
-Notation (spec Sec. 5): 11 node pairs i = 0..10 from base to tip; node ``i`` is
+Notation (docs/octopus.md Secs. 1-2): 11 node pairs i = 0..10 from base to tip; node ``i`` is
 ``upper_i`` and node ``11 + i`` is ``lower_i``.  Compartment k = 0..9 has the
 corners d = upper_k, dt = upper_{k+1}, tv = lower_{k+1}, v = lower_k (clockwise at
 rest, signed area A0 = +1).  The state s (82,) is the observation layout
@@ -31,7 +31,7 @@ N_NODES = 2 * N_PAIRS
 STATE_DIM = 2 + 8 * (N_PAIRS - 1)   # 82
 ACTION_DIM = 2 + 3 * N_COMP         # 32
 
-# Sec. 3: the initial pose and masses ("parametrization #3")
+# docs/octopus.md Sec. 1: the initial pose and masses (the release's "parametrization #3")
 UPPER0 = np.array([(0, 1), (1, 1), (2, 2), (3, 2), (4, 1), (5, 0), (6, 0), (7, 1), (8, 1), (9, 1), (10, 2)], float)
 LOWER0 = UPPER0 - np.array([0.0, 1.0])
 MASS_UPPER = np.array([0.79, 0.78, 0.77, 0.76, 0.75, 0.64, 0.63, 0.62, 0.61, 0.51, 0.59])
@@ -39,7 +39,7 @@ MASS_LOWER = np.array([0.99, 0.98, 0.97, 0.96, 0.95, 0.94, 0.93, 0.92, 0.91, 0.9
 MASS = np.concatenate([MASS_UPPER, MASS_LOWER])
 _POS0 = np.concatenate([UPPER0, LOWER0])
 
-# Sec. 4: constants of the 2009 release
+# docs/octopus.md Sec. 2: constants of the 2009 release
 MU_T = 0.4            # tangential drag
 MU_P = 1.0            # perpendicular drag
 PRESSURE = 10.0
@@ -54,7 +54,7 @@ TARGET = (-0.4, 3.2)
 H = 0.2               # RK4 step
 N_SUBSTEPS = 25       # "t = 0; while t < 5: step; t += 0.2" runs 25 times
 
-# Sec. 3: base pair
+# docs/octopus.md Sec. 1: base pair
 CENTRE = (0.5 * (UPPER0[0] + LOWER0[0]))                      # (0, 0.5)
 RADIUS = 0.5 * float(np.hypot(*(UPPER0[0] - LOWER0[0])))      # 0.5
 INERTIA = RADIUS * RADIUS * (MASS_UPPER[0] + MASS_LOWER[0])   # 0.445
@@ -86,7 +86,7 @@ COMP_CORNERS = np.array([(k, k + 1, N_PAIRS + k + 1, N_PAIRS + k) for k in range
 
 
 def signed_area(px, py):
-    """A = 1/2 (tv - d) x (dt - v) for corners in the order d, dt, tv, v (Sec. 5.2)."""
+    """A = 1/2 (tv - d) x (dt - v) for corners in the order d, dt, tv, v (docs/octopus.md Sec. 2, pressure)."""
     ax, ay = px[2] - px[0], py[2] - py[0]
     bx, by = px[1] - px[3], py[1] - py[3]
     return 0.5 * (ax * by - ay * bx)
@@ -96,7 +96,7 @@ REST_AREA = np.array([signed_area(_POS0[c, 0], _POS0[c, 1]) for c in COMP_CORNER
 
 
 def initial_state() -> np.ndarray:
-    """The reset pose (Sec. 3): rest geometry, zero velocities, theta = pi / 2."""
+    """The reset pose (docs/octopus.md Sec. 1): rest geometry, zero velocities, theta = pi / 2."""
     s = np.zeros(STATE_DIM)
     s[0] = THETA0
     for i in range(1, N_PAIRS):
@@ -128,7 +128,7 @@ def _rot_cw(v):
 
 
 def node_forces_reference(s, action):
-    """Net force (22, 2) on every node and the torque on the base (Sec. 5.1-5.5), plain numpy."""
+    """Net force (22, 2) on every node and the torque on the base (docs/octopus.md Sec. 2), plain numpy."""
     action = np.asarray(action, float)
     pos, vel = nodes_from_state(s)
     force = np.zeros((N_NODES, 2))
@@ -177,7 +177,7 @@ def node_forces_reference(s, action):
 
 
 def derivative_reference(s, action) -> np.ndarray:
-    """ds/dt of the 82-dim state under the 32-dim action (Sec. 5), plain numpy."""
+    """ds/dt of the 82-dim state under the 32-dim action (docs/octopus.md Secs. 2-3), plain numpy."""
     force, torque = node_forces_reference(s, action)
     _, vel = nodes_from_state(s)
     # 6. free nodes
@@ -193,7 +193,7 @@ def derivative_reference(s, action) -> np.ndarray:
 
 
 def contains_target(s) -> bool:
-    """Whether the target lies inside any compartment (Sec. 8: non-zero winding, float32 vertices)."""
+    """Whether the target lies inside any compartment (docs/octopus.md Sec. 6: non-zero winding, float32 vertices)."""
     pos, _ = nodes_from_state(s)
     return bool(_touch(pos[:, 0].copy(), pos[:, 1].copy()))
 

@@ -1,4 +1,4 @@
-"""The octopus arm of the 2009 RL competition (Yekutieli et al. 2005 model), from ``specs/octopus.md``.
+"""The octopus arm of the 2009 RL competition (Yekutieli et al. 2005 model), from ``docs/octopus.md``.
 
 A 2-D arm of 10 quadrilateral compartments (11 node pairs) in water, held at a
 rotating base: muscles along its upper (dorsal) and lower (ventral) sides and across
@@ -40,7 +40,7 @@ TOUCH_REWARD, STEP_REWARD = 20.0, -1.0
 
 
 def _discrete_actions() -> np.ndarray:
-    """The 8 representative actions (spec Sec. 9) as rows of the 32-dim action."""
+    """The 8 representative actions (docs/octopus.md Sec. 5) as rows of the 32-dim action."""
     acts = np.zeros((8, model.ACTION_DIM))
     acts[0, 0] = 1.0                      # rotate base counter-clockwise
     acts[1, 1] = 1.0                      # rotate base clockwise
@@ -96,7 +96,7 @@ class OctopusArmEnv(RenderMixin, gym.Env):
         the end returns the same observation, reward 0 and ``terminated=True``.
     References
         Yekutieli et al. (2005); Engel et al. (2005); 2009 RL-competition octopus task,
-        as specified in ``specs/octopus.md``.
+        as specified in ``docs/octopus.md``.
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
@@ -195,7 +195,7 @@ BEND_THRESHOLD = 1.0
 def octopus_heuristic(obs, threshold: float = BEND_THRESHOLD) -> int:
     """The paper's trainer: "unfolds arm whenever it is bent and rotates the base towards the target".
 
-    Spec Sec. 11: on the centre line m_i with segment angles phi_i and turning angles
+    docs/octopus.md Sec. 10: on the centre line m_i with segment angles phi_i and turning angles
     kappa_i = wrap(phi_{i+1} - phi_i), bends B1 = sum_{i<4} kappa_i (base half) and
     B2 = sum_{i>=4} kappa_i.  If |B1| + |B2| > threshold: transverse contraction of the
     more bent half (action 3 if |B1| >= |B2|, else 6); otherwise rotate the base toward

@@ -112,14 +112,14 @@ VARIANTS: tuple[Variant, ...] = (
     _noise("mountain-car", "forgetting", 0.01, "forgetting (Sigma_w = 0.01 Sigma)"),
     _default("octopus", "default (no process noise)"),
     _noise("octopus", "forgetting", 0.01, "forgetting (Sigma_w = 0.01 Sigma)"),
-    # the 83rd feature input is our guess (specs/octopus.md Sec. 12): the tip-to-target distance
+    # the 83rd feature input is our guess (docs/octopus.md Sec. 11): the tip-to-target distance
     Variant("octopus", "83rd input constant (no tip-to-target distance)", {"rbf_inputs": octopus_inputs_constant}),
     _noise("octopus", "forgetting", 0.01, "83rd input constant and forgetting (Sigma_w = 0.01 Sigma)",
            {"rbf_inputs": octopus_inputs_constant}),
     # the paper's "time step" may be a shorter control step than the 2009 release's 25 RK4 sub-steps
     Variant("octopus", "control step of 5 RK4 sub-steps (2009 release: 25)", {"env_kwargs": {"substeps": 5}}),
     Variant("octopus", "control step of 2 RK4 sub-steps (2009 release: 25)", {"env_kwargs": {"substeps": 2}}),
-    # the trainer's heuristic is a guess too (specs/octopus.md Sec. 11): weaker versions of it
+    # the trainer's heuristic is a guess too (docs/octopus.md Sec. 10): weaker versions of it
     Variant("octopus", "reference: heuristic, bend threshold 3", reference={"heuristic": {"threshold": 3.0}}),
     Variant("octopus", "reference: heuristic, bend threshold 10", reference={"heuristic": {"threshold": 10.0}}),
     # the lazy grid's threshold: the octopus preset's is 1e-9 (presets.py), the other domains' 1e-30

@@ -6,7 +6,7 @@ dimensions, and of its complement.  This module computes them to near machine
 precision for k <= 2, to ~1e-9 for k = 3 and to a relative standard-error target by
 randomised quasi-Monte Carlo for k >= 4 (``docs/tmvn.md`` has the measured table).
 
-Notation (``algorithms.md`` Sec. 1): ``upper_orthant_prob`` is Pr(y >= lower), the
+Notation (``docs/algorithms.md`` Sec. 1): ``upper_orthant_prob`` is Pr(y >= lower), the
 paper's Phi(a) of footnote 3 (never called a CDF); ``lower`` is the bold a of the
 paper; coordinates with ``lower = -inf`` are free.
 
@@ -233,7 +233,7 @@ def complement_moments(mean, cov, lower, *, rng=None, qmc_rtol=DEFAULT_QMC_RTOL,
     """Moments of N(mean, cov) restricted to {not all y >= lower}.
 
     Computed as the disjoint union of the M - 1 orthant pieces
-    {y_1 >= l_1, ..., y_(j-1) >= l_(j-1), y_j < l_j} (``algorithms.md`` Sec. 4), every
+    {y_1 >= l_1, ..., y_(j-1) >= l_(j-1), y_j < l_j} (``docs/algorithms.md`` Sec. 4), every
     term positive, so it stays accurate and PSD when 1 - prob is tiny (never by
     subtracting from the untruncated moments).  If every lower bound of an item is -inf
     its region is empty and has no moments: ValueError.
@@ -250,7 +250,7 @@ def plane_truncated_moments(mean, cov, A, lower, *, rng=None, qmc_rtol=DEFAULT_Q
                             qmc_max_points=DEFAULT_QMC_MAX_POINTS) -> Moments:
     """Moments of x ~ N(mean, cov) in d dimensions restricted to {A x >= lower}.
 
-    Exact replacement of the paper's Eq. (7)-(9) (``algorithms.md`` Sec. 3): with
+    Exact replacement of the paper's Eq. (7)-(9) (``docs/algorithms.md`` Sec. 3): with
     y = A x, P = cov A', S = A P and G = P S^-1,
 
         E[x]   = mean + G (E[y] - A mean)

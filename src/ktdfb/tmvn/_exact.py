@@ -7,7 +7,7 @@
   quadrature of closed-form conditional moments (no h**4 loss of accuracy in the tail).
 * k = 3: probability by Plackett's identity, or 1-D log-space quadrature over a bivariate
   integrand in the tail; moments by Tallis' formulas (Eq. (3)-(4), matrix form of
-  ``algorithms.md`` Sec. 3).
+  ``docs/algorithms.md`` Sec. 3).
 
 All work on a standardised problem: z ~ N(0, R), R a correlation matrix, region {z >= h}
 with every h_j finite.
@@ -312,7 +312,7 @@ def moments_k2(h, R, mean, cov):
 
 @jit
 def moments_tallis(h, R, mean, cov):
-    """Tallis (1961) moments, ``algorithms.md`` Sec. 3 matrix form; k <= 3 here."""
+    """Tallis (1961) moments, ``docs/algorithms.md`` Sec. 3 matrix form; k <= 3 here."""
     k = h.shape[0]
     la = log_orthant_small(h, R)
     f = np.zeros(k)

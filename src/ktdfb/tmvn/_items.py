@@ -249,7 +249,7 @@ def combine(logw, means, covs, out_m, out_c):
 def item_complement(mean, cov, lower, sob_v, sob_s, rtol, nmax, out_mean, out_cov):
     """{not all y >= lower} as the disjoint union of pieces
     {y_c1 >= l_c1, ..., y_c(j-1) >= l_c(j-1), y_cj < l_cj}, each an orthant after
-    flipping the sign of y_cj (``algorithms.md`` Sec. 4)."""
+    flipping the sign of y_cj (``docs/algorithms.md`` Sec. 4)."""
     k = mean.shape[0]
     con = np.empty(k, dtype=np.int64)
     n_con = 0
