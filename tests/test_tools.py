@@ -113,6 +113,18 @@ def test_a_pool_sweep_reports_steps_from_inside_its_trials(monkeypatch):
 # ------------------------------------------------------------ trained agents
 
 
+def test_trials_that_differ_in_budget_rule_or_variant_save_to_different_files():
+    from ktdfb.evaluation import agent_file_name
+
+    base = ("acrobot", "ktd-fb", 1.0, 1.0, 3, 2000)
+    names = [agent_file_name(*base), agent_file_name(*base, label_budget=0.1, query="active"),
+             agent_file_name(*base, label_budget=0.1, query="random"),
+             agent_file_name(*base, label_budget=0.2, query="active"),
+             agent_file_name(*base, variant="start at rest"), agent_file_name(*base, variant="start at rest (v2)")]
+    assert len(set(names)) == len(names) and names[0] == "acrobot_ktd-fb_rho1.0-1.0_seed3_2000.npz"
+    assert all("/" not in n and " " not in n for n in names)
+
+
 def test_run_saves_agents_that_evaluate_and_watch_read(tmp_path, capsys):
     pytest.importorskip("PIL")
     agents = tmp_path / "agents"

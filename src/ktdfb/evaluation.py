@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import pathlib
+import re
 from dataclasses import dataclass
 
 import gymnasium as gym
@@ -24,10 +25,19 @@ from .presets import preset_named_by_data, resolve_preset
 __all__ = ["Evaluation", "agent_file_name", "load_trained", "evaluate", "watch", "save_trained"]
 
 
-def agent_file_name(domain: str, agent: str, rho_tp: float, rho_tn: float, seed: int, steps: int) -> str:
-    """The file ``run --save-agents`` writes for a trial (``:`` of a user's domain as ``_``)."""
+def agent_file_name(domain: str, agent: str, rho_tp: float, rho_tn: float, seed: int, steps: int, *,
+                    variant: str = "", label_budget: float = 1.0, query: str = "") -> str:
+    """The file ``run --save-agents`` writes for a trial (``:`` of a user's domain as
+    ``_``): trials that differ in their variant or, under a budget, in the budget or the
+    rule get different files (``_B0.1-active``, ``_v-`` and the variant's name in letters,
+    digits and dots)."""
     safe = domain.replace(":", "_").replace("/", "_")
-    return f"{safe}_{agent}_rho{rho_tp!r}-{rho_tn!r}_seed{seed}_{steps}.npz"
+    extra = ""
+    if variant:
+        extra += "_v-" + re.sub(r"[^A-Za-z0-9.]+", "-", variant).strip("-")[:80]
+    if label_budget < 1.0:
+        extra += f"_B{label_budget!r}-{query}"
+    return f"{safe}_{agent}_rho{rho_tp!r}-{rho_tn!r}_seed{seed}_{steps}{extra}.npz"
 
 
 def save_trained(agent, domain: str, path) -> None:

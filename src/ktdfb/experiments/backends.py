@@ -182,7 +182,8 @@ def _agent_path(save_dir, cfg):
     from ..evaluation import agent_file_name
 
     return pathlib.Path(save_dir) / agent_file_name(cfg.domain, cfg.agent, cfg.rho_tp, cfg.rho_tn, cfg.seed,
-                                                    cfg.steps)
+                                                    cfg.steps, variant=cfg.variant, label_budget=cfg.label_budget,
+                                                    query=cfg.query)
 
 
 _AGENT_COST = {"ktd": 1.0, "ktd-fb": 3.0, "bql-ps": 10.0, "ktd-fb-unknown": 40.0}
