@@ -179,7 +179,7 @@ def figure(cs, path) -> bool:
     False where there is nothing to draw."""
     from .plots import TITLES, pyplot
 
-    domains = [d for d in STEPS if any(k[0] == d for k in cs)]
+    domains = [d for d in STEPS if any(k[0] == d and k[4] < 1.0 for k in cs)]   # a domain with a budget run
     if not domains:
         return False
     plt = pyplot()
