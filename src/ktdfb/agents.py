@@ -55,6 +55,7 @@ __all__ = [
     "UnknownRhoKTDFBAgent",
     "BQLPSAgent",
     "AGENTS",
+    "DISPLAY_NAMES",
     "make_agent",
     "load_agent",
     "load_greedy",
@@ -199,6 +200,7 @@ class KTDAgent:
     """
 
     name = "ktd"
+    display_name = "KTD"
     uses_feedback = False
 
     def __init__(self, features, *, n_actions=None, dim=None, config: AgentConfig | None = None,
@@ -434,6 +436,7 @@ class KTDFBAgent(KTDAgent):
     """KTD+FB with known trainer accuracy (Alg. 1 then Alg. 2, fused)."""
 
     name = "ktd-fb"
+    display_name = "KTD+FB"
     uses_feedback = True
 
     def _update(self, Phi, action, reward, h, feedback):
@@ -506,6 +509,7 @@ class UnknownRhoKTDFBAgent(KTDAgent):
     """
 
     name = "ktd-fb-unknown"
+    display_name = "KTD+FB (unknown rho)"
     uses_feedback = True
 
     def _init_state(self):
@@ -735,6 +739,7 @@ class BQLPSAgent(KTDAgent):
     """
 
     name = "bql-ps"
+    display_name = "BQL+PS"
     uses_feedback = True
 
     def _init_state(self):
@@ -893,6 +898,8 @@ class BQLPSAgent(KTDAgent):
 
 
 AGENTS = {cls.name: cls for cls in (KTDAgent, KTDFBAgent, UnknownRhoKTDFBAgent, BQLPSAgent)}
+DISPLAY_NAMES = {name: cls.display_name for name, cls in AGENTS.items()}
+"""each agent's name in tables, figures and the live page"""
 
 
 def make_agent(name: str, features, **kwargs):

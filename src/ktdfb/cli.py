@@ -30,17 +30,16 @@ import time
 from ._paths import REPORT_FILES, overlap, written_whole
 from .agents import AGENTS
 from .queries import DEFAULT_QUERY, QUERY_RULES
-from .experiments.plan import CLASSIC_DOMAINS, reproduce_plan
+from .experiments.plan import reproduce_plan
 from .evaluation import MAX_EPISODE_STEPS, MAX_EPISODES, MAX_FRAMES
 from .experiments.runner import MAX_STEPS
-from .presets import PRESETS
+from .presets import CLASSIC_DOMAINS, DOMAINS
 from .session import SEED_MAX
 
 __all__ = ["main"]
 
 # the choices come from the registries: the agents by name, the domain presets
 AGENT_NAMES = tuple(AGENTS)
-DOMAIN_NAMES = tuple(PRESETS)
 
 
 def _bad_argument(message: str) -> SystemExit:
@@ -114,10 +113,10 @@ _sps = _bounded(float, 0.2, 60.0, "a number of steps per second")
 
 def _domain(text: str) -> str:
     """An argparse type: a built-in domain, or ``package.module:name`` of a user's DomainPreset."""
-    if text in DOMAIN_NAMES:
+    if text in DOMAINS:
         return text
     if ":" not in text:
-        raise argparse.ArgumentTypeError(f"invalid choice: {text!r} (choose from {', '.join(DOMAIN_NAMES)}, "
+        raise argparse.ArgumentTypeError(f"invalid choice: {text!r} (choose from {', '.join(DOMAINS)}, "
                                          "or package.module:name of a DomainPreset: docs/custom_domains.md)")
     from .presets import resolve_preset
 
@@ -195,7 +194,7 @@ def _sweep_commands(command):
                         help="write each trial's final agent to DIR (for ktdfb watch / evaluate)")
     r = command("run", "run trials of one agent on one domain", [common])
     r.add_argument("domain", type=_domain, metavar="DOMAIN",
-                   help=f"{', '.join(DOMAIN_NAMES)}, or package.module:name of a DomainPreset")
+                   help=f"{', '.join(DOMAINS)}, or package.module:name of a DomainPreset")
     r.add_argument("agent", choices=AGENT_NAMES, metavar="AGENT", help=", ".join(AGENT_NAMES))
     r.add_argument("--steps", type=_steps, default=2000, help="steps per trial (default 2000)")
     r.add_argument("--trials", type=_trials, default=100, help="trials (seeds seed..seed+trials-1; default 100)")
@@ -210,7 +209,7 @@ def _sweep_commands(command):
     q.add_argument("what", choices=("table2", "figure2", "figure3", "all"), metavar="WHAT",
                    help="table2, figure2, figure3 or all")
     q.add_argument("--out", type=pathlib.Path, required=True, help="directory for table2.md, PNGs and CSVs")
-    q.add_argument("--domains", nargs="+", choices=DOMAIN_NAMES, default=list(CLASSIC_DOMAINS),
+    q.add_argument("--domains", nargs="+", choices=DOMAINS, default=list(CLASSIC_DOMAINS),
                    help="default: the three classic domains; add octopus for the fourth row (hours per trial set)")
     q.add_argument("--trials", type=_trials, default=None,
                    help="trials per setting (default: the paper's 100, octopus 40; --quick: 4)")
@@ -224,7 +223,7 @@ def _live_command(command):
                       "way it is saved in --store, the page says why it ended, and the commands that watch, "
                       "evaluate and replay it are printed (on the page too)")
     lv.add_argument("domain", type=_domain, metavar="DOMAIN",
-                    help=f"{', '.join(DOMAIN_NAMES)}, or package.module:name of a DomainPreset")
+                    help=f"{', '.join(DOMAINS)}, or package.module:name of a DomainPreset")
     lv.add_argument("--agent", choices=AGENT_NAMES, default="ktd-fb-unknown",
                     help="the learner (default ktd-fb-unknown: it infers how reliable you are)")
     lv.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1, this machine only)")
@@ -260,7 +259,7 @@ def _store_commands(command):
     rs.add_argument("--page", type=pathlib.Path, default=None,
                     help="with --summaries: a Markdown page whose <!-- begin NAME --> ... <!-- end NAME --> "
                          "blocks are refilled (docs/reproduction.md)")
-    rs.add_argument("--domains", nargs="+", choices=DOMAIN_NAMES, default=None,
+    rs.add_argument("--domains", nargs="+", choices=DOMAINS, default=None,
                     help="default: every domain with trials in the store")
     ex = command("export", "every trial of a store, every field, as CSV (or Parquet)")
     ex.add_argument("--store", type=pathlib.Path, required=True, help="SQLite store of finished trials")
@@ -622,7 +621,7 @@ def cmd_report(args) -> int:
     if aside:   # Table 2 and the figures are of the default settings: variants go to the results page
         print(f"ktdfb: note: {len(aside)} stored trial(s) of a deviation variant or whose posterior overflowed "
               "are left out", file=sys.stderr)
-    domains = args.domains or [d for d in DOMAIN_NAMES if any(r["config"]["domain"] == d for r in records)]
+    domains = args.domains or [d for d in DOMAINS if any(r["config"]["domain"] == d for r in records)]
     records = [r for r in records if r["config"]["domain"] in domains]
     if not records:
         raise SystemExit(f"ktdfb: error: --store {stores} holds no trials of {', '.join(domains) or 'any domain'}")

@@ -15,7 +15,7 @@ from .agents import AgentConfig
 from .envs.octopus import OCTOPUS_INPUT_HIGH, OCTOPUS_INPUT_LOW, octopus_inputs
 from .features import ActionBlockedAdditiveRBF, ActionBlockedRBF
 
-__all__ = ["DomainPreset", "PRESETS", "resolve_preset", "is_domain", "preset_named_by_data", "check_preset"]
+__all__ = ["DomainPreset", "PRESETS", "DOMAINS", "CLASSIC_DOMAINS", "fewer_is_better", "resolve_preset", "is_domain", "preset_named_by_data", "check_preset"]
 
 
 @dataclass(frozen=True)
@@ -147,6 +147,15 @@ PRESETS = {
                       "dorsal tip half", "transverse tip half", "ventral tip half"),
         goal="touch the target with the arm's tip by contracting its muscles (1500 steps, then a restart)"),
 }
+DOMAINS = tuple(PRESETS)
+"""the built-in domains, in the paper's order"""
+CLASSIC_DOMAINS = ("pendulum", "mountain-car", "acrobot")
+"""the paper's three classic domains (the octopus, much larger, is run apart)"""
+
+
+def fewer_is_better(domain: str) -> bool:
+    """Whether a built-in domain's count is of failures (fewer is better), from its preset."""
+    return PRESETS[domain].counts == "failures"
 
 
 def resolve_preset(domain: str) -> DomainPreset:

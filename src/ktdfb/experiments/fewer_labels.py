@@ -17,6 +17,8 @@ import io
 import math
 from collections import defaultdict
 
+from ..agents import DISPLAY_NAMES
+from ..presets import fewer_is_better
 from .analysis import finished_at, mean_se, welch
 
 __all__ = ["STEPS", "BUDGETS", "TARGETS", "cells", "comparisons", "targets", "csv_text", "markdown",
@@ -100,7 +102,7 @@ def targets(cs) -> list[dict]:
         if every is None or a is None or r is None:
             continue
         e, am, rm = _stats(every)[0], _stats(a)[0], _stats(r)[0]
-        fewer = dom == "pendulum"
+        fewer = fewer_is_better(dom)
         bound = 1.1 * e + 1.0 if fewer else 0.9 * e
         reached = am <= bound if fewer else am >= bound
         p = welch(list(a["finished"].values()), list(r["finished"].values()))
@@ -133,7 +135,7 @@ def _p(p) -> str:
     return "" if math.isnan(p) else ("< 0.0001" if p < 1e-4 else f"{p:.4f}")
 
 
-_NAMES = {"ktd-fb": "KTD+FB", "ktd-fb-unknown": "KTD+FB, unknown accuracy"}
+_NAMES = DISPLAY_NAMES
 
 
 def markdown(cs) -> str:
@@ -160,7 +162,7 @@ def targets_markdown(cs) -> str:
     lines = ["| domain | B | every step | bound | active | random | active reaches the bound | "
              "active beats random (p < 0.01) |", "|---|---|---|---|---|---|---|---|"]
     for t in targets(cs):
-        word = "at most" if t["domain"] == "pendulum" else "at least"
+        word = "at most" if fewer_is_better(t["domain"]) else "at least"
         lines.append(f"| {t['domain']} | {t['B']:g} | {_fmt(t['every'])} | {word} {t['bound']:.2f} | {_fmt(t['active'])} | "
                      f"{_fmt(t['random'])} | {'yes' if t['reached'] else 'no, by ' + format(abs(t['active'][0] - t['bound']), '.2f')}"
                      f" | {'yes' if t['beats'] else 'no'} (p {_p(t['p'])}) |")

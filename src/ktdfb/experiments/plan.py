@@ -4,14 +4,14 @@ horizons and trial counts (:func:`ktdfb.experiments.analysis.horizons`)."""
 from __future__ import annotations
 
 from ..agents import AGENTS
+from ..presets import CLASSIC_DOMAINS
 from ..queries import DEFAULT_QUERY
 from .analysis import horizons
 from .runner import TrialConfig
 
-__all__ = ["CLASSIC_DOMAINS", "FIG3_RHOS", "reproduce_plan"]
+__all__ = ["FIG3_RHOS", "reproduce_plan"]
 
 #: ``reproduce``'s default domains (the octopus' trials take hours)
-CLASSIC_DOMAINS = ("pendulum", "mountain-car", "acrobot")
 #: Figure 3's accuracies rho_tp = rho_tn, the adversarial side included
 FIG3_RHOS = tuple(round(0.1 * i, 1) for i in range(11))
 

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..agents import DISPLAY_NAMES
 from .analysis import curve_stats, finished_at, group, mean_se
 
 __all__ = ["draw_curve", "figure2", "figure2_axes", "figure3", "figure3_panel", "pyplot"]
 
-AGENT_STYLE = {"ktd-fb": ("KTD+FB", "tab:red"), "ktd-fb-unknown": ("KTD+FB (unknown rho)", "tab:orange"),
-               "bql-ps": ("BQL+PS", "tab:blue"), "ktd": ("KTD", "tab:gray")}
+_COLOURS = {"ktd-fb": "tab:red", "ktd-fb-unknown": "tab:orange", "bql-ps": "tab:blue", "ktd": "tab:gray"}
+AGENT_STYLE = {a: (DISPLAY_NAMES[a], c) for a, c in _COLOURS.items()}
+"""each agent's (name, colour) in the figures, in the order they are drawn"""
 TITLES = {"pendulum": "Inverted pendulum (failures)", "mountain-car": "Mountain car (successes)",
           "acrobot": "Acrobot (successes)", "octopus": "Octopus arm (successes)",
           "octopus (2 sub-steps)": "Octopus arm, paper's scale (successes)"}

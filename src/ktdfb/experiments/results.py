@@ -25,14 +25,15 @@ import re
 import statistics
 from dataclasses import dataclass, field
 
+from ..agents import DISPLAY_NAMES
+from ..presets import DOMAINS, fewer_is_better
 from . import fewer_labels, paper_scale
 from .analysis import PAPER_TABLE2, every_step_asked, finished_at, horizons, mean_se, pooled, welch_from_stats
 
-__all__ = ["AGENTS", "DOMAINS", "PAPER_SCALE", "PAPER_SCALE_SETTINGS", "SETTINGS", "claims_both", "setting", "Cell", "Summary", "claims", "deviations", "deviations_markdown", "figure2_curves", "figure3_adversarial", "figure3_ktd", "figure3_points",
+__all__ = ["AGENTS", "PAPER_SCALE", "PAPER_SCALE_SETTINGS", "SETTINGS", "claims_both", "setting", "Cell", "Summary", "claims", "deviations", "deviations_markdown", "figure2_curves", "figure3_adversarial", "figure3_ktd", "figure3_points",
            "fill_page", "read_summaries", "render", "seeds_text", "table2_cells", "table2_markdown",
            "write_results"]
 
-DOMAINS = ("pendulum", "mountain-car", "acrobot", "octopus")
 PAPER_SCALE = "octopus (2 sub-steps)"
 """the octopus at the paper's own scale: the control step of 2 RK4 sub-steps (the 2009
 release's 25 are the default), the one setting found that gives the paper's counts"""
@@ -47,9 +48,9 @@ def setting(name: str) -> tuple[str, str]:
     """(domain, variant) of a setting of :data:`SETTINGS` (a domain: its default settings)."""
     return _SETTING.get(name, (name, ""))
 AGENTS = ("ktd-fb", "ktd-fb-unknown", "ktd", "bql-ps")
-LABELS = {"ktd-fb": "KTD+FB", "ktd-fb-unknown": "KTD+FB (unknown rho)", "ktd": "KTD", "bql-ps": "BQL+PS"}
-# the pendulum counts failures: fewer is better; the other domains count successes
-FEWER_IS_BETTER = {"pendulum"}
+LABELS = DISPLAY_NAMES
+# the domains whose count is of failures (the pendulum): fewer is better; the others count successes
+FEWER_IS_BETTER = {d for d in DOMAINS if fewer_is_better(d)}
 SUMMARY_COLUMNS = ("figure", "domain", "agent", "variant", "rho_tp", "rho_tn", "step", "mean", "se", "trials",
                    "seeds", "code", "commit", "note")
 FIGURE2_EVERY = 100     # Figure 2's curves are tabled every 100 steps

@@ -32,7 +32,7 @@ from threadpoolctl import threadpool_info, threadpool_limits
 
 from .. import __version__
 from .._checks import positive_int
-from ..presets import PRESETS
+from ..presets import DOMAINS
 from ..queries import DEFAULT_QUERY
 from ..references import reference_policy
 from ..session import Session, SessionConfig
@@ -42,7 +42,6 @@ from .variants import find_variant
 __all__ = ["TrialConfig", "run_trial", "DOMAINS", "MAX_STEPS", "KEY_DEFAULTS", "key_fields", "code_fingerprint",
            "numerics_platform"]
 
-DOMAINS = tuple(PRESETS)
 MAX_STEPS = 10**8
 """the longest trial: 10^8 steps (the paper's longest is 12000; 10^8 pendulum steps take
 about a day)"""
