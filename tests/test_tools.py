@@ -347,3 +347,40 @@ def test_a_signal_ends_a_live_session_saved_and_said_without_a_traceback(tmp_pat
     with Store(store, readonly=True) as st:
         (sid,) = st.session_ids()
         assert st.session(sid)["steps"] == m["t"] >= 10
+
+
+def _timed_warm(path):
+    import time as _t
+
+    def warm(domain, agent):
+        start = _t.time()
+        _t.sleep(0.4)
+        with open(path, "a") as f:
+            f.write(f"{start} {_t.time()}\n")
+    return warm
+
+
+def _compile_in_process(path, cache):
+    import os as _os
+
+    _os.environ["NUMBA_CACHE_DIR"] = cache
+    from ktdfb import _compile
+
+    warm = _timed_warm(path)
+    _compile.compile_once("pendulum", "ktd-fb", warm=warm)
+    _compile.compile_once("pendulum", "ktd-fb", warm=warm)     # once per process and pair
+
+
+def test_the_workers_of_a_machine_compile_one_at_a_time(tmp_path):
+    import multiprocessing as mp
+
+    log = tmp_path / "warm.log"
+    ctx = mp.get_context("spawn")
+    procs = [ctx.Process(target=_compile_in_process, args=(str(log), str(tmp_path / "cache"))) for _ in range(3)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(60)
+    spans = sorted(tuple(map(float, line.split())) for line in log.read_text().splitlines())
+    assert len(spans) == 3 and all(p.exitcode == 0 for p in procs)
+    assert all(b_start >= a_end for (_, a_end), (b_start, _) in zip(spans, spans[1:]))   # never two at once

@@ -1,10 +1,14 @@
-"""Whether numba's cache already holds the compiled kernels (so a first run can say that
-it is compiling, which takes minutes once and is then loaded from the cache)."""
+"""numba's cache of the compiled kernels: whether it holds them (so a first run can say
+that it is compiling, which takes a minute once and is then loaded from the cache), and
+compiling them in one process at a time, so that the workers of a sweep on one machine
+compile each kernel once between them."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import pathlib
+import tempfile
 
 __all__: list[str] = []
 
@@ -37,3 +41,60 @@ def first_run_estimate(agents) -> int:
     """Seconds the kernels of a first run of ``agents`` take to compile, about (the most
     measured over the built-in domains: :data:`FIRST_RUN_S`)."""
     return max((FIRST_RUN_S.get(a, max(FIRST_RUN_S.values())) for a in agents), default=0)
+
+
+_WARM: set = set()
+
+
+def _lock_path() -> pathlib.Path:
+    """A lock file where the kernels are cached (NUMBA_CACHE_DIR, or the package's own
+    __pycache__), or in the temporary folder where that cannot be written."""
+    folder = pathlib.Path(os.environ.get("NUMBA_CACHE_DIR") or pathlib.Path(__file__).resolve().parent / "__pycache__")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        if os.access(folder, os.W_OK):
+            return folder / ".ktdfb-compile.lock"
+    except OSError:
+        pass
+    return pathlib.Path(tempfile.gettempdir()) / f".ktdfb-compile-{os.getuid()}.lock"
+
+
+@contextlib.contextmanager
+def _exclusive(path: pathlib.Path):
+    """Hold an exclusive advisory lock on ``path`` (POSIX ``flock``; no lock where there is none)."""
+    try:
+        import fcntl
+    except ImportError:          # not POSIX: no lock, each process compiles what it needs
+        yield
+        return
+    with open(path, "a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def compile_once(domain: str, agent: str, *, warm=None) -> None:
+    """Have the kernels that trials of (``domain``, ``agent``) run compiled or loaded in
+    this process, one process of the machine at a time: the first compiles them into the
+    cache while the others wait, and then load them from it.  Once per process and pair.
+    ``warm``: the work that compiles them (default: a few steps of a throwaway session of
+    that domain and agent, a label on each; its results are discarded, and a trial's are
+    the same whichever process compiled)."""
+    if (domain, agent) in _WARM:
+        return
+    with _exclusive(_lock_path()):
+        (warm or _warm_session)(domain, agent)
+    _WARM.add((domain, agent))
+
+
+def _warm_session(domain: str, agent: str, steps: int = 3) -> None:
+    from .session import Session, SessionConfig
+
+    sess = Session(SessionConfig(domain, agent))
+    feedback = sess.agent.uses_feedback
+    for i in range(steps):
+        sess.step((lambda s, a, i=i: i % 2 == 0) if feedback else None)   # a good label, then a bad one
+    sess.flush()
+    sess.env.close()

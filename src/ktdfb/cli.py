@@ -761,7 +761,7 @@ def _say_if_compiling(quiet=False, agents=()):
     if not quiet and not kernels_cached():
         est = first_run_estimate(agents or AGENT_NAMES)
         print(f"ktdfb: compiling kernels (first run only on this machine, then loaded from numba's cache): "
-              f"about {est} s on 2 cores, more where workers compile side by side", file=sys.stderr, flush=True)
+              f"about {est} s on 2 cores (one worker compiles while the others wait)", file=sys.stderr, flush=True)
 
 
 def _trained(args):

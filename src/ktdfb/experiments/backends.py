@@ -25,6 +25,7 @@ import threading
 import time
 from collections import Counter, defaultdict
 
+from .._compile import compile_once
 from .runner import TrialConfig, run_trial
 from .store import StoreError, append_csv_export
 
@@ -167,12 +168,16 @@ def _init_worker(parent_pid, queue):
 
 
 def _pool_trial(cfg, save_dir):
-    """A trial in a worker process, its progress sent back to the driver."""
+    """A trial in a worker process, its progress sent back to the driver (the kernels
+    compiled by one worker at a time: :func:`ktdfb._compile.compile_once`)."""
+    compile_once(cfg.domain, cfg.agent)
     return run_trial(cfg, progress=lambda n: _QUEUE.put((cfg.key, n)), save_agent=_agent_path(save_dir, cfg))
 
 
 def _cluster_trial(cfg, save_dir):
-    """A trial on a Dask worker (its agent saved on the worker's file system)."""
+    """A trial on a Dask worker (its agent saved on the worker's file system; the kernels
+    compiled by one worker process of its machine at a time)."""
+    compile_once(cfg.domain, cfg.agent)
     return run_trial(cfg, save_agent=_agent_path(save_dir, cfg))
 
 
