@@ -264,7 +264,7 @@ def test_runner_restarts_an_episode_at_the_limit_as_a_failure(monkeypatch):
     from ktdfb.experiments import runner
 
     short = dataclasses.replace(PRESETS["octopus"], episode_limit=10)
-    monkeypatch.setitem(runner.PRESETS, "octopus", short)
+    monkeypatch.setitem(PRESETS, "octopus", short)      # the registry the runner resolves domains in
     rec = runner.run_trial(runner.TrialConfig.of("octopus", "ktd", seed=0, steps=25))
     assert rec["restarts"] == [10, 20] and rec["finished"] == 0 and rec["episode_ends"] == []
 
