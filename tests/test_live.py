@@ -469,7 +469,7 @@ def test_browser_pause_resume_labels_speed_and_drawing(tmp_path):
         page.screenshot(path=str(tmp_path / "page.png"), full_page=True)
         # the page closes: the clock holds again
         page.close()
-        time.sleep(0.5)
+        _wait(lambda: not runner.clients, what="the page disconnecting")
         t_closed = runner.session.t
         time.sleep(0.8)
         assert runner.session.t == t_closed
