@@ -231,6 +231,32 @@ def test_no_module_imports_another_modules_private_names():
     assert not found, "\n".join(found)
 
 
+@pytest.mark.parametrize("domain,agent,steps", [("pendulum", "ktd-fb", 2000), ("acrobot", "ktd-fb", 2000)])
+def test_committed_cells_rerun_here_agree_with_their_records(domain, agent, steps):
+    """On any platform: 10 seeds of a committed cell rerun here finish as many episodes as
+    their records, within noise (Welch p > 0.001); where the records' platform is this one,
+    each rerun is its record, bit for bit (the check above). Other platforms' last bits
+    may send a trial down another path, never the cell's mean far from its records'."""
+    from ktdfb.experiments.analysis import welch
+    from ktdfb.experiments.runner import TrialConfig, numerics_platform, run_trial
+
+    recs = {}
+    for p in sorted((RESULTS / "records").glob(f"{domain}_{agent}*.csv")):
+        for r in read_csv_export(p):
+            c = r["config"]
+            if (c["steps"], c["rho_tp"], c["rho_tn"], c.get("variant", ""), c.get("label_budget", 1.0)) == (
+                    steps, 1.0, 1.0, "", 1.0) and c["seed"] < 10:
+                recs[c["seed"]] = r
+    assert len(recs) == 10, sorted(recs)
+    here = numerics_platform()
+    again = {s: run_trial(TrialConfig.of(domain, agent, seed=s, steps=steps)) for s in sorted(recs)}
+    for s, r in recs.items():
+        if r.get("platform") == here:
+            assert again[s]["episode_ends"] == r["episode_ends"], s
+    p = welch([again[s]["finished"] for s in recs], [recs[s]["finished"] for s in recs])
+    assert p > 1e-3 or all(again[s]["finished"] == recs[s]["finished"] for s in recs), p
+
+
 @pytest.mark.parametrize("per_cell", [1, pytest.param(3, marks=pytest.mark.slow)])
 def test_committed_records_of_this_platform_rerun_bit_for_bit(per_cell):
     """A sample of the committed records (``per_cell`` per domain and agent: the one
