@@ -4,13 +4,16 @@ built-in domain and agent, cold (an empty numba cache of its own) and warm (that
 filled by the cold run).
 
 Run:  .venv/bin/python benchmarks/compile.py [--domains ...] [--agents ...] [--kernels-only | --runs-only]
+          [--against OTHER/src]
 
 The kernels part runs, in one fresh process with an empty cache, a 20-step trial of every
 domain and agent asked for, and records each compilation numba reports (its
 ``numba:compile`` events): a kernel's time includes the kernels it compiles inside it,
 so the table gives each kernel's own time (its time less its nested compilations) and
 its total.  Each run of the runs part is a fresh process with ``NUMBA_CACHE_DIR`` set to a
-folder of its own.
+folder of its own.  ``--against SRC`` times each cold run a second time, right after, on
+the package in another checkout's ``src`` (``git worktree add /tmp/old REV``), and prints
+the ratio of the two.
 """
 
 from __future__ import annotations
@@ -58,8 +61,24 @@ print(json.dumps({"own": own, "total": total}))
 """
 
 
-def _env(cache):
-    return {**os.environ, "NUMBA_CACHE_DIR": cache}
+def _env(cache, src=None):
+    env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+    if src:
+        env["PYTHONPATH"] = os.pathsep.join(filter(None, [src, os.environ.get("PYTHONPATH")]))
+    return env
+
+
+def _cold_warm(domain, agent, src=None):
+    """Wall seconds of the run on an empty cache of its own, then on that cache."""
+    argv = [sys.executable, "-m", "ktdfb.cli", "run", domain, agent, "--steps", "20", "--trials", "1",
+            "--jobs", "1", "--quiet"]
+    times = []
+    with tempfile.TemporaryDirectory() as cache:
+        for _ in range(2):
+            t0 = time.perf_counter()
+            subprocess.run(argv, capture_output=True, check=True, env=_env(cache, src))
+            times.append(time.perf_counter() - t0)
+    return times
 
 
 def kernels(pairs):
@@ -76,18 +95,18 @@ def kernels(pairs):
         print(f"| {k} | {own[k]:.2f} | {total[k]:.2f} |")
 
 
-def runs(pairs):
-    print("| domain | agent | cold (s) | warm (s) |\n|---|---|---|---|")
+def runs(pairs, against=None):
+    if against is None:
+        print("| domain | agent | cold (s) | warm (s) |\n|---|---|---|---|")
+    else:
+        print(f"| domain | agent | cold (s) | warm (s) | cold, {against} (s) | cold ratio |\n|---|---|---|---|---|---|")
     for domain, agent in pairs:
-        with tempfile.TemporaryDirectory() as cache:
-            argv = [sys.executable, "-m", "ktdfb.cli", "run", domain, agent, "--steps", "20", "--trials", "1",
-                    "--jobs", "1", "--quiet"]
-            times = []
-            for _ in range(2):
-                t0 = time.perf_counter()
-                subprocess.run(argv, capture_output=True, check=True, env=_env(cache))
-                times.append(time.perf_counter() - t0)
-        print(f"| {domain} | {agent} | {times[0]:.1f} | {times[1]:.1f} |", flush=True)
+        cold, warm = _cold_warm(domain, agent)
+        if against is None:
+            print(f"| {domain} | {agent} | {cold:.1f} | {warm:.1f} |", flush=True)
+            continue
+        other, _ = _cold_warm(domain, agent, against)
+        print(f"| {domain} | {agent} | {cold:.1f} | {warm:.1f} | {other:.1f} | {cold / other:.2f} |", flush=True)
 
 
 def main():
@@ -96,13 +115,15 @@ def main():
     ap.add_argument("--agents", nargs="+", default=list(AGENTS))
     ap.add_argument("--kernels-only", action="store_true")
     ap.add_argument("--runs-only", action="store_true")
+    ap.add_argument("--against", metavar="SRC", help="also time each cold run on the package in SRC (another "
+                    "checkout's src folder, put first on PYTHONPATH), side by side")
     args = ap.parse_args()
     pairs = [[d, a] for d in args.domains for a in args.agents]
     if not args.runs_only:
         kernels(pairs)
         print()
     if not args.kernels_only:
-        runs(pairs)
+        runs(pairs, args.against)
 
 
 if __name__ == "__main__":

@@ -364,3 +364,36 @@ def test_plane_cov_check_finds_asymmetry():
         tmvn.plane_truncated_moments(np.zeros(d), S, np.eye(d)[:2], np.zeros(2))
     S[5, 100] = 1e-3  # symmetric again: accepted
     assert np.isfinite(tmvn.plane_truncated_moments(np.zeros(d), S, np.eye(d)[:2], np.zeros(2)).log_prob)
+
+
+def test_lean_kernels_for_k_at_most_2_compute_what_the_general_ones_do():
+    """k <= SMALL_K runs kernels compiled without the QMC and trivariate engines (sob_v None,
+    and a probability-only batch without the moments engines); the general kernels, given
+    dummy Sobol' points, must give the same numbers bit for bit, tails and free coordinates
+    included."""
+    from ktdfb.tmvn import _NO_SOBOL, _items
+
+    rng = np.random.default_rng(11)
+    for k in (1, 2):
+        n = 60
+        A = rng.normal(size=(n, k, k))
+        covs = A @ A.transpose(0, 2, 1) + 0.1 * np.eye(k)
+        means = rng.normal(size=(n, k)) * rng.choice([0.5, 3.0, 9.0], size=(n, 1))
+        lowers = rng.normal(size=(n, k))
+        if k == 2:
+            lowers[::4, 0] = -np.inf
+        for want in (True, False):
+            outs = []
+            for kernel, sob in ((_items.batch, _NO_SOBOL), (_items.batch, (None, None)),
+                                (_items.batch_prob_small, (None, None))):
+                if kernel is _items.batch_prob_small and want:
+                    continue
+                m, c, lp, se = np.empty((n, k)), np.empty((n, k, k)), np.empty(n), np.zeros(n)
+                st, _, _ = kernel(means, covs, lowers, *sob, 1e-3, 4096, want, m, c, lp, se)
+                assert st == 0
+                outs.append((lp, m, c) if want else (lp,))
+            for other in outs[1:]:
+                for x, y in zip(outs[0], other):
+                    np.testing.assert_array_equal(x, y)
+    assert tmvn.qmc_points(2, None) == (None, None)
+    assert tmvn.qmc_points(3, None) is _NO_SOBOL

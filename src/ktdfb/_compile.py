@@ -15,7 +15,7 @@ __all__: list[str] = []
 # the first run of each built-in domain and agent on an empty cache, in seconds, on a
 # 2-core machine (benchmarks/compile.py, docs/performance.md "First run"): most of it is
 # numba compiling the feedback kernel and the truncated-normal engine it calls
-FIRST_RUN_S = {"ktd": 5, "ktd-fb": 51, "ktd-fb-unknown": 84, "bql-ps": 36}
+FIRST_RUN_S = {"ktd": 5, "ktd-fb": 61, "ktd-fb-unknown": 91, "bql-ps": 44}
 
 # the modules that define cached kernels (numba writes MODULE.FUNCTION-LINE.pyXY.nbi
 # beside them, in __pycache__)

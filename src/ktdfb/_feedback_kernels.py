@@ -114,7 +114,7 @@ def orthant_piece(m, S, p_out, sob_v, sob_s, rtol, nmax, out_m, out_C, scratch_m
     mixture identity, whose errors shrink by G, so the complement needs only rtol / G.
     """
     k = m.shape[0]
-    if k >= SUBTRACT_MIN_K and p_out <= TAIL_MAX_P:
+    if sob_v is not None and k >= SUBTRACT_MIN_K and p_out <= TAIL_MAX_P:
         G, H = tail_factors(p_out)
         if H <= rtol:
             out_m[:] = m
@@ -154,7 +154,9 @@ def complement_piece(m, S, p_in, p_out, w_in, w_out, sob_v, sob_s, rtol, nmax, i
     k = m.shape[0]
     zero = np.zeros(k)
     rt = rtol
-    if k >= SUBTRACT_MIN_K and p_in <= TAIL_MAX_P:
+    if sob_v is None:
+        pass
+    elif k >= SUBTRACT_MIN_K and p_in <= TAIL_MAX_P:
         G, H = tail_factors(p_in)
         if H <= rtol:
             out_m[:] = m
@@ -187,7 +189,7 @@ def complement_piece(m, S, p_in, p_out, w_in, w_out, sob_v, sob_s, rtol, nmax, i
                     return la, lc
     st, la, _ = item_moments(m, S, zero, sob_v, sob_s, rt, nmax, True, in_m, in_C)
     lc = math.nan
-    if k >= SUBTRACT_MIN_K and la <= math.log(SUBTRACT_BELOW):
+    if sob_v is not None and k >= SUBTRACT_MIN_K and la <= math.log(SUBTRACT_BELOW):
         lc = complement_from_orthant(m, S, la, in_m, in_C, out_m, out_C)
         if not is_pd(out_C):
             lc = math.nan
@@ -204,7 +206,9 @@ def mixture_item(m, S, w_in, w_out, sob_v, sob_s, rtol, nmax, Ey, Cy, pm, pc, lo
     (the pieces' own tolerances follow from their weights: :func:`orthant_piece`,
     :func:`complement_piece`)."""
     # the tail bounds serve only the k >= 4 routes; 1 turns them off below
-    p_out, p_in = tail_bounds(m, S) if m.shape[0] >= SUBTRACT_MIN_K else (1.0, 1.0)
+    p_out, p_in = 1.0, 1.0
+    if sob_v is not None and m.shape[0] >= SUBTRACT_MIN_K:
+        p_out, p_in = tail_bounds(m, S)
     if w_in >= w_out:
         # N(m, S) with weight w_out;  the orthant part with weight (w_in - w_out) alpha
         st, la = orthant_piece(m, S, p_out, sob_v, sob_s, rtol, nmax, pm[1], pc[1], pm[0], pc[0])

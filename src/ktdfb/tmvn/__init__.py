@@ -32,7 +32,7 @@ import scipy.linalg
 
 from .. import _linalg
 from ._items import (ASYM, BAD_COV, BAD_MEAN, INF_LOWER, NAN_LOWER, NOT_PD, OK, QMC_MIN_POINTS, SYM_RTOL,
-                     batch, batch_complement)
+                     batch, batch_complement, batch_prob_small)
 from ._qmc import N_SHIFTS
 from ._sobol import SOBOL_LOG2_MAX, scrambled_sobol
 
@@ -121,10 +121,20 @@ def _check(mean, cov, lower, *, rng, qmc_rtol, qmc_max_points):
     return batched, means, covs, lowers, qmc_points(k, rng)
 
 
+# A kernel call whose problems have at most SMALL_K constraints gets sob_v = sob_s = None:
+# numba then compiles the closed forms only, pruning every branch under ``sob_v is not
+# None`` (the QMC engine, the trivariate engine and the k >= 4 tail routes of the feedback
+# mixture), most of a first run's compile time; the arithmetic is the same either way.
+SMALL_K = 2
+
+
 def qmc_points(k: int, rng):
-    """The scrambled Sobol' replicates a k-dimensional call uses (dummy ones for k < 4)."""
+    """The scrambled Sobol' replicates a k-dimensional kernel call uses: none for k <=
+    SMALL_K, dummy ones for k = 3, drawn from ``rng`` for k >= 4 (only then)."""
     if k >= 4:
         return scrambled_sobol(k - 1, N_SHIFTS, _as_generator(rng))
+    if k <= SMALL_K:
+        return None, None
     return _NO_SOBOL
 
 
@@ -167,6 +177,8 @@ def _run(kernel, mean, cov, lower, rng, qmc_rtol, qmc_max_points, *, want_moment
     out_c = np.empty((n, k, k))
     out_lp = np.empty(n)
     out_se = np.zeros(n)
+    if not want_moments and k <= SMALL_K:
+        kernel = batch_prob_small
     st, item, val = kernel(means, covs, lowers, sob_v, sob_s, float(qmc_rtol), int(qmc_max_points),
                            want_moments, out_m, out_c, out_lp, out_se)
     if st != OK:

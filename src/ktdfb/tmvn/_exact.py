@@ -24,8 +24,8 @@ from ._quad import (BVN_MOMENTS, BVN_PROBABILITY, PLACKETT, TRIVARIATE, adapt, a
                     log_integral_py, log_integral, log_npdf2)
 from ._small_linalg import chol_solve, cholesky
 
-__all__ = ["BVN_DIRECT_MIN", "K2_TALLIS_MIN", "TVN_DIRECT_MIN", "bvn_upper_genz", "log_bvn_upper", "log_orthant_small",
-           "log_tvn_upper", "moments_k1", "moments_k2", "moments_tallis", "tvn_upper_plackett"]
+__all__ = ["BVN_DIRECT_MIN", "K2_TALLIS_MIN", "TVN_DIRECT_MIN", "bvn_upper_genz", "log_bvn_upper", "log_orthant_k2", "log_orthant_small",
+           "log_tvn_upper", "moments_k1", "moments_k2", "moments_k2_small", "moments_tallis", "tvn_upper_plackett"]
 
 _TWO_PI = 2.0 * math.pi
 
@@ -360,3 +360,19 @@ def moments_tallis(h, R, mean, cov):
         for b in range(k):
             cov[a, b] = 0.5 * (C[a, b] + C[b, a])
     return la
+
+
+@jit
+def _no_tvn(h, R):
+    """Stands in for the trivariate probability where k <= 2 is certain."""
+    return math.nan
+
+
+# log_orthant_small and moments_k2 for calls of k <= 2 alone (sob_v None, tmvn.SMALL_K):
+# copies over a log_orthant_small without the trivariate engine (moments_k2's Tallis branch
+# is moments_tallis at k = 2, whose subproblems have k <= 1), the same numbers compiled
+# without the trivariate engine and its quadrature
+log_orthant_k2 = jit_copy(log_orthant_small.py_func, "log_orthant_k2", log_tvn_upper=_no_tvn)
+moments_k2_small = jit_copy(moments_k2.py_func, "moments_k2_small",
+                            moments_tallis=jit_copy(moments_tallis.py_func, "_moments_tallis_k2",
+                                                    log_orthant_small=log_orthant_k2))

@@ -8,11 +8,11 @@ import math
 
 import numpy as np
 
-from .._special import jit
+from .._special import jit, jit_copy
 from . import _exact, _qmc
 from ._small_linalg import chol_solve, cholesky, symmetrize
 
-__all__ = ["QMC_MIN_POINTS", "SYM_RTOL", "batch", "batch_complement", "combine", "item_complement", "item_moments",
+__all__ = ["QMC_MIN_POINTS", "SYM_RTOL", "batch", "batch_complement", "batch_prob_small", "combine", "item_complement", "item_moments",
            "validate"]
 
 #: lattice points per random shift in the first batch
@@ -48,6 +48,10 @@ def core_moments(h, R, ez, cz, sob_v, sob_s, rtol, nmax, prob_only=False):
     k = h.shape[0]
     if k == 1:
         return _exact.moments_k1(h, ez, cz), 0.0
+    if sob_v is None:   # a caller that never exceeds k = 2 (SMALL_K): nothing below is compiled
+        if k == 2:
+            return _exact.moments_k2_small(h, R, ez, cz), 0.0
+        return math.nan, 0.0
     if k == 2:
         return _exact.moments_k2(h, R, ez, cz), 0.0
     if k == 3:
@@ -145,6 +149,8 @@ def item_moments(mean, cov, lower, sob_v, sob_s, rtol, nmax, want_moments, out_m
     R = np.empty((n_con, n_con))
     _standardise(mean, cov, lower, con, scale, h, R)
     if not want_moments and n_con <= 3:
+        if sob_v is None:   # k <= SMALL_K: the same numbers without the trivariate engine
+            return 0, _exact.log_orthant_k2(h, R), 0.0
         return 0, _exact.log_orthant_small(h, R), 0.0
     ez = np.empty(n_con)
     cz = np.empty((n_con, n_con))
@@ -287,6 +293,19 @@ def item_complement(mean, cov, lower, sob_v, sob_s, rtol, nmax, out_mean, out_co
             pc[p, j, t] = -pc[p, j, t]
             pc[p, t, j] = -pc[p, t, j]
     return 0, combine(logw, pm, pc, out_mean, out_cov), worst_se
+
+@jit
+def _no_moments(h, R, ez, cz, sob_v, sob_s, rtol, nmax, prob_only=False):
+    """Stands in for core_moments where no call reaches it."""
+    return math.nan, 0.0
+
+
+# Probabilities alone of at most SMALL_K constraints never reach core_moments (item_moments
+# returns log_orthant_k2 first): copies of item_moments and batch without it compile
+# neither moments engine (the same numbers as ``batch``, in a fraction of its compile time)
+_item_prob_small = jit_copy(item_moments.py_func, "_item_prob_small", core_moments=_no_moments)
+batch_prob_small = jit_copy(batch.py_func, "batch_prob_small", item_moments=_item_prob_small)
+
 
 @jit
 def batch_complement(means, covs, lowers, sob_v, sob_s, rtol, nmax, want_moments, out_m, out_c,
