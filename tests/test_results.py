@@ -403,6 +403,8 @@ def test_the_cost_block_projects_the_octopus_reproduction_from_recorded_cpu_time
     assert "KTD 2.0 h (40 trials" in projection and "BQL+PS 8.0 h (40 trials" in projection
     assert "54.0 CPU hours in all, without KTD+FB (unknown rho)" in projection
     assert "no CPU hours measured yet" in results._cost([rec("ktd", 0, 500.0, None)])
+    # a trial of well under a second shows its time, not 0
+    assert "| octopus | KTD | 12000 | 1 | 0.26 | 0.21 (1) | 0.00 |" in results._cost([rec("ktd", 0, 0.26, 0.21)])
 
 
 def test_the_octopus_adversarial_check_on_the_page_holds_in_the_records():

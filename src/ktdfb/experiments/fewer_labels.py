@@ -179,6 +179,8 @@ def figure(cs, path) -> bool:
     labels given per trial (log scale), a line per rule, agent and accuracy (solid:
     ``active``, dashed: ``random``; each line ends at its B = 1 cell where there is one).
     False where there is nothing to draw."""
+    from matplotlib.ticker import NullFormatter
+
     from .plots import TITLES, pyplot
 
     domains = [d for d in STEPS if any(k[0] == d and k[4] < 1.0 for k in cs)]   # a domain with a budget run
@@ -202,6 +204,7 @@ def figure(cs, path) -> bool:
                 ax.errorbar(x, m, yerr=se, color=color, ls=ls, marker="o", ms=3, lw=1.2, capsize=2,
                             label=f"{label}, {rule}")
         ax.set_xscale("log")
+        ax.xaxis.set_minor_formatter(NullFormatter())   # a span under a decade labels its minor ticks
         ax.set_title(TITLES.get(dom, dom) + f", {STEPS[dom]} steps")
         ax.set_xlabel("labels given per trial")
         ax.set_ylabel("finished episodes")

@@ -570,10 +570,15 @@ def _cost(records) -> str:
         cpu_text = "-"
         if cpus:   # medians: the mean of the middle two for an even count
             cpu[DOMAINS[d], AGENTS[a], steps] = statistics.median(cpus)
-            cpu_text = f"{cpu[DOMAINS[d], AGENTS[a], steps]:.0f} ({len(cpus)})"
-        lines.append(f"| {DOMAINS[d]} | {LABELS[AGENTS[a]]} | {steps} | {len(runs)} | {statistics.median(wall):.0f} | "
+            cpu_text = f"{_seconds(cpu[DOMAINS[d], AGENTS[a], steps])} ({len(cpus)})"
+        lines.append(f"| {DOMAINS[d]} | {LABELS[AGENTS[a]]} | {steps} | {len(runs)} | {_seconds(statistics.median(wall))} | "
                      f"{cpu_text} | {sum(wall) / 3600:.2f} |")
     return "\n".join(lines) + "\n\n" + _projected_cost(cpu, "octopus") + "\n"
+
+
+def _seconds(x: float) -> str:
+    """Whole seconds, or two significant digits below 10 s (a classic trial takes 0.3 s)."""
+    return f"{x:.0f}" if x >= 10 else f"{x:.2g}"
 
 
 def _projected_cost(cpu: dict, domain: str) -> str:
