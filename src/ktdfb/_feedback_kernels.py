@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from ._special import jit, ndtri_exp
+from ._special import jit, jit_inline, ndtri_exp
 from .tmvn._items import combine, item_complement, item_moments
 from .tmvn._small_linalg import chol_solve, cholesky, symmetrize
 
@@ -103,7 +103,7 @@ def tail_factors(p):
     return r * (1.0 + 2.0 * lam / (1.0 - p)), r * max(lam, 1.0 + b2 + lam * lam / (1.0 - p))
 
 
-@jit
+@jit_inline
 def orthant_piece(m, S, p_out, sob_v, sob_s, rtol, nmax, out_m, out_C, scratch_m, scratch_C):
     """Moments of N(m, S) on the orthant to ``rtol`` (in units of y's standard deviations);
     returns (status, log alpha).
@@ -131,7 +131,7 @@ def orthant_piece(m, S, p_out, sob_v, sob_s, rtol, nmax, out_m, out_C, scratch_m
     return st, la
 
 
-@jit
+@jit_inline
 def complement_piece(m, S, p_in, p_out, w_in, w_out, sob_v, sob_s, rtol, nmax, in_m, in_C, out_m, out_C):
     """Moments of N(m, S) on the orthant (in_m, in_C) and off it (out_m, out_C), to rtol in
     the mixture w_in alpha N_in + w_out (1 - alpha) N_out with w_in < w_out; returns
@@ -198,7 +198,7 @@ def complement_piece(m, S, p_in, p_out, w_in, w_out, sob_v, sob_s, rtol, nmax, i
     return la, lc
 
 
-@jit
+@jit_inline
 def mixture_item(m, S, w_in, w_out, sob_v, sob_s, rtol, nmax, Ey, Cy, pm, pc, logw):
     """One item's two positive-weight pieces, moment-matched into (Ey, Cy); returns
     log Z, or NaN when the label has zero probability.  pm (2, k), pc (2, k, k), logw (2,)
@@ -322,7 +322,7 @@ def fused_feedback(Cs, Phi, action, h, Ph, s, mu1, beta, diag_add, L_sigma, w_in
     return 0, logZ, has_z
 
 
-@jit
+@jit_inline
 def _y_problem(Cs, Phi, action, bs, h, Ph, s, mu1, beta, diag_add):
     """The label's y-space problem after Alg. 1: P1 = Sigma_1 A' (d, k), S = A P1 (k, k),
     m = A mu1 and |A|^2, with A = D_a Phi_s (rows: the actions bs) formed on the fly."""
@@ -358,7 +358,7 @@ def _y_problem(Cs, Phi, action, bs, h, Ph, s, mu1, beta, diag_add):
     return P1, S, m, anorm2
 
 
-@jit
+@jit_inline
 def _jittered_cholesky(S, Lc, L_sigma, relative_jitter):
     """Cholesky of S into Lc; if rounding made S indefinite (a collapsed posterior), of
     S + level 100^j I for j = 0..3, level = relative_jitter * max diag Sigma (read off the
@@ -377,7 +377,7 @@ def _jittered_cholesky(S, Lc, L_sigma, relative_jitter):
     return False, S
 
 
-@jit
+@jit_inline
 def _write_factors(P1, Lc, S, Ey, Cy, m, Ph, s, mu1, W, U, Z, mu2):
     """mu2 and the factors W, U (and Z when Cov[y] - S is negative semidefinite) of
     Sigma_2 (:func:`fused_feedback`); returns whether Z was written."""

@@ -32,6 +32,9 @@ _CF_HAZARD = 30.0
 
 jit = nb.njit(cache=True, fastmath=False, error_model="numpy")
 
+# a kernel with one caller, inlined into it in numba's IR: no module of its own to optimise
+jit_inline = nb.njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+
 
 def jit_copy(py_func, name, **globals_override):
     """A second compiled copy of ``py_func`` under another name.

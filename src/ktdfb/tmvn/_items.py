@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from .._special import jit, jit_copy
+from .._special import jit, jit_copy, jit_inline
 from . import _exact, _qmc
 from ._small_linalg import chol_solve, cholesky, symmetrize
 
@@ -41,7 +41,7 @@ def psd_repair(C):
     C[:, :] = (V * w) @ V.T
     symmetrize(C)
 
-@jit
+@jit_inline
 def core_moments(h, R, ez, cz, sob_v, sob_s, rtol, nmax, prob_only=False):
     """Standardised truncated moments, engine chosen by dimension; (log alpha, rel se).
     ``prob_only``: the QMC engine runs for alpha alone (ez, cz unset for k >= 4)."""
