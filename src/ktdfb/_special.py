@@ -32,7 +32,8 @@ _CF_HAZARD = 30.0
 
 jit = nb.njit(cache=True, fastmath=False, error_model="numpy")
 
-# a kernel with one caller, inlined into it in numba's IR: no module of its own to optimise
+# a kernel inlined into each caller in numba's IR (a helper with one or two callers): no
+# module of its own for numba to optimise with its callees linked in
 jit_inline = nb.njit(cache=True, fastmath=False, error_model="numpy", inline="always")
 
 

@@ -24,8 +24,9 @@ from ._quad import (BVN_MOMENTS, BVN_PROBABILITY, PLACKETT, TRIVARIATE, adapt, a
                     log_integral_py, log_integral, log_npdf2)
 from ._small_linalg import chol_solve, cholesky
 
-__all__ = ["BVN_DIRECT_MIN", "K2_TALLIS_MIN", "TVN_DIRECT_MIN", "bvn_upper_genz", "log_bvn_upper", "log_orthant_k2", "log_orthant_small",
-           "log_tvn_upper", "moments_k1", "moments_k2", "moments_k2_small", "moments_tallis", "tvn_upper_plackett"]
+__all__ = ["BVN_DIRECT_MIN", "K2_TALLIS_MIN", "TVN_DIRECT_MIN", "bvn_upper_genz", "log_bvn_upper",
+           "log_orthant_k2", "log_orthant_small", "log_tvn_upper", "moments_k1", "moments_k2",
+           "moments_k2_small", "moments_tallis", "tvn_upper_plackett"]
 
 _TWO_PI = 2.0 * math.pi
 
