@@ -30,7 +30,7 @@ test-slow: $(STAMP)
 
 # the main job on embedded defaults: the quick Table 2 / Figures 2-3 reproduction
 demo: $(STAMP)
-	$(BIN)/python -m ktdfb.demo --out results/demo
+	$(BIN)/python -m ktdfb.frontends.demo --out results/demo
 
 # docs/results' tables, figures and docs/reproduction.md's blocks from the committed records
 results: $(STAMP)

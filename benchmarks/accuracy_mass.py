@@ -25,7 +25,7 @@ import tempfile
 
 import numpy as np
 
-from ktdfb.evaluation import load_trained
+from ktdfb.runs.evaluation import load_trained
 from ktdfb.experiments.runner import TrialConfig, run_trial
 from ktdfb.experiments.store import read_csv_export
 

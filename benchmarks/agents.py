@@ -19,7 +19,7 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from ktdfb import agents as ag
+from ktdfb.agents import kalman as ag
 
 
 class RandomBlockFeatures:

@@ -70,7 +70,7 @@ def _env(cache, src=None):
 
 def _cold_warm(domain, agent, src=None):
     """Wall seconds of the run on an empty cache of its own, then on that cache."""
-    argv = [sys.executable, "-m", "ktdfb.cli", "run", domain, agent, "--steps", "20", "--trials", "1",
+    argv = [sys.executable, "-m", "ktdfb.frontends.cli", "run", domain, agent, "--steps", "20", "--trials", "1",
             "--jobs", "1", "--quiet"]
     times = []
     with tempfile.TemporaryDirectory() as cache:

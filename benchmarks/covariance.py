@@ -18,7 +18,7 @@ import numpy as np
 from scipy.linalg import blas
 from threadpoolctl import threadpool_limits
 
-from ktdfb._linalg import sym_update_prod_t
+from ktdfb.maths.linalg import sym_update_prod_t
 
 
 def blas_pass(L, Z, XT, out):

@@ -15,7 +15,7 @@ from _timing import median_time
 
 import ktdfb  # noqa: F401
 from ktdfb.agents import KTDAgent
-from ktdfb.presets import PRESETS
+from ktdfb.domains.presets import PRESETS
 
 
 def main():

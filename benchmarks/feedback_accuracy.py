@@ -22,11 +22,11 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from ktdfb import tmvn
+from ktdfb.maths import tmvn
 from ktdfb.agents import make_agent
-from ktdfb.references import reference_policy
-from ktdfb.session import Session, SessionConfig
-from ktdfb.trainers import SimulatedTrainer
+from ktdfb.domains.references import reference_policy
+from ktdfb.runs.session import Session, SessionConfig
+from ktdfb.domains.trainers import SimulatedTrainer
 
 TOLERANCES = (1e-3, 3e-4)
 

@@ -21,9 +21,9 @@ import numpy as np
 
 from ktdfb.agents import make_agent
 from ktdfb.experiments.analysis import welch
-from ktdfb.references import reference_policy
-from ktdfb.session import Session, SessionConfig
-from ktdfb.trainers import SimulatedTrainer
+from ktdfb.domains.references import reference_policy
+from ktdfb.runs.session import Session, SessionConfig
+from ktdfb.domains.trainers import SimulatedTrainer
 
 
 def _trial(domain, rho, seed, steps, eps, history=None):

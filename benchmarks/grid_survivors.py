@@ -28,9 +28,9 @@ import time
 
 import numpy as np
 
-from ktdfb.references import reference_policy
-from ktdfb.session import Session, SessionConfig
-from ktdfb.trainers import SimulatedTrainer
+from ktdfb.domains.references import reference_policy
+from ktdfb.runs.session import Session, SessionConfig
+from ktdfb.domains.trainers import SimulatedTrainer
 
 
 def run(domain, rho, steps, window, eps_list, seed, agree_window=None):

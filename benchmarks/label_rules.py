@@ -5,7 +5,7 @@ Run:  .venv/bin/python benchmarks/label_rules.py [--seeds 600:620] [--jobs 2]
 For each classic domain, KTD+FB with a perfect trainer at the budget its target names
 (pendulum and acrobot B = 0.1, mountain car B = 0.02), 2000 steps, seeds ``--seeds``
 (600-619 by default: none of the results page's): every step asked (B = 1), then each
-rule of ``ktdfb.queries`` at that budget.  It prints the mean finished episodes (+- s.e.)
+rule of ``ktdfb.agents.queries`` at that budget.  It prints the mean finished episodes (+- s.e.)
 and the labels given per trial, and Welch's p of each rule against ``random``.  Every
 number is a function of the seeds and the code (the trials are ``ktdfb run``'s).
 """
@@ -17,7 +17,7 @@ import concurrent.futures as cf
 
 from ktdfb.experiments.analysis import mean_se, welch
 from ktdfb.experiments.runner import TrialConfig, run_trial
-from ktdfb.queries import QUERY_RULES
+from ktdfb.agents.queries import QUERY_RULES
 
 BUDGET = {"pendulum": 0.1, "mountain-car": 0.02, "acrobot": 0.1}
 

@@ -15,19 +15,16 @@ from __future__ import annotations
 import argparse
 import pathlib
 import shutil
-import sys
 import tempfile
 import time
 
 import numpy as np
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tests"))
-from test_live import _drive, _server  # noqa: E402  (the same scripted person as the tests)
-
-from ktdfb.envs import pendulum_heuristic  # noqa: E402
-from ktdfb.experiments.store import Store  # noqa: E402
-from ktdfb.live.server import LiveRunner, latency_summary  # noqa: E402
-from ktdfb.session import SessionConfig  # noqa: E402
+from ktdfb.domains.envs import pendulum_heuristic
+from ktdfb.experiments.store import Store
+from ktdfb.frontends.live.harness import drive, serving
+from ktdfb.frontends.live.server import LiveRunner, latency_summary
+from ktdfb.runs.session import SessionConfig
 
 
 def main():
@@ -42,13 +39,13 @@ def main():
     with tempfile.TemporaryDirectory() as tmp, Store(pathlib.Path(tmp) / "s.sqlite") as store:
         runner = LiveRunner(SessionConfig("pendulum", "ktd-fb-unknown", seed=0, window=10),
                             steps_per_second=args.sps, store=store, session_id="bench", max_steps=args.steps)
-        with _server(runner) as (url, _), sync_playwright() as p:
+        with serving(runner) as (url, _), sync_playwright() as p:
             browser = p.chromium.launch(executable_path=exe, headless=True, args=["--no-sandbox"])
             page = browser.new_context(bypass_csp=True, viewport={"width": 1100, "height": 760}).new_page()
             page.goto(url)
             page.wait_for_function("window.ktdfb.frame !== null", timeout=15000)
             t0 = time.time()
-            _drive(page, runner, args.steps / args.sps + 20, lambda s, a: pendulum_heuristic(s) == a)
+            drive(page, runner, args.steps / args.sps + 20, lambda s, a: pendulum_heuristic(s) == a)
             page.wait_for_function("window.ktdfb.ended !== undefined", timeout=30000)
             wall = time.time() - t0
             if args.screenshot:

@@ -19,7 +19,7 @@ import sys
 _CHILD = """
 import json, resource, sys, time
 from ktdfb.experiments.runner import TrialConfig, run_trial
-from ktdfb.presets import PRESETS
+from ktdfb.domains.presets import PRESETS
 domain, agent, steps = sys.argv[1], sys.argv[2], int(sys.argv[3])
 t0 = time.time()
 rec = run_trial(TrialConfig.of(domain, agent, seed=0, steps=steps))

@@ -14,8 +14,8 @@ from __future__ import annotations
 import numpy as np
 from _timing import median_time
 
-from ktdfb.envs import _octopus_model as om
-from ktdfb.envs.octopus import DISCRETE_ACTIONS, OctopusArmEnv
+from ktdfb.domains.envs import _octopus_model as om
+from ktdfb.domains.envs.octopus import DISCRETE_ACTIONS, OctopusArmEnv
 
 
 def reference_step(s, a):

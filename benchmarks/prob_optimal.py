@@ -22,10 +22,10 @@ import warnings
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from ktdfb import agents as ag
-from ktdfb import tmvn
-from ktdfb.references import reference_policy
-from ktdfb.session import Session, SessionConfig
+from ktdfb.agents import kalman as ag
+from ktdfb.maths import tmvn
+from ktdfb.domains.references import reference_policy
+from ktdfb.runs.session import Session, SessionConfig
 
 TOLERANCES = (tmvn.DEFAULT_QMC_RTOL, 1e-3, 3e-3, 1e-2, 3e-2)
 

@@ -14,7 +14,7 @@ last window.  Inside each window every step's CPU time is split into exclusive p
 * ``cov``: passes over Sigma (the fused kernel, BLAS updates and products);
 * ``refit`` and ``prob-opt``: BQL+PS's L-BFGS refit and its probability of optimality;
 * ``query``: under ``--label-budget B`` (below 1), the query rule's score of each step
-  (``ktdfb.queries``; ``--query RULE``, default ``active``).
+  (``ktdfb.agents.queries``; ``--query RULE``, default ``active``).
 
 Each piece is printed as a multiple of one ``np.copyto`` of the d x d Sigma, timed in the
 same process before and after each window (the floor of a covariance step is one such
@@ -42,13 +42,13 @@ import warnings
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from ktdfb import _posterior as post
-from ktdfb import agents as ag
-from ktdfb import _feedback_kernels as kern
-from ktdfb import tmvn
-from ktdfb.references import reference_policy
-from ktdfb.session import Session, SessionConfig
-from ktdfb.trainers import SimulatedTrainer
+from ktdfb.maths import posterior as post
+from ktdfb.agents import kalman as ag
+from ktdfb.maths import feedback_kernels as kern
+from ktdfb.maths import tmvn
+from ktdfb.domains.references import reference_policy
+from ktdfb.runs.session import Session, SessionConfig
+from ktdfb.domains.trainers import SimulatedTrainer
 
 PIECES = ("env", "features", "act", "update", "moments", "cov", "refit", "prob-opt", "query")
 

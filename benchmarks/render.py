@@ -23,10 +23,10 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import _numpy_canvas  # noqa: E402
 
 import ktdfb  # noqa: E402,F401  (registers the environments)
-from ktdfb.presets import PRESETS  # noqa: E402
+from ktdfb.domains.presets import PRESETS  # noqa: E402
 
-MODULES = {"pendulum": "ktdfb.envs.pendulum", "mountain-car": "ktdfb.envs.mountain_car",
-           "acrobot": "ktdfb.envs.acrobot", "octopus": "ktdfb.envs.octopus"}
+MODULES = {"pendulum": "ktdfb.domains.envs.pendulum", "mountain-car": "ktdfb.domains.envs.mountain_car",
+           "acrobot": "ktdfb.domains.envs.acrobot", "octopus": "ktdfb.domains.envs.octopus"}
 
 
 def _frame_ms(env, n):

@@ -19,14 +19,14 @@ import tempfile
 import time
 
 from ktdfb.experiments.store import Store
-from ktdfb.live.server import LiveRunner
-from ktdfb.references import reference_policy
-from ktdfb.session import SessionConfig
+from ktdfb.frontends.live.server import LiveRunner
+from ktdfb.domains.references import reference_policy
+from ktdfb.runs.session import SessionConfig
 
 
 def _timed(argv):
     t0 = time.time()
-    out = subprocess.run([sys.executable, "-m", "ktdfb.cli", *argv], capture_output=True, text=True)
+    out = subprocess.run([sys.executable, "-m", "ktdfb.frontends.cli", *argv], capture_output=True, text=True)
     return time.time() - t0, (out.stdout.strip().splitlines() or [""])[-1][:90], out.returncode
 
 

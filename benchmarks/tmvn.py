@@ -1,4 +1,4 @@
-"""Per-call cost of ktdfb.tmvn, measured side by side in one run.
+"""Per-call cost of ktdfb.maths.tmvn, measured side by side in one run.
 
 Run:  .venv/bin/python benchmarks/tmvn.py   (about a minute; numba compiles on first use)
 
@@ -16,7 +16,7 @@ import numpy as np
 from _timing import median_time
 from scipy.stats import multivariate_normal
 
-from ktdfb import _linalg, tmvn
+from ktdfb.maths import linalg as _linalg, tmvn
 
 TARGET_US = {2: 50.0, 3: 300.0, 7: 20_000.0}
 

@@ -1,4 +1,4 @@
-"""Measured accuracy of ktdfb.tmvn against the test references, per dimension.
+"""Measured accuracy of ktdfb.maths.tmvn against the test references, per dimension.
 
 Run:  .venv/bin/python benchmarks/tmvn_accuracy.py
 
@@ -23,7 +23,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 from oracles import one_factor_corr, random_one_factor_problems  # noqa: E402
 
-from ktdfb import tmvn  # noqa: E402
+from ktdfb.maths import tmvn  # noqa: E402
 
 
 def errors(m, log_prob, mean, cov, sd):

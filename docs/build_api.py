@@ -9,12 +9,17 @@ import pathlib
 import sys
 import warnings
 
-MODULES = ["ktdfb", "ktdfb.tmvn", "ktdfb.ktd", "ktdfb.feedback", "ktdfb.agents", "ktdfb.exploration",
-           "ktdfb.features", "ktdfb.queries", "ktdfb.presets", "ktdfb.trainers", "ktdfb.references", "ktdfb.session",
-           "ktdfb.evaluation",
-           "ktdfb.envs", "ktdfb.experiments", "ktdfb.experiments.runner",
-           "ktdfb.experiments.store", "ktdfb.experiments.backends", "ktdfb.experiments.analysis",
-           "ktdfb.live", "ktdfb.live.server", "ktdfb.examples.cartpole", "ktdfb.cli"]
+MODULES = ["ktdfb",
+           "ktdfb.maths", "ktdfb.maths.tmvn", "ktdfb.maths.ktd", "ktdfb.maths.feedback", "ktdfb.maths.posterior",
+           "ktdfb.agents", "ktdfb.agents.config", "ktdfb.agents.exploration", "ktdfb.agents.features",
+           "ktdfb.agents.queries",
+           "ktdfb.domains", "ktdfb.domains.envs", "ktdfb.domains.presets", "ktdfb.domains.trainers",
+           "ktdfb.domains.references", "ktdfb.domains.examples.cartpole",
+           "ktdfb.runs", "ktdfb.runs.session", "ktdfb.runs.evaluation",
+           "ktdfb.experiments", "ktdfb.experiments.runner", "ktdfb.experiments.store", "ktdfb.experiments.backends",
+           "ktdfb.experiments.analysis",
+           "ktdfb.frontends", "ktdfb.frontends.cli", "ktdfb.frontends.live", "ktdfb.frontends.live.server",
+           "ktdfb.frontends.live.harness"]
 
 
 def build(out: pathlib.Path) -> list[pathlib.Path]:

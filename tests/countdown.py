@@ -11,7 +11,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from ktdfb.presets import DomainPreset
+from ktdfb.domains.presets import DomainPreset
 
 LENGTHS = (3, 5, 2, 9, 4, 1, 6, 12, 7)
 LIMIT = 7

@@ -5,7 +5,7 @@ then R_ij = lam_i lam_j and, given u, the coordinates are independent, so the
 probability and the first two moments of z truncated to {z >= h} are 1-D integrals
 over u of closed-form univariate truncated moments.  The integrals are evaluated
 by composite Gauss-Legendre quadrature on a fine grid (smooth, bounded integrands).
-This shares no code with ktdfb.tmvn.
+This shares no code with ktdfb.maths.tmvn.
 """
 
 from __future__ import annotations

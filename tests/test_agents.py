@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from ktdfb import _posterior
-from ktdfb import agents as ag
-from ktdfb.feedback import difference_matrix, feedback_update
-from ktdfb.ktd import ProcessNoise, ktd_update
+from ktdfb.maths import posterior as _posterior
+from ktdfb.agents import kalman as ag
+from ktdfb.maths.feedback import difference_matrix, feedback_update
+from ktdfb.maths.ktd import ProcessNoise, ktd_update
 
 
 class TableFeatures:
@@ -124,8 +124,8 @@ def test_complement_by_the_mixture_identity_equals_the_disjoint_decomposition(k)
     # k >= 4 with alpha <= 1/2: the bad-label posterior of y uses the orthant moments
     # and the mixture identity instead of k more QMC problems; compare with the
     # decomposition of tmvn.complement_moments (each side has QMC error ~3e-4)
-    from ktdfb import tmvn
-    from ktdfb.feedback import feedback_y_posterior
+    from ktdfb.maths import tmvn
+    from ktdfb.maths.feedback import feedback_y_posterior
 
     rng = np.random.default_rng(k)
     for _ in range(3):
@@ -145,8 +145,8 @@ def test_complement_by_the_mixture_identity_equals_the_disjoint_decomposition(k)
 
 def _mixture_reference(m, S, good, rho_tp, rho_tn):
     """feedback_y_posterior's (Ey, Cy, log Z) from the public engine at 10x its accuracy."""
-    from ktdfb import tmvn
-    from ktdfb.feedback import label_weights
+    from ktdfb.maths import tmvn
+    from ktdfb.maths.feedback import label_weights
 
     k = m.size
     opts = dict(rng=1, qmc_rtol=3e-5, qmc_max_points=2**17)
@@ -177,7 +177,7 @@ def test_light_sides_keep_the_posterior_accuracy(k, shift, good, agrees, rho):
     # deviations; 5 s.e. allowed) of a reference at 10x that accuracy
     import warnings
 
-    from ktdfb.feedback import feedback_y_posterior
+    from ktdfb.maths.feedback import feedback_y_posterior
 
     rng = np.random.default_rng(k * 100 + int(10 * shift))
     for _ in range(2):
@@ -205,7 +205,7 @@ def test_tail_factors_bound_the_tail_moments():
     # G and H against the half-space tail, where the conditional moments are known exactly
     from scipy.stats import norm, truncnorm
 
-    from ktdfb._feedback_kernels import tail_factors
+    from ktdfb.maths.feedback_kernels import tail_factors
 
     for p in (1e-8, 1e-5, 1e-3, 0.05, 0.25):
         t = norm.isf(p)
@@ -402,7 +402,7 @@ def test_save_and_load_roundtrip(name, tmp_path):
 
 
 def test_exploration_rules():
-    from ktdfb.exploration import thompson, ucb, vpi
+    from ktdfb.agents.exploration import thompson, ucb, vpi
 
     rng = np.random.default_rng(0)
     q = np.array([1.0, 0.5, 0.9])
@@ -491,7 +491,7 @@ def test_unknown_rho_grid_equals_direct_posteriors_under_process_noise(noise, wi
     # every grid point's posterior, weight and the mixture's q-posterior against Alg. 1 and
     # Alg. 2 applied point by point (ktd_update, feedback_update); act() between steps
     # exercises the grid's cached products and the updates applied inside its product pass
-    from ktdfb.ktd import ProcessNoise
+    from ktdfb.maths.ktd import ProcessNoise
 
     feats = TableFeatures(3, 2)
     grid = [(tp, tn) for tp in (0.5, 0.8, 1.0) for tn in (0.5, 0.8, 1.0)]
@@ -529,7 +529,7 @@ def test_unknown_rho_grid_equals_direct_posteriors_under_process_noise(noise, wi
 def test_fused_update_and_product_kernel_against_dense_algebra(same):
     # every size around the 4-row blocks, with and without forgetting and diagonal noise,
     # 0 to 9 right-hand sides; the upper triangle is never touched
-    from ktdfb._linalg import sym_update_prod_t
+    from ktdfb.maths.linalg import sym_update_prod_t
 
     rng = np.random.default_rng(3)
     for d in (1, 2, 3, 4, 5, 7, 9, 64, 101):
@@ -554,7 +554,7 @@ def test_the_fused_kernel_applies_grouped_terms_with_the_rounding_of_one_term_at
     # the kernel applies the update's terms four (same) or two at a time while the rows are in
     # registers; that must round as r calls with one term each (the last one adding diag_add
     # and taking the product), bit for bit, or stored trials would change
-    from ktdfb._linalg import sym_update_prod_t
+    from ktdfb.maths.linalg import sym_update_prod_t
 
     rng = np.random.default_rng(5)
     for d in (5, 64, 101, 1030):
@@ -577,7 +577,7 @@ def test_the_fused_kernel_applies_grouped_terms_with_the_rounding_of_one_term_at
 
 _FRESH_OR_CACHED = """
 import hashlib, numpy as np
-from ktdfb._linalg import sym_update_prod_t
+from ktdfb.maths.linalg import sym_update_prod_t
 rng, h = np.random.default_rng(3), hashlib.sha1()
 for d in (5, 6, 7, 75, 130):
     for r in range(1, 10):
@@ -616,8 +616,8 @@ def test_a_fresh_compilation_and_the_cache_give_the_same_bits(tmp_path):
 
 def test_rank_check_matches_the_gram_eigenvalues():
     # the compiled check equals numpy's eigenvalues of (D_a Phi)(D_a Phi)' and their trace
-    from ktdfb._feedback_kernels import difference_gram_min_eig
-    from ktdfb.feedback import difference_matrix
+    from ktdfb.maths.feedback_kernels import difference_gram_min_eig
+    from ktdfb.maths.feedback import difference_matrix
 
     rng = np.random.default_rng(11)
     for M in (2, 3, 8):
@@ -665,9 +665,9 @@ def test_act_on_an_overflowed_posterior_raises_a_clear_error():
 @pytest.mark.parametrize("domain", ["pendulum", "acrobot"])   # d = 75 and d = 768
 def test_grid_pruning_drops_light_points_and_leaves_the_survivors_exact(domain):
     from ktdfb.agents import make_agent
-    from ktdfb.references import reference_policy
-    from ktdfb.session import Session, SessionConfig
-    from ktdfb.trainers import SimulatedTrainer
+    from ktdfb.domains.references import reference_policy
+    from ktdfb.runs.session import Session, SessionConfig
+    from ktdfb.domains.trainers import SimulatedTrainer
 
     history = []
     sess = Session(SessionConfig(domain, "ktd-fb-unknown", 1.0, 1.0, seed=2), on_close=history.append)
@@ -720,9 +720,9 @@ def test_a_perfect_accuracy_grid_point_under_an_erring_trainer_does_not_break_th
     # pendulum at rho = (0.8, 0.7), seed 1: the rho = (1, 1) point's weight underflows (a
     # log-weight gap of ~1e10 by step ~1400) and its covariance, truncated by labels it
     # deems impossible, then lost positive definiteness at step 1587 and stopped the trial
-    from ktdfb.references import reference_policy
-    from ktdfb.session import Session, SessionConfig
-    from ktdfb.trainers import SimulatedTrainer
+    from ktdfb.domains.references import reference_policy
+    from ktdfb.runs.session import Session, SessionConfig
+    from ktdfb.domains.trainers import SimulatedTrainer
 
     sess = Session(SessionConfig("pendulum", "ktd-fb-unknown", 0.8, 0.7, seed=1), agent_overrides={"grid_prune": 0.0})
     trainer = SimulatedTrainer(reference_policy("pendulum"), 0.8, 0.7, seed=sess.trainer_seed)
@@ -775,12 +775,12 @@ def test_the_greedy_policy_of_a_saved_agent_acts_as_the_agent_does(tmp_path, nam
     import io
 
     from ktdfb.experiments.runner import TrialConfig
-    from ktdfb.presets import PRESETS
-    from ktdfb.session import Session
+    from ktdfb.domains.presets import PRESETS
+    from ktdfb.runs.session import Session
 
     sess = Session(TrialConfig.of("acrobot", name, 0.8, 0.7, seed=1).session)
-    from ktdfb.references import reference_policy
-    from ktdfb.trainers import SimulatedTrainer
+    from ktdfb.domains.references import reference_policy
+    from ktdfb.domains.trainers import SimulatedTrainer
 
     trainer = SimulatedTrainer(reference_policy("acrobot"), 0.8, 0.7, seed=sess.trainer_seed)
     for _ in range(120):

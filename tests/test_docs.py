@@ -35,7 +35,7 @@ def test_every_document_the_code_and_the_docs_cite_is_in_the_repository():
     """A ``NAME.md`` named in a docstring or comment of the package or the benchmarks is a
     file of the repository (from its root or in docs/), or one of the files and page blocks
     ``make results`` writes; and every Markdown link of the docs to a local file resolves."""
-    from ktdfb._paths import REPORT_FILES
+    from ktdfb.frontends._paths import REPORT_FILES
     from ktdfb.experiments.results import _PAGE_ONLY
 
     outputs = set(REPORT_FILES) | set(_PAGE_ONLY)

@@ -11,11 +11,11 @@ from gymnasium.utils.env_checker import check_env
 from scipy.integrate import solve_ivp
 
 import ktdfb  # noqa: F401  (registers the ids)
-from ktdfb.envs import AcrobotEnv, InvertedPendulumEnv, MountainCarEnv, pendulum_heuristic
-from ktdfb.envs.pendulum import pendulum_derivative
-from ktdfb.features import ActionBlockedRBF
-from ktdfb.presets import PRESETS
-from ktdfb.trainers import SimulatedTrainer
+from ktdfb.domains.envs import AcrobotEnv, InvertedPendulumEnv, MountainCarEnv, pendulum_heuristic
+from ktdfb.domains.envs.pendulum import pendulum_derivative
+from ktdfb.agents.features import ActionBlockedRBF
+from ktdfb.domains.presets import PRESETS
+from ktdfb.domains.trainers import SimulatedTrainer
 
 IDS = ["ktdfb/InvertedPendulum-v0", "ktdfb/MountainCar-v0", "ktdfb/Acrobot-v0"]
 
@@ -92,7 +92,7 @@ def test_acrobot_euler_is_the_books_four_steps():
     env = AcrobotEnv(integrator="euler", start="rest")
     s0, _ = env.reset(seed=0)
     assert np.array_equal(s0, np.zeros(4))
-    from ktdfb.envs.acrobot import _dsdt
+    from ktdfb.domains.envs.acrobot import _dsdt
 
     s = np.array([0.3, -0.2, 0.5, -1.0])
     env.state = s.copy()
@@ -214,7 +214,7 @@ def test_trainer_silence_logging_and_checks():
 @pytest.mark.slow
 def test_reference_quality_over_100_episodes():
     """The documented reference qualities (docs/environments.md), re-measured."""
-    from ktdfb.references import evaluate_policy, load_reference
+    from ktdfb.domains.references import evaluate_policy, load_reference
 
     pend = evaluate_policy(pendulum_heuristic, "pendulum", episodes=100)
     steps = pend["mean_steps"] * 100
@@ -226,7 +226,7 @@ def test_reference_quality_over_100_episodes():
 
 
 def test_evaluate_policy_checks_its_counts_and_gives_nan_se_for_one_episode():
-    from ktdfb.references import evaluate_policy
+    from ktdfb.domains.references import evaluate_policy
 
     one = evaluate_policy(pendulum_heuristic, "pendulum", episodes=1, cap=50)
     assert one["episodes"] == 1 and np.isnan(one["se"]) and one["mean_steps"] == one["max_steps"]
@@ -241,7 +241,7 @@ def test_evaluate_policy_checks_its_counts_and_gives_nan_se_for_one_episode():
 
 @pytest.mark.filterwarnings("error")
 def test_acrobot_policy_search_runs_and_is_seeded():
-    from ktdfb.references import LinearStatePolicy, acrobot_policy_features, search_acrobot_policy
+    from ktdfb.domains.references import LinearStatePolicy, acrobot_policy_features, search_acrobot_policy
 
     assert acrobot_policy_features(np.zeros(4)).shape == (9,)
     a, ha = search_acrobot_policy(iterations=1, population=4, elite=2, episodes=1, seed=3, progress=False)

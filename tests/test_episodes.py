@@ -8,7 +8,7 @@ import pytest
 
 from ktdfb.experiments.analysis import finished_at
 from ktdfb.experiments.runner import TrialConfig, run_trial
-from ktdfb.session import Session, SessionConfig
+from ktdfb.runs.session import Session, SessionConfig
 
 countdown = pytest.importorskip("countdown")
 DOMAIN = "countdown:preset"

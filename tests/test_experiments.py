@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pytest
 
-from ktdfb.cli import main
+from ktdfb.frontends.cli import main
 from ktdfb.experiments import Store, TrialConfig, run_trial
 from ktdfb.experiments.analysis import curve, curve_stats, finished_at
 from ktdfb.experiments.backends import run_sweep
@@ -176,7 +176,7 @@ def test_killed_and_resumed_sweep_equals_uninterrupted(tmp_path):
     store = tmp_path / "sweep.sqlite"
     args = ["run", "pendulum", "ktd-fb", "--trials", "6", "--steps", "400", "--jobs", "1", "--quiet",
             "--store", str(store), "--json"]
-    proc = subprocess.Popen([sys.executable, "-m", "ktdfb.cli", *args], stdout=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, "-m", "ktdfb.frontends.cli", *args], stdout=subprocess.PIPE,
                             stderr=subprocess.DEVNULL)
     # kill it (SIGKILL) once some but not all trials are stored
     deadline = time.time() + 300
@@ -194,9 +194,9 @@ def test_killed_and_resumed_sweep_equals_uninterrupted(tmp_path):
     proc.wait()
     partial = sqlite3.connect(store).execute("SELECT COUNT(*) FROM trials").fetchone()[0]
     assert 1 <= partial < 6
-    out = subprocess.run([sys.executable, "-m", "ktdfb.cli", *args], capture_output=True, text=True, check=True)
+    out = subprocess.run([sys.executable, "-m", "ktdfb.frontends.cli", *args], capture_output=True, text=True, check=True)
     resumed = json.loads(out.stdout.strip().splitlines()[-1])
-    fresh = subprocess.run([sys.executable, "-m", "ktdfb.cli", *args[:-3], "--json"], capture_output=True,
+    fresh = subprocess.run([sys.executable, "-m", "ktdfb.frontends.cli", *args[:-3], "--json"], capture_output=True,
                            text=True, check=True)
     assert resumed["per_trial"] == json.loads(fresh.stdout.strip().splitlines()[-1])["per_trial"]
     with Store(store) as st:
@@ -268,7 +268,7 @@ def test_reproduce_plan_uses_each_domains_horizons_and_trials():
 def test_octopus_deviation_variants_change_their_guess_only():
     import numpy as np
 
-    from ktdfb.envs.octopus import OctopusArmEnv, octopus_heuristic, octopus_inputs
+    from ktdfb.domains.envs.octopus import OctopusArmEnv, octopus_heuristic, octopus_inputs
     from ktdfb.experiments.variants import find_variant, octopus_inputs_constant
 
     obs, _ = OctopusArmEnv().reset(seed=0)
@@ -284,7 +284,7 @@ def test_octopus_deviation_variants_change_their_guess_only():
 
 def test_deviation_variants_are_valid_and_change_only_their_setting():
     from ktdfb.experiments.variants import VARIANTS
-    from ktdfb.session import Session, SessionConfig
+    from ktdfb.runs.session import Session, SessionConfig
 
     names = [(v.domain, v.name) for v in VARIANTS]
     assert len(set(names)) == len(names) and all(v.name for v in VARIANTS)
@@ -308,8 +308,8 @@ def test_a_variant_trial_is_the_session_its_variant_describes_and_names_it_in_it
     stepped by hand, give the runner's record; the default settings' key is the one stored
     trials have always had (no variant field)."""
     from ktdfb.experiments.variants import find_variant
-    from ktdfb.session import Session, SessionConfig
-    from ktdfb.trainers import SimulatedTrainer
+    from ktdfb.runs.session import Session, SessionConfig
+    from ktdfb.domains.trainers import SimulatedTrainer
 
     v = find_variant("acrobot", "reference: the first (103.4 steps)")
     rec = run_trial(TrialConfig.of("acrobot", "ktd-fb", seed=2, steps=600, variant=v.name))
@@ -328,7 +328,7 @@ def test_a_variant_trial_is_the_session_its_variant_describes_and_names_it_in_it
 
 
 def test_a_trial_whose_posterior_overflows_is_recorded_up_to_the_failing_step(monkeypatch):
-    from ktdfb.session import Session
+    from ktdfb.runs.session import Session
 
     step = Session.step
     calls = {"n": 0}
@@ -347,7 +347,7 @@ def test_a_trial_whose_posterior_overflows_is_recorded_up_to_the_failing_step(mo
 
 
 def test_store_key_changes_with_the_shipped_references(tmp_path, monkeypatch):
-    from ktdfb import __version__
+    from ktdfb._version import __version__
     from ktdfb.experiments import runner
 
     cfg = TrialConfig.of("pendulum", "ktd", seed=1, steps=10)
@@ -684,9 +684,9 @@ _TRIAL_STATES = """
 import hashlib, numpy as np
 from threadpoolctl import threadpool_limits
 from ktdfb.experiments.runner import TrialConfig
-from ktdfb.references import reference_policy
-from ktdfb.session import Session
-from ktdfb.trainers import SimulatedTrainer
+from ktdfb.domains.references import reference_policy
+from ktdfb.runs.session import Session
+from ktdfb.domains.trainers import SimulatedTrainer
 with threadpool_limits(limits=1, user_api="blas"):
     for dom, steps in (("pendulum", 300), ("mountain-car", 300), ("acrobot", 300), ("octopus", 30)):
         for agent in ("ktd-fb", "ktd-fb-unknown", "bql-ps", "ktd"):

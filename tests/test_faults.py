@@ -18,12 +18,12 @@ import time
 import numpy as np
 import pytest
 
-from ktdfb.cli import main
+from ktdfb.frontends.cli import main
 from ktdfb.experiments.backends import UnsavedTrials, run_sweep, unsaved_path
 from ktdfb.experiments.runner import TrialConfig
 from ktdfb.experiments.store import Store, StoreError, read_csv_export
 
-CLI = [sys.executable, "-m", "ktdfb.cli"]
+CLI = [sys.executable, "-m", "ktdfb.frontends.cli"]
 
 
 def _one_line_error(e, capsys, code):
@@ -507,7 +507,9 @@ def test_a_store_that_fails_mid_run_keeps_the_trial_beside_it(tmp_path, capsys, 
 def _live():
     pytest.importorskip("starlette")
     sys.path.insert(0, str(pathlib.Path(__file__).parent))
-    from test_live import _runner, _server
+    from test_live import _runner
+
+    from ktdfb.frontends.live.harness import serving as _server
 
     return _runner, _server
 
@@ -553,7 +555,7 @@ def test_live_server_answers_hostile_clients_without_tracebacks(capfd):
 
 
 def test_ktd_update_refuses_a_covariance_it_cannot_use():
-    from ktdfb.ktd import ktd_update
+    from ktdfb.maths.ktd import ktd_update
 
     mu, h = np.zeros(3), np.ones(3)
     for Sigma, match in [(-np.eye(3), "positive semi-definite"),
@@ -571,7 +573,7 @@ def test_ktd_update_refuses_a_covariance_it_cannot_use():
 
 
 def test_feedback_update_refuses_bad_accuracy_and_covariance():
-    from ktdfb.feedback import feedback_update
+    from ktdfb.maths.feedback import feedback_update
 
     mu, Phi = np.zeros(3), np.eye(3)
     for kw, match in [({"rho_tp": True}, "rho_tp must be a number"), ({"rho_tn": np.bool_(True)}, "rho_tn"),
@@ -591,7 +593,7 @@ def test_feedback_update_refuses_bad_accuracy_and_covariance():
 
 
 def test_complement_moments_of_an_empty_region_is_an_error():
-    from ktdfb.tmvn import complement_moments
+    from ktdfb.maths.tmvn import complement_moments
 
     with pytest.raises(ValueError, match="every bound is -inf"):
         complement_moments([0.0, 0.0], np.eye(2), [-np.inf, -np.inf])

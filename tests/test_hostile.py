@@ -25,16 +25,16 @@ import numpy as np
 import pytest
 
 from ktdfb.agents import make_agent
-from ktdfb.cli import main
+from ktdfb.frontends.cli import main
 from ktdfb.experiments.backends import run_sweep
 from ktdfb.experiments.runner import TrialConfig
 from ktdfb.experiments.store import Store, StoreError, read_csv_export
-from ktdfb.presets import PRESETS
+from ktdfb.domains.presets import PRESETS
 
 sys.path.insert(0, str(pathlib.Path(__file__).parent))
 from test_faults import _one_line_error as _one_line  # noqa: E402
 
-CLI = [sys.executable, "-m", "ktdfb.cli"]
+CLI = [sys.executable, "-m", "ktdfb.frontends.cli"]
 HOSTILE = ["os:abort", "tempfile:mkdtemp", "signal:pause", "getpass:getpass"]
 
 
@@ -61,7 +61,7 @@ def _pendulum_agent(tmp_path, name="good.npz"):
 
 def _session_store(tmp_path, *, steps=30, finish=True, name="live.sqlite"):
     """A store with one logged live session of the pendulum (labels on every step)."""
-    from ktdfb.session import Session, SessionConfig
+    from ktdfb.runs.session import Session, SessionConfig
 
     path = tmp_path / name
     cfg = SessionConfig("pendulum", "ktd-fb", seed=3)
@@ -114,7 +114,7 @@ def test_a_domain_named_by_a_file_or_store_is_never_imported_or_called(tmp_path)
         cases += [["replay", "S", "--store", str(st)], ["evaluate", "S", "--store", str(st)]]
     driver = textwrap.dedent("""
         import contextlib, io, json, sys
-        from ktdfb.cli import main
+        from ktdfb.frontends.cli import main
         out = []
         for argv in json.loads(sys.argv[1]):
             err = io.StringIO()
@@ -140,10 +140,10 @@ def test_a_domain_named_by_a_file_or_store_is_never_imported_or_called(tmp_path)
 
 
 def test_a_users_own_domain_loads_when_named_on_the_command_line(tmp_path, capsys):
-    from ktdfb.evaluation import load_trained
-    from ktdfb.presets import resolve_preset
+    from ktdfb.runs.evaluation import load_trained
+    from ktdfb.domains.presets import resolve_preset
 
-    dom = "ktdfb.examples.cartpole:preset"
+    dom = "ktdfb.domains.examples.cartpole:preset"
     a = make_agent("ktd", resolve_preset(dom).features())
     a.save(tmp_path / "c.npz", domain=dom)
     with pytest.raises(SystemExit) as e:
@@ -159,7 +159,9 @@ def test_a_users_own_domain_loads_when_named_on_the_command_line(tmp_path, capsy
 
 def _live_server():
     sys.path.insert(0, str(pathlib.Path(__file__).parent))
-    from test_live import _runner, _server
+    from test_live import _runner
+
+    from ktdfb.frontends.live.harness import serving as _server
 
     return _runner, _server
 
@@ -170,7 +172,7 @@ def test_a_page_of_another_origin_cannot_drive_a_session():
 
     from websockets.exceptions import ConnectionClosed
 
-    from ktdfb.live.server import FOREIGN_ORIGIN
+    from ktdfb.frontends.live.server import FOREIGN_ORIGIN
 
     _runner, _server = _live_server()
     runner = _runner()
@@ -205,7 +207,7 @@ def test_a_page_of_another_origin_cannot_drive_a_session():
 
 
 def test_the_message_limit_counts_bytes():
-    from ktdfb.live.server import MAX_MESSAGE, MessageError, parse_message
+    from ktdfb.frontends.live.server import MAX_MESSAGE, MessageError, parse_message
 
     text = json.dumps({"type": "pause", "token": "t", "x": "\u00e9" * 300}, ensure_ascii=False)
     assert len(text) <= MAX_MESSAGE < len(text.encode())
@@ -383,7 +385,7 @@ def test_an_agent_file_is_checked_before_anything_it_describes_is_allocated(tmp_
             for _ in range(2**29 // 2**24):      # 512 MB of zeros, ~0.5 MB deflated
                 f.write(block)
     for name, match in (("dim.npz", "dimension 100000"), ("bomb.npz", "shape")):
-        proc = _limited(f"from ktdfb.cli import main; main(['evaluate', {name!r}, '--episodes', '1'])", tmp_path)
+        proc = _limited(f"from ktdfb.frontends.cli import main; main(['evaluate', {name!r}, '--episodes', '1'])", tmp_path)
         err = proc.stderr.strip()
         assert proc.returncode == 2 and len(err.splitlines()) == 1 and match in err, err[-1500:]
 
@@ -414,7 +416,7 @@ def test_watch_streams_its_frames_and_writes_each_one(tmp_path):
     pytest.importorskip("PIL")
     from PIL import Image
 
-    from ktdfb.evaluation import watch
+    from ktdfb.runs.evaluation import watch
 
     agent = make_agent("ktd", PRESETS["pendulum"].features())
     peaks = []
@@ -441,7 +443,7 @@ def test_report_curves_hold_memory_per_cell_not_per_trial(tmp_path):
 
 
 def test_dropping_grid_points_allocates_no_second_grid():
-    from ktdfb._posterior import PosteriorGrid
+    from ktdfb.maths.posterior import PosteriorGrid
 
     rng = np.random.default_rng(0)
     A = rng.standard_normal((6, 4, 4))
@@ -562,7 +564,7 @@ def _listener(mode):
 @pytest.mark.parametrize("mode", ["garbage", "silent"])
 def test_an_address_that_is_not_a_scheduler_fails_within_its_timeout(tmp_path, capsys, monkeypatch, mode):
     pytest.importorskip("dask.distributed")
-    from ktdfb import cli
+    from ktdfb.frontends import cli
 
     monkeypatch.setattr(cli, "CONNECT_TIMEOUT_S", 2)
     srv, port = _listener(mode)
@@ -600,7 +602,7 @@ def test_sigterm_ends_any_command_in_one_line(tmp_path):
 
 
 def test_ktd_update_refuses_to_return_an_infinite_posterior():
-    from ktdfb.ktd import ktd_update
+    from ktdfb.maths.ktd import ktd_update
 
     with pytest.raises(FloatingPointError, match="overflowed"):
         ktd_update(np.zeros(3), 1e308 * np.eye(3), np.ones(3), 1.0, 0.5)

@@ -3,25 +3,23 @@ and a real headless Chromium driving the page with the keyboard."""
 
 from __future__ import annotations
 
-import contextlib
 import json
 import shutil
-import socket
-import threading
 import time
 
 import numpy as np
 import pytest
 
-from ktdfb.envs import pendulum_heuristic
+from ktdfb.domains.envs import pendulum_heuristic
 from ktdfb.experiments.store import Store
-from ktdfb.feedback import feedback_update
-from ktdfb.ktd import ktd_update
-from ktdfb.session import LabelRefused, Session, SessionConfig, replay_session
-from ktdfb.trainers import SimulatedTrainer
+from ktdfb.maths.feedback import feedback_update
+from ktdfb.maths.ktd import ktd_update
+from ktdfb.runs.session import LabelRefused, Session, SessionConfig, replay_session
+from ktdfb.domains.trainers import SimulatedTrainer
 
 pytest.importorskip("starlette", reason="the live trainer needs the 'live' extra: pip install 'ktdfb[live]'")
-from ktdfb.live.server import LiveRunner, make_app, parse_message  # noqa: E402
+from ktdfb.frontends.live.harness import drive, serving  # noqa: E402
+from ktdfb.frontends.live.server import LiveRunner, parse_message  # noqa: E402
 
 
 def _pure_replay(cfg: SessionConfig, history):
@@ -153,7 +151,7 @@ def test_the_octopus_frame_carries_its_arm_for_the_page_to_draw():
 
 
 def test_store_log_and_bit_for_bit_replay(tmp_path):
-    from ktdfb.cli import main
+    from ktdfb.frontends.cli import main
 
     path = tmp_path / "live.sqlite"
     with Store(path) as store:
@@ -183,32 +181,6 @@ def test_store_log_and_bit_for_bit_replay(tmp_path):
 # ------------------------------------------------------------ a real browser
 
 
-def _free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-@contextlib.contextmanager
-def _server(runner):
-    import uvicorn
-
-    port = _free_port()
-    server = uvicorn.Server(uvicorn.Config(make_app(runner), host="127.0.0.1", port=port, log_level="warning"))
-    th = threading.Thread(target=server.run, daemon=True)
-    th.start()
-    t0 = time.time()
-    while not server.started:
-        if time.time() - t0 > 20:
-            raise RuntimeError("the live server did not start")
-        time.sleep(0.05)
-    try:
-        yield f"http://127.0.0.1:{port}/?token={runner.token}", port
-    finally:
-        server.should_exit = True
-        th.join(10)
-
-
 def _open_page(p, exe, url):
     """A headless Chromium showing the page at ``url`` once its first frame has arrived
     (the harness evaluates scripts, so the page's CSP is bypassed): (browser, page)."""
@@ -233,26 +205,10 @@ def test_wrong_token_cannot_open_the_websocket():
     from websockets.exceptions import ConnectionClosed, InvalidHandshake
 
     runner = _runner()
-    with _server(runner) as (_, port):
+    with serving(runner) as (_, port):
         with pytest.raises((InvalidHandshake, ConnectionClosed)):
             with websockets.connect(f"ws://127.0.0.1:{port}/ws?token=guess") as ws:
                 ws.recv(timeout=5)
-
-
-def _drive(page, runner, seconds, verdict):
-    """A scripted person: reads the shown step from the page, presses g or b by ``verdict``."""
-    done = set()
-    t_end = time.time() + seconds
-    while time.time() < t_end and not runner.ended:
-        f = page.evaluate("window.ktdfb.frame && {step: window.ktdfb.frame.step, "
-                          "state: window.ktdfb.frame.state, action: window.ktdfb.frame.action}")
-        if f and f["step"] not in done:
-            page.keyboard.press("g" if verdict(np.array(f["state"]), f["action"]) else "b")
-            # the page labels the step it shows at the key press (rarely one later than read)
-            done.add(page.evaluate("window.ktdfb.labels.length ? window.ktdfb.labels.at(-1).step : 0"))
-            done.add(f["step"])
-        else:
-            time.sleep(0.005)
 
 
 def _check_page_labels_reached_store_and_agent(page, runner, rec):
@@ -284,12 +240,12 @@ def test_browser_keyboard_labels_reach_the_agent_and_the_store_at_20_steps_per_s
         runner = LiveRunner(SessionConfig("pendulum", cfg_agent, 1.0, 1.0, seed=2, window=10),
                             steps_per_second=20.0, store=store, session_id="browser", max_steps=160,
                             keep_history=True)
-        with _server(runner) as (url, _), pw.sync_playwright() as p:
+        with serving(runner) as (url, _), pw.sync_playwright() as p:
             browser = p.chromium.launch(executable_path=exe, headless=True, args=["--no-sandbox"])
             page = browser.new_context(bypass_csp=True).new_page()   # the harness evaluates scripts
             page.goto(url)
             page.wait_for_function("window.ktdfb.frame !== null", timeout=15000)
-            _drive(page, runner, 60, lambda s, a: pendulum_heuristic(s) == a)
+            drive(page, runner, 60, lambda s, a: pendulum_heuristic(s) == a)
             page.wait_for_function("window.ktdfb.ended !== undefined", timeout=30000)
             page.screenshot(path=str(tmp_path / "page.png"))
             rec = store.session("browser")
@@ -315,7 +271,7 @@ def test_browser_shows_the_agents_questions_under_a_label_budget(tmp_path):
     with Store(path) as store:
         runner = LiveRunner(SessionConfig("pendulum", "ktd-fb", seed=4, window=6, label_budget=budget),
                             steps_per_second=20.0, store=store, session_id="ask", max_steps=steps, keep_history=True)
-        with _server(runner) as (url, _), pw.sync_playwright() as p:
+        with serving(runner) as (url, _), pw.sync_playwright() as p:
             browser = p.chromium.launch(executable_path=exe, headless=True, args=["--no-sandbox"])
             page = browser.new_context(bypass_csp=True).new_page()
             page.goto(url)
@@ -359,9 +315,9 @@ def test_a_page_that_reloads_mid_session_shows_its_history(tmp_path):
     pw, exe = _chromium()
     runner = LiveRunner(SessionConfig("pendulum", "ktd-fb", seed=1, window=6), steps_per_second=30.0,
                         session_id="reload")
-    with _server(runner) as (url, _), pw.sync_playwright() as p:
+    with serving(runner) as (url, _), pw.sync_playwright() as p:
         browser, page = _open_page(p, exe, url)
-        _drive(page, runner, 6, lambda s, a: pendulum_heuristic(s) == a)
+        drive(page, runner, 6, lambda s, a: pendulum_heuristic(s) == a)
         page.wait_for_function("window.ktdfb.frame.finished >= 2", timeout=30000)
         page.click("#pause")
         page.wait_for_function("window.ktdfb.ui.paused && window.ktdfb.pending.length === 0", timeout=10000)
@@ -391,9 +347,9 @@ def test_scripted_person_through_the_page_learns_like_the_simulated_trainer(tmp_
     n = 1000
     runner = LiveRunner(SessionConfig("pendulum", "ktd-fb", 1.0, 1.0, seed=5, window=10),
                         steps_per_second=40.0, max_steps=n)
-    with _server(runner) as (url, _), pw.sync_playwright() as p:
+    with serving(runner) as (url, _), pw.sync_playwright() as p:
         browser, page = _open_page(p, exe, url)
-        _drive(page, runner, 120, lambda s, a: pendulum_heuristic(s) == a)
+        drive(page, runner, 120, lambda s, a: pendulum_heuristic(s) == a)
         page.wait_for_function("window.ktdfb.ended !== undefined", timeout=15000)
         browser.close()
     sim = Session(SessionConfig("pendulum", "ktd-fb", 1.0, 1.0, seed=5, window=10))
@@ -423,7 +379,7 @@ def test_browser_pause_resume_labels_speed_and_drawing(tmp_path):
     pw, exe = _chromium()
     runner = LiveRunner(SessionConfig("pendulum", "ktd-fb-unknown", seed=3, window=10),
                         steps_per_second=5.0, token="tok")
-    with _server(runner) as (url, _), pw.sync_playwright() as p:
+    with serving(runner) as (url, _), pw.sync_playwright() as p:
         time.sleep(0.5)
         assert runner.session.t == 0                       # nobody watching yet: no step taken
         browser = p.chromium.launch(executable_path=exe, headless=True, args=["--no-sandbox"])
@@ -498,10 +454,10 @@ def test_a_large_agent_is_stored_in_parts_and_read_back_whole(tmp_path, monkeypa
 
 def test_a_posterior_over_the_limit_keeps_its_means_and_replay_rebuilds_it(tmp_path, monkeypatch, capsys):
     from ktdfb.agents import load_agent, load_greedy
-    from ktdfb.cli import main
-    from ktdfb.evaluation import load_trained
-    from ktdfb.live import server as server_module
-    from ktdfb.presets import resolve_preset
+    from ktdfb.frontends.cli import main
+    from ktdfb.runs.evaluation import load_trained
+    from ktdfb.frontends.live import server as server_module
+    from ktdfb.domains.presets import resolve_preset
 
     monkeypatch.setattr(server_module, "SESSION_AGENT_BYTES", 1000)   # every posterior is over it
     path = tmp_path / "s.sqlite"

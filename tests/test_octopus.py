@@ -13,9 +13,9 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import ktdfb  # noqa: F401  (registers the ids)
-from ktdfb.envs import _octopus_model as om
-from ktdfb.envs.octopus import DISCRETE_ACTIONS, OctopusArmEnv, octopus_heuristic, octopus_inputs
-from ktdfb.presets import PRESETS
+from ktdfb.domains.envs import _octopus_model as om
+from ktdfb.domains.envs.octopus import DISCRETE_ACTIONS, OctopusArmEnv, octopus_heuristic, octopus_inputs
+from ktdfb.domains.presets import PRESETS
 
 TRACE = pathlib.Path(__file__).parent / "data" / "octopus_trace_action1_12steps.txt"
 # the original's trace is matched to 1e-9 for this many steps; later steps diverge by
@@ -218,7 +218,7 @@ def test_render_shows_arm_target_and_water():
 
 
 def test_the_presets_set_the_agents_refit_schedule_and_overrides_win():
-    from ktdfb.session import Session, SessionConfig
+    from ktdfb.runs.session import Session, SessionConfig
 
     assert {name: p.bqlps_refit_labels for name, p in PRESETS.items()} == \
         {"pendulum": 0, "mountain-car": 0, "acrobot": 0, "octopus": 500}
@@ -230,7 +230,7 @@ def test_the_presets_set_the_agents_refit_schedule_and_overrides_win():
 
 def test_the_octopus_preset_sets_a_coarser_lazy_grid_and_an_override_wins():
     from ktdfb.agents import AgentConfig
-    from ktdfb.session import Session, SessionConfig
+    from ktdfb.runs.session import Session, SessionConfig
 
     assert {name: p.grid_prune for name, p in PRESETS.items()} == \
         {"pendulum": AgentConfig.grid_prune, "mountain-car": AgentConfig.grid_prune, "acrobot": AgentConfig.grid_prune,

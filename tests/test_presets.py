@@ -7,11 +7,11 @@ import textwrap
 
 import pytest
 
-from ktdfb.cli import main
+from ktdfb.frontends.cli import main
 
 MODULE = textwrap.dedent("""
     import dataclasses
-    from ktdfb.examples.cartpole import preset as cartpole
+    from ktdfb.domains.examples.cartpole import preset as cartpole
 
     def with_(**kw):
         return lambda: dataclasses.replace(cartpole(), **kw)
@@ -67,7 +67,7 @@ def test_each_preset_mistake_is_one_line_naming_the_field(mymod, capsys, name, c
 
 
 def test_the_built_in_presets_pass_their_own_check_and_name_what_people_see():
-    from ktdfb.presets import PRESETS, check_preset
+    from ktdfb.domains.presets import PRESETS, check_preset
 
     for name, preset in PRESETS.items():
         check_preset(preset, name)

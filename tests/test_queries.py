@@ -1,4 +1,4 @@
-"""Asking for labels under a budget (ktdfb.queries): the score against brute force and
+"""Asking for labels under a budget (ktdfb.agents.queries): the score against brute force and
 Monte Carlo, the pacer's share of asked steps, and a trial that asks only what it may."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import pytest
 
 from ktdfb.experiments.runner import TrialConfig, run_trial
 from ktdfb.experiments.store import Store, read_csv_export
-from ktdfb.queries import SPEND, Asker, allowance, binary_entropy, label_information, prob_action_optimal
+from ktdfb.agents.queries import SPEND, Asker, allowance, binary_entropy, label_information, prob_action_optimal
 
 
 def _mutual_information(p, rho_tp, rho_tn):

@@ -11,7 +11,7 @@ import subprocess
 
 import pytest
 
-from ktdfb.cli import main
+from ktdfb.frontends.cli import main
 from ktdfb.experiments import results
 from ktdfb.experiments.analysis import _truncation_mismatch, longest_trials, mean_se, pooled, welch
 from ktdfb.experiments.store import read_csv_export

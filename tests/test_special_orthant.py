@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
 
-from ktdfb.tmvn import _exact, _quad, _sobol
-from ktdfb import _special as sp
+from ktdfb.maths.tmvn import _exact, _quad, _sobol
+from ktdfb.maths import _special as sp
 
 mp.mp.dps = 60
 
@@ -129,7 +129,7 @@ def test_scrambled_sobol_keeps_the_net_property():
 
 
 def test_sym_update_and_mirror():
-    from ktdfb import _linalg
+    from ktdfb.maths import linalg as _linalg
 
     rng = np.random.default_rng(0)
     d, k = 150, 3

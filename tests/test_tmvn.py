@@ -1,4 +1,4 @@
-"""ktdfb.tmvn against independent oracles: mpmath quadrature, closed forms, exact
+"""ktdfb.maths.tmvn against independent oracles: mpmath quadrature, closed forms, exact
 reductions, a one-factor quadrature, Monte Carlo, and the paper's B-matrix route."""
 
 import json
@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.stats import norm, truncnorm
 
-from ktdfb import tmvn
+from ktdfb.maths import tmvn
 from oracles import one_factor_corr, random_one_factor_problems
 
 DATA = pathlib.Path(__file__).parent / "data"
@@ -81,7 +81,7 @@ def test_k1_matches_scipy_truncnorm_where_it_is_accurate(h):
 
 
 # k = 5 stops at the 2^15-point cap short of qmc_rtol = 1e-5 (the warning says so); 2e-4 is what is checked
-@pytest.mark.filterwarnings("ignore::ktdfb.tmvn.TmvnAccuracyWarning")
+@pytest.mark.filterwarnings("ignore::ktdfb.maths.tmvn.TmvnAccuracyWarning")
 @pytest.mark.parametrize("k", [2, 3, 5])
 def test_diagonal_covariance_factorises(k):
     rng = np.random.default_rng(k)
@@ -371,7 +371,8 @@ def test_lean_kernels_for_k_at_most_2_compute_what_the_general_ones_do():
     and a probability-only batch without the moments engines); the general kernels, given
     dummy Sobol' points, must give the same numbers bit for bit, tails and free coordinates
     included."""
-    from ktdfb.tmvn import _NO_SOBOL, _items
+    from ktdfb.maths.tmvn import _NO_SOBOL
+    from ktdfb.maths.tmvn import items as _items
 
     rng = np.random.default_rng(11)
     for k in (1, 2):

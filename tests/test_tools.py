@@ -16,22 +16,22 @@ import sys
 import numpy as np
 import pytest
 
-from ktdfb.cli import _parser, main
-from ktdfb.evaluation import evaluate, load_trained
+from ktdfb.frontends.cli import _parser, main
+from ktdfb.runs.evaluation import evaluate, load_trained
 from ktdfb.experiments.backends import Progress, run_sweep
 from ktdfb.experiments.runner import TrialConfig, run_trial
 from ktdfb.experiments.store import Store
-from ktdfb.presets import PRESETS, resolve_preset
+from ktdfb.domains.presets import PRESETS, resolve_preset
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-CARTPOLE = "ktdfb.examples.cartpole:preset"
+CARTPOLE = "ktdfb.domains.examples.cartpole:preset"
 
 
 # ------------------------------------------------------------ command-line conventions
 
 
 def test_version_and_every_option_has_help_and_every_command_an_example(capsys):
-    from ktdfb import __version__
+    from ktdfb._version import __version__
 
     with pytest.raises(SystemExit) as e:
         main(["--version"])
@@ -54,15 +54,15 @@ def test_the_package_is_typed_and_licensed():
 
 
 def test_a_first_run_says_it_is_compiling(monkeypatch, capsys):
-    import ktdfb._compile
+    import ktdfb.runs.warmup
 
-    monkeypatch.setattr(ktdfb._compile, "kernels_cached", lambda: False)
+    monkeypatch.setattr(ktdfb.runs.warmup, "kernels_cached", lambda: False)
     main(["run", "pendulum", "ktd", "--steps", "20", "--trials", "1", "--jobs", "1", "--quiet"])
     assert "compiling kernels (first run only" not in capsys.readouterr().err    # --quiet says nothing
     main(["run", "pendulum", "ktd", "--steps", "20", "--trials", "1", "--jobs", "1"])
     assert "compiling kernels (first run only" in capsys.readouterr().err
     monkeypatch.undo()
-    assert ktdfb._compile.kernels_cached()      # this suite has compiled them by now
+    assert ktdfb.runs.warmup.kernels_cached()      # this suite has compiled them by now
 
 
 # ------------------------------------------------------------ progress
@@ -114,7 +114,7 @@ def test_a_pool_sweep_reports_steps_from_inside_its_trials(monkeypatch):
 
 
 def test_trials_that_differ_in_budget_rule_or_variant_save_to_different_files():
-    from ktdfb.evaluation import agent_file_name
+    from ktdfb.runs.evaluation import agent_file_name
 
     base = ("acrobot", "ktd-fb", 1.0, 1.0, 3, 2000)
     names = [agent_file_name(*base), agent_file_name(*base, label_budget=0.1, query="active"),
@@ -155,7 +155,7 @@ def test_run_saves_agents_that_evaluate_and_watch_read(tmp_path, capsys):
 
 
 def test_greedy_evaluation_is_seeded_and_leaves_the_agent_as_it_was():
-    from ktdfb.session import Session, SessionConfig
+    from ktdfb.runs.session import Session, SessionConfig
 
     sess = Session(SessionConfig("mountain-car", "ktd", seed=0))
     for _ in range(300):
@@ -171,8 +171,8 @@ def test_greedy_evaluation_is_seeded_and_leaves_the_agent_as_it_was():
 
 def test_a_live_session_stores_its_agent_for_watch_and_evaluate(tmp_path, capsys):
     pytest.importorskip("starlette")
-    from ktdfb.live.server import LiveRunner
-    from ktdfb.session import SessionConfig
+    from ktdfb.frontends.live.server import LiveRunner
+    from ktdfb.runs.session import SessionConfig
 
     path = tmp_path / "live.sqlite"
     with Store(path) as store:
@@ -202,8 +202,8 @@ def test_a_users_gymnasium_task_runs_through_the_api_run_and_live(tmp_path, caps
                  "--json"]) == 0
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["per_trial"] is not None
     pytest.importorskip("starlette")
-    from ktdfb.live.server import LiveRunner
-    from ktdfb.session import SessionConfig
+    from ktdfb.frontends.live.server import LiveRunner
+    from ktdfb.runs.session import SessionConfig
 
     runner = LiveRunner(SessionConfig(CARTPOLE, "ktd-fb-unknown", seed=0, window=3), token="t")
     frame = runner.advance()
@@ -212,8 +212,8 @@ def test_a_users_gymnasium_task_runs_through_the_api_run_and_live(tmp_path, caps
 
 @pytest.mark.parametrize("domain,match", [
     ("nosuchmodule:preset", "cannot import nosuchmodule"),
-    ("ktdfb.examples.cartpole:nothing", "has no nothing"),
-    ("ktdfb.examples.cartpole:lean_policy", "is not a DomainPreset"),
+    ("ktdfb.domains.examples.cartpole:nothing", "has no nothing"),
+    ("ktdfb.domains.examples.cartpole:lean_policy", "is not a DomainPreset"),
     ("cartpole", "invalid choice"),
 ])
 def test_a_bad_user_domain_is_a_one_line_error(capsys, domain, match):
@@ -226,7 +226,7 @@ def test_a_bad_user_domain_is_a_one_line_error(capsys, domain, match):
 def test_a_user_domain_without_a_trainer_policy_says_so():
     import dataclasses
 
-    from ktdfb.references import reference_policy
+    from ktdfb.domains.references import reference_policy
 
     bare = dataclasses.replace(resolve_preset(CARTPOLE), trainer_policy=None)
     sys.modules[__name__].bare_preset = bare
@@ -258,8 +258,8 @@ def test_the_api_reference_builds_without_warnings(tmp_path):
                        capture_output=True, text=True, timeout=300, env={**os.environ, "PYTHONWARNINGS": ""})
     assert r.returncode == 0, r.stderr
     pages = {p.relative_to(tmp_path / "api").as_posix() for p in (tmp_path / "api").rglob("*.html")}
-    assert {"ktdfb.html", "ktdfb/tmvn.html", "ktdfb/agents.html", "ktdfb/evaluation.html"} <= pages
-    assert "truncated_moments" in (tmp_path / "api" / "ktdfb" / "tmvn.html").read_text()
+    assert {"ktdfb.html", "ktdfb/maths/tmvn.html", "ktdfb/agents.html", "ktdfb/runs/evaluation.html"} <= pages
+    assert "truncated_moments" in (tmp_path / "api" / "ktdfb" / "maths" / "tmvn.html").read_text()
 
 
 def test_human_render_mode_shows_frames_in_a_window():
@@ -289,7 +289,7 @@ def _live_command(tmp_path, *options):
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     store = tmp_path / "live.sqlite"
-    proc = subprocess.Popen([sys.executable, "-m", "ktdfb.cli", "live", "pendulum", "--port", str(port), *options,
+    proc = subprocess.Popen([sys.executable, "-m", "ktdfb.frontends.cli", "live", "pendulum", "--port", str(port), *options,
                              "--store", str(store)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     return proc, port, store
 
@@ -364,7 +364,7 @@ def _compile_in_process(path, cache):
     import os as _os
 
     _os.environ["NUMBA_CACHE_DIR"] = cache
-    from ktdfb import _compile
+    from ktdfb.runs import warmup as _compile
 
     warm = _timed_warm(path)
     _compile.compile_once("pendulum", "ktd-fb", warm=warm)

@@ -25,7 +25,7 @@ import threading
 import time
 from collections import Counter, defaultdict
 
-from .._compile import compile_once
+from ..runs.warmup import compile_once
 from .runner import TrialConfig, run_trial
 from .store import StoreError, append_csv_export
 
@@ -169,7 +169,7 @@ def _init_worker(parent_pid, queue):
 
 def _pool_trial(cfg, save_dir):
     """A trial in a worker process, its progress sent back to the driver (the kernels
-    compiled by one worker at a time: :func:`ktdfb._compile.compile_once`)."""
+    compiled by one worker at a time: :func:`ktdfb.runs.warmup.compile_once`)."""
     compile_once(cfg.domain, cfg.agent)
     return run_trial(cfg, progress=lambda n: _QUEUE.put((cfg.key, n)), save_agent=_agent_path(save_dir, cfg))
 
@@ -184,7 +184,7 @@ def _cluster_trial(cfg, save_dir):
 def _agent_path(save_dir, cfg):
     if save_dir is None:
         return None
-    from ..evaluation import agent_file_name
+    from ..runs.evaluation import agent_file_name
 
     return pathlib.Path(save_dir) / agent_file_name(cfg.domain, cfg.agent, cfg.rho_tp, cfg.rho_tn, cfg.seed,
                                                     cfg.steps, variant=cfg.variant, label_budget=cfg.label_budget,
@@ -196,7 +196,7 @@ _AGENT_COST = {"ktd": 1.0, "ktd-fb": 3.0, "bql-ps": 10.0, "ktd-fb-unknown": 40.0
 
 def _cost(cfg: TrialConfig) -> float:
     """Relative run time of a trial: steps x agent factor x feature dimension."""
-    from ..presets import resolve_preset
+    from ..domains.presets import resolve_preset
 
     dim = resolve_preset(cfg.domain).features().dim
     return cfg.steps * _AGENT_COST.get(cfg.agent, 1.0) * (dim / 75.0) ** 0.7
@@ -225,7 +225,7 @@ def run_sweep(configs, *, store=None, jobs=None, address=None, quiet=False, save
     """Run every config not already in ``store``; returns {key: record} for all configs.
 
     ``save_agents``: a folder where each trial that runs writes its final agent
-    (:func:`ktdfb.evaluation.agent_file_name`; a trial found in the store runs no more,
+    (:func:`ktdfb.runs.evaluation.agent_file_name`; a trial found in the store runs no more,
     so it writes none).  ``quiet``: no progress (else a bar, or plain lines off a terminal).
 
     Raises :class:`UnsavedTrials` (after running everything) where the store refused some

@@ -23,7 +23,7 @@ import sys
 from threadpoolctl import threadpool_limits
 
 from ..agents import AGENTS as AGENT_CLASSES
-from ..references import evaluate_policy
+from ..domains.references import evaluate_policy
 from .analysis import horizons
 from .backends import run_sweep
 from .results import AGENTS, deviations, deviations_markdown

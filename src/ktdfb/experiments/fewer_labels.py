@@ -1,11 +1,11 @@
 """The results page's "Fewer labels" section (beyond the paper): finished episodes against
 the labels given, when the agent asks its trainer about a share B of the steps
-(:mod:`ktdfb.queries`).
+(:mod:`ktdfb.agents.queries`).
 
 A cell is (domain, agent, trainer accuracy, query rule, B), read at the section's horizon
 (:data:`STEPS`: 2000 steps on the classic domains, 4000 on the octopus) from per-trial
 records at the default settings.  Under a budget a cell holds trials of the horizon's
-length (the questions are spread over the trial: :mod:`ktdfb.queries`); at B = 1, every
+length (the questions are spread over the trial: :mod:`ktdfb.agents.queries`); at B = 1, every
 step asked (the paper's trial, the same for both rules), a longer trial counts its first
 :data:`STEPS` steps.  Every output is a pure function of the records, as the rest of the page.
 """
@@ -18,7 +18,7 @@ import math
 from collections import defaultdict
 
 from ..agents import DISPLAY_NAMES
-from ..presets import fewer_is_better
+from ..domains.presets import fewer_is_better
 from .analysis import finished_at, mean_se, welch
 
 __all__ = ["STEPS", "BUDGETS", "TARGETS", "cells", "comparisons", "targets", "csv_text", "markdown",

@@ -4,7 +4,7 @@ horizons and trial counts (:func:`ktdfb.experiments.analysis.horizons`)."""
 from __future__ import annotations
 
 from ..agents import AGENTS
-from ..queries import DEFAULT_QUERY
+from ..agents.queries import DEFAULT_QUERY
 from .analysis import horizons
 from .runner import TrialConfig
 

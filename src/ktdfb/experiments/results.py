@@ -26,7 +26,7 @@ import statistics
 from dataclasses import dataclass, field
 
 from ..agents import DISPLAY_NAMES
-from ..presets import DOMAINS, fewer_is_better
+from ..domains.presets import DOMAINS, fewer_is_better
 from . import fewer_labels, paper_scale
 from .analysis import PAPER_TABLE2, every_step_asked, finished_at, horizons, mean_se, pooled, welch_from_stats
 

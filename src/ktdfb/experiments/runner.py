@@ -30,13 +30,13 @@ from dataclasses import dataclass
 
 from threadpoolctl import threadpool_info, threadpool_limits
 
-from .. import __version__
+from .._version import __version__
 from .._checks import positive_int
-from ..presets import DOMAINS
-from ..queries import DEFAULT_QUERY
-from ..references import reference_policy
-from ..session import Session, SessionConfig
-from ..trainers import SimulatedTrainer
+from ..domains.presets import DOMAINS
+from ..agents.queries import DEFAULT_QUERY
+from ..domains.references import reference_policy
+from ..runs.session import Session, SessionConfig
+from ..domains.trainers import SimulatedTrainer
 from .variants import find_variant
 
 __all__ = ["TrialConfig", "run_trial", "DOMAINS", "MAX_STEPS", "KEY_DEFAULTS", "key_fields", "code_fingerprint",
@@ -129,7 +129,7 @@ def key_fields(config: dict) -> dict:
 
 
 def _data_dir():
-    return importlib.resources.files("ktdfb") / "data"
+    return importlib.resources.files("ktdfb.domains") / "data"
 
 
 @functools.lru_cache(maxsize=1)
@@ -167,7 +167,7 @@ def numerics_platform() -> str:
 def run_trial(cfg: TrialConfig, *, progress=None, save_agent=None) -> dict:
     """Run one trial; returns its record (JSON-serialisable).
 
-    A trial is a :class:`ktdfb.session.Session` (window 0) whose labels come from the
+    A trial is a :class:`ktdfb.runs.session.Session` (window 0) whose labels come from the
     simulated trainer: the same code as a person's live session, under the settings of
     ``cfg.variant``.  A trial whose posterior overflows (``FloatingPointError``, as
     forgetting can) ends there: its record's ``overflow`` is the step that failed (0: none)
@@ -176,7 +176,7 @@ def run_trial(cfg: TrialConfig, *, progress=None, save_agent=None) -> dict:
     ``cpu_s`` is its cost whatever else the machine runs).  ``progress``: called with the number of
     steps taken, about every 1% of the trial (it only reads; the record is the same with
     or without it).  ``save_agent``: a path where the final agent is written
-    (:func:`ktdfb.evaluation.save_trained`).
+    (:func:`ktdfb.runs.evaluation.save_trained`).
     """
     cfg.validate()
     # a budget is spread over the trial (its key already names the length)

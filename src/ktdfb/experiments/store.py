@@ -4,7 +4,7 @@ One row per finished trial, written in one transaction, keyed by the trial's
 configuration: a sweep that is killed (SIGKILL included) and restarted finds exactly
 the trials that finished, and never a half-written one.
 
-Live sessions (:mod:`ktdfb.live`): one row per session (its configuration, and at the
+Live sessions (:mod:`ktdfb.frontends.live`): one row per session (its configuration, and at the
 end its step count and final posterior), one row per labelled step (step, state,
 action, label, wall-clock times), written as each step closes.
 """
@@ -24,8 +24,7 @@ import time
 
 import numpy as np
 
-__all__ = ["Store", "StoreError", "check_store_path", "read_csv_export", "read_records", "append_csv_export",
-           "SESSION_AGENT_BYTES"]
+__all__ = ["Store", "StoreError", "check_store_path", "read_csv_export", "read_records", "append_csv_export"]
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS trials (
@@ -53,10 +52,6 @@ _SESSION_SCHEMA = (
     """CREATE TABLE IF NOT EXISTS session_chunks (
         session TEXT NOT NULL, part INTEGER NOT NULL, data BLOB NOT NULL, PRIMARY KEY (session, part))""",
 )
-SESSION_AGENT_BYTES = 16 * 2**20
-"""the largest posterior a session keeps whole (its covariances' distinct packed triangles
-and its means); a larger one is kept as its means and grid weights (what ``watch`` and
-``evaluate`` use) with the digest of the whole, which ``replay --save-agent`` rebuilds"""
 CHUNK = 128 * 2**20
 """bytes per part of a session's saved agent"""
 _DIGEST = b"sha256:"
@@ -330,7 +325,7 @@ class Store:
                 raise StoreError(f"session {session_id!r} already exists in {self.path}") from None
 
     def add_labels(self, session_id: str, records) -> None:
-        """Write labelled steps (``ktdfb.session.StepRecord``) of a session in one transaction."""
+        """Write labelled steps (``ktdfb.runs.session.StepRecord``) of a session in one transaction."""
         rows = [(session_id, r.step, json.dumps([float(x) for x in r.state]), r.action, int(r.label), r.label_wall,
                  r.closed_wall) for r in records if r.label is not None]
         if rows:
@@ -521,7 +516,7 @@ _VERSION = re.compile(r"\d{1,4}\.\d{1,4}\.\d{1,4}([.+-]?[A-Za-z0-9]{1,40}){0,4}"
 def _arrays_of(blob: bytes) -> dict:
     """The arrays of a session's final posterior (.npz bytes), read as untrusted data:
     every member a numeric array whose size the zip declares within the store's limit."""
-    from .._saved import read_arrays
+    from ..agents.saved import read_arrays
 
     return read_arrays(blob, "the final posterior")
 
@@ -559,12 +554,12 @@ def _record_of_row(row) -> dict:
 def _check_record(rec: dict) -> None:
     """A row of an export is a record this code could have written (ValueError if not)."""
     from ..agents import AGENTS
-    from ..session import SEED_MAX
+    from ..runs.session import SEED_MAX
     from .runner import DOMAINS
     from .variants import find_variant
 
-    from ..presets import PRESETS
-    from ..queries import QUERY_RULES
+    from ..domains.presets import PRESETS
+    from ..agents.queries import QUERY_RULES
     from .runner import KEY_DEFAULTS, MAX_STEPS
 
     c = rec["config"]

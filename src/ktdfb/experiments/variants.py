@@ -21,9 +21,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..envs.octopus import octopus_heuristic, octopus_inputs
-from ..presets import PRESETS, DomainPreset
-from ..references import LinearGreedyPolicy, reference_features, reference_policy, train_reference
+from ..domains.envs.octopus import octopus_heuristic, octopus_inputs
+from ..domains.presets import PRESETS, DomainPreset
+from ..domains.references import LinearGreedyPolicy, reference_features, reference_policy, train_reference
 
 __all__ = ["Variant", "VARIANTS", "find_variant", "octopus_inputs_constant"]
 
@@ -39,9 +39,9 @@ def octopus_inputs_constant(obs) -> np.ndarray:
 @dataclass(frozen=True)
 class Variant:
     """One unstated setting changed: ``preset_changes`` (fields of the domain's
-    :class:`~ktdfb.presets.DomainPreset`), ``agent_changes`` (fields of
+    :class:`~ktdfb.domains.presets.DomainPreset`), ``agent_changes`` (fields of
     :class:`~ktdfb.agents.AgentConfig`) and ``reference``, the trainer's policy: None (the
-    shipped one), ``{"file": name in ktdfb/data}``, ``{"train": train_reference keyword
+    shipped one), ``{"file": name in ktdfb/domains/data}``, ``{"train": train_reference keyword
     arguments}`` or ``{"heuristic": octopus_heuristic keyword arguments}``.
     ``default``: the domain's default settings (its trials are the default trials).
     ``agents``: the agents that read the changed setting (None: every agent); another
@@ -149,7 +149,7 @@ def _reference(domain: str, name: str):
     if "heuristic" in ref:
         return functools.partial(octopus_heuristic, **ref["heuristic"])
     if "file" in ref:
-        res = importlib.resources.files("ktdfb") / "data" / ref["file"]
+        res = importlib.resources.files("ktdfb.domains") / "data" / ref["file"]
         with importlib.resources.as_file(res) as path, np.load(path) as f:
             return LinearGreedyPolicy(reference_features(domain), np.array(f["w"]))
     return train_reference(domain, progress=False, **ref["train"])
