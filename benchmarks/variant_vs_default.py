@@ -17,7 +17,7 @@ import argparse
 import pathlib
 
 from ktdfb.experiments.analysis import finished_at, mean_se, welch
-from ktdfb.experiments.results import _perfect
+from ktdfb.experiments.cells import _perfect
 from ktdfb.experiments.store import read_csv_export
 from ktdfb.experiments.variants import find_variant
 

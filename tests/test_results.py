@@ -12,7 +12,7 @@ import subprocess
 import pytest
 
 from ktdfb.frontends.cli import main
-from ktdfb.experiments import results
+from ktdfb.experiments import cells, results, tables, verdicts
 from ktdfb.experiments.analysis import _truncation_mismatch, longest_trials, mean_se, pooled, welch
 from ktdfb.experiments.store import read_csv_export
 
@@ -24,7 +24,7 @@ SUMMARIES = RESULTS / "summaries_without_records.csv"
 
 def _summary(seeds, values):
     m, se = mean_se(values)
-    return results.Summary("table2", "acrobot", "ktd", "", (1.0, 1.0), 2000, m, se, len(values), frozenset(seeds),
+    return cells.Summary("table2", "acrobot", "ktd", "", (1.0, 1.0), 2000, m, se, len(values), frozenset(seeds),
                            "", "abc1234", "")
 
 
@@ -34,13 +34,13 @@ def test_a_summary_pools_with_records_of_other_seeds_and_each_seed_counts_once()
     earlier = {0: 3.0, 1: 5.0, 2: 10.0}
     whole = {**earlier, 3: 7.0, 4: 1.0}
     s = _summary(earlier, list(earlier.values()))
-    cell = results._combine({3: 7.0, 4: 1.0}, s)
+    cell = cells._combine({3: 7.0, 4: 1.0}, s)
     assert cell.stats == pytest.approx((*mean_se(list(whole.values())), 5))
     assert cell.sources == ["summary abc1234 0-2", "records 3-4"]
-    cell = results._combine({**whole, 1: 6.0}, s)           # all its seeds rerun: the records replace it
+    cell = cells._combine({**whole, 1: 6.0}, s)           # all its seeds rerun: the records replace it
     assert cell.stats == pytest.approx((*mean_se([3.0, 6.0, 10.0, 7.0, 1.0]), 5))
     assert cell.sources == ["records 0-4"]
-    cell = results._combine({1: 99.0, 3: 7.0, 4: 1.0}, s)  # seed 1 is counted in the summary
+    cell = cells._combine({1: 99.0, 3: 7.0, 4: 1.0}, s)  # seed 1 is counted in the summary
     assert cell.stats == pytest.approx((*mean_se(list(whole.values())), 5))
     assert pooled([s.stats]) == pytest.approx(s.stats)
 
@@ -61,9 +61,9 @@ def test_deviation_rows_come_from_the_variants_trials_and_the_default_row_from_t
             _trial("acrobot", "ktd", 8, [10, 20], variant=name, overflow=2500),      # valid to 2000
             _trial("acrobot", "ktd", 0, [1, 2, 3, 4]), _trial("acrobot", "ktd", 1, [1, 2]),
             _trial("acrobot", "bql-ps", 0, [1])]     # no variant of BQL+PS ran: not in the default row
-    summary = results.Summary("deviation", "acrobot", "ktd", name, (1.0, 1.0), 2000, 2.0, 0.5, 5,
+    summary = cells.Summary("deviation", "acrobot", "ktd", name, (1.0, 1.0), 2000, 2.0, 0.5, 5,
                               frozenset(range(5)), "", "abc1234", "")
-    rows = {(d, v): by for d, v, t, by in results.deviations(recs, [summary])}
+    rows = {(d, v): by for d, v, t, by in cells.deviations(recs, [summary])}
     cell, note = rows["acrobot", name]["ktd"]
     assert cell.stats == pytest.approx(pooled([(2.0, 0.5, 5), (*mean_se([3, 1, 2]), 3)]))
     assert note == "1 of 9 overflowed" and cell.sources == ["summary abc1234 0-4", "records 5-6 8"]
@@ -82,8 +82,8 @@ def test_deviation_p_values_are_welch_against_the_paper_and_the_rows_ktd_fb():
     bq = {0: [1, 2, 3, 4, 5, 6], 1: [2, 4, 6, 8], 2: [3]}
     recs = [_trial("octopus", "ktd-fb", s, e, steps=4000, variant=name) for s, e in fb.items()]
     recs += [_trial("octopus", "bql-ps", s, e, steps=4000, variant=name) for s, e in bq.items()]
-    devs = [row for row in results.deviations(recs, []) if row[1] == name]
-    md, text = results.deviations_markdown(devs)
+    devs = [row for row in cells.deviations(recs, []) if row[1] == name]
+    md, text = tables.deviations_markdown(devs)
     rows = {r["agent"]: r for r in csv.DictReader(io.StringIO(text))}
     a, b = [len(e) for e in fb.values()], [len(e) for e in bq.values()]
     assert float(rows["bql-ps"]["p_vs_ktd_fb"]) == pytest.approx(stats.ttest_ind(a, b, equal_var=False).pvalue, rel=1e-12)
@@ -96,36 +96,36 @@ def test_deviation_p_values_are_welch_against_the_paper_and_the_rows_ktd_fb():
 
 def test_seed_ranges_read_back():
     for seeds in ([0], [0, 1, 2, 5], [*range(30), *range(70, 100)], []):
-        assert results._parse_seeds(results.seeds_text(seeds)) == frozenset(seeds)
+        assert cells._parse_seeds(cells.seeds_text(seeds)) == frozenset(seeds)
 
 
 def test_a_malformed_summaries_file_is_refused_naming_its_line(tmp_path):
     bad = tmp_path / "s.csv"
     bad.write_text("figure,domain\ntable2,acrobot\n")
     with pytest.raises(ValueError, match="the header must be"):
-        results.read_summaries(bad)
+        cells.read_summaries(bad)
     lines = SUMMARIES.read_text().splitlines()
     bad.write_text("\n".join([lines[0], lines[1].replace(",2000,", ",two thousand,", 1)]) + "\n")
     with pytest.raises(ValueError, match="line 2"):
-        results.read_summaries(bad)
+        cells.read_summaries(bad)
 
 
 def _cell(values):
-    return results.Cell(*mean_se(values), len(values))
+    return cells.Cell(*mean_se(values), len(values))
 
 
 def test_a_claim_fails_in_the_domain_where_it_fails():
-    cells = {(d, a): results.Cell(math.nan, math.nan, 0) for d in results.DOMAINS for a in results.AGENTS}
+    table = {(d, a): cells.Cell(math.nan, math.nan, 0) for d in cells.DOMAINS for a in cells.AGENTS}
     fb, bql = [20.0, 21.0, 22.0, 20.5], [18.0, 18.5, 17.0, 18.2]
-    cells["acrobot", "ktd-fb"], cells["acrobot", "bql-ps"] = _cell(fb), _cell(bql)
-    verdict, evidence = results._beats(cells, "bql-ps")
+    table["acrobot", "ktd-fb"], table["acrobot", "bql-ps"] = _cell(fb), _cell(bql)
+    verdict, evidence = verdicts._beats(table, "bql-ps")
     assert verdict == "held where measured" and f"p = {welch(fb, bql):.2g}" in evidence
-    cells["pendulum", "ktd-fb"], cells["pendulum", "bql-ps"] = _cell([5.0, 6.0, 5.5]), _cell([4.0, 4.5, 4.2])
-    verdict, evidence = results._beats(cells, "bql-ps")    # the pendulum counts failures: more is worse
+    table["pendulum", "ktd-fb"], table["pendulum", "bql-ps"] = _cell([5.0, 6.0, 5.5]), _cell([4.0, 4.5, 4.2])
+    verdict, evidence = verdicts._beats(table, "bql-ps")    # the pendulum counts failures: more is worse
     assert verdict == "not held" and "(not held)" in evidence
-    same = results.Cell(1.0, 0.5, 10)
-    assert results._exact(lambda d: ((same, "a"), (results.Cell(1.0, 0.5, 10), "b")))[0] == "held exactly"
-    assert results._exact(lambda d: ((same, "a"), (results.Cell(1.0, 0.51, 10), "b")))[0] == "not held"
+    same = cells.Cell(1.0, 0.5, 10)
+    assert verdicts._exact(lambda d: ((same, "a"), (cells.Cell(1.0, 0.5, 10), "b")))[0] == "held exactly"
+    assert verdicts._exact(lambda d: ((same, "a"), (cells.Cell(1.0, 0.51, 10), "b")))[0] == "not held"
 
 
 def test_an_unknown_page_block_is_an_error():
@@ -326,15 +326,15 @@ def test_no_function_is_longer_than_80_lines():
 def test_the_accuracy_claim_waits_for_both_ends_of_its_range():
     """'Learning improves from rho 0.5 to 1' is not judged on a panel that lacks rho = 0.5
     (a partial Figure 3 panel of 0.9 and 1 would otherwise be read as 0.5 against 1)."""
-    cell = results.Cell
+    cell = cells.Cell
     partial = {("octopus", 0.9): cell(244.75, 3.28, 4), ("octopus", 1.0): cell(242.9, 3.5, 10)}
-    verdict, evidence = results._improves(partial)
+    verdict, evidence = verdicts._improves(partial)
     assert "octopus: not yet measured" in evidence and verdict != "not held"
     full = {**partial, ("octopus", 0.5): cell(20.0, 2.0, 10)}
-    verdict, evidence = results._improves(full)
+    verdict, evidence = verdicts._improves(full)
     assert "octopus 20.00 -> 244.75 -> 242.90" in evidence
     one = {**partial, ("octopus", 0.5): cell(62.0, math.nan, 1)}   # no Welch test on one trial
-    verdict, evidence = results._improves(one)
+    verdict, evidence = verdicts._improves(one)
     assert "octopus: not yet measured (1 trial(s) at rho 0.5, 10 at 1)" in evidence and verdict != "not held"
 
 
@@ -343,15 +343,15 @@ def test_rho_half_is_set_beside_ktd_at_figure_3s_horizon_on_the_same_seeds():
     'rho = 0.5 reduces KTD+FB to KTD' compares KTD's records at 12000 steps over the seeds
     of the rho = 0.5 point (a label that carries no information leaves KTD's posterior)."""
     recs = longest_trials([r for p in sorted((RESULTS / "records").glob("*.csv")) for r in read_csv_export(p)])
-    summaries = results.read_summaries(SUMMARIES)
-    cells = results.table2_cells(recs, summaries)
-    points = results.figure3_points(recs, summaries)
+    summaries = cells.read_summaries(SUMMARIES)
+    table = cells.table2_cells(recs, summaries)
+    points = cells.figure3_points(recs, summaries)
     if ("octopus", 0.5) not in points:
         pytest.skip("no octopus record at rho = 0.5")
-    ktd3 = results.figure3_ktd(recs, cells, points)
+    ktd3 = cells.figure3_ktd(recs, table, points)
     assert ktd3["octopus"].trials == points["octopus", 0.5].trials
-    assert ktd3["pendulum"] is cells["pendulum", "ktd"]          # Table 2's horizon is Figure 3's there
-    verdict, evidence = dict((c, (v, e)) for c, v, e in results.claims(cells, points, ktd3, {}))[
+    assert ktd3["pendulum"] is table["pendulum", "ktd"]          # Table 2's horizon is Figure 3's there
+    verdict, evidence = dict((c, (v, e)) for c, v, e in verdicts.claims(table, points, ktd3, {}))[
         "rho = 0.5 reduces KTD+FB to KTD (Fig. 3)"]
     octopus = [e for e in evidence.split("; ") if e.startswith("octopus")][0]
     assert " = KTD " in octopus, octopus
@@ -368,19 +368,19 @@ def test_the_adversarial_claim_sets_each_rho_0_trial_beside_the_same_seed_at_rho
     rho = 0 trials reach it, else at Table 2's, the evidence then naming the step."""
     one = [_octopus_record(1.0, s, 12000, [1000 * (s + 1), 5000, 11000]) for s in range(3)]
     short = [_octopus_record(0.0, s, 4000, [1000 * (s + 1)]) for s in range(2)]
-    pairs = results.figure3_adversarial(one + short, {})
+    pairs = cells.figure3_adversarial(one + short, {})
     (zero, zl), (full, fl) = pairs["octopus"]
     assert (zl, fl) == ("rho 0 at step 4000", "rho 1 at step 4000")
     assert zero.trials == full.trials == 2 and zero.mean == full.mean == 1.0
-    verdict, evidence = results._exact(pairs.get)
+    verdict, evidence = verdicts._exact(pairs.get)
     assert "octopus rho 0 at step 4000 1.00 = rho 1 at step 4000 1.00 (2 trials)" in evidence, evidence
     # once rho = 0 reaches Figure 3's horizon, its 12000-step trials are compared there
     long = [_octopus_record(0.0, s, 12000, [1000 * (s + 1), 5000, 11000]) for s in range(2)]
-    (zero, zl), (full, fl) = results.figure3_adversarial(one + short + long, {})["octopus"]
+    (zero, zl), (full, fl) = cells.figure3_adversarial(one + short + long, {})["octopus"]
     assert (zl, fl, zero.trials, zero.mean) == ("rho 0", "rho 1", 2, 3.0)
     # and a trial that differs is a disagreement
     odd = [_octopus_record(0.0, 0, 12000, [1000, 5000])]
-    verdict, evidence = results._exact(results.figure3_adversarial(one + odd, {}).get)
+    verdict, evidence = verdicts._exact(cells.figure3_adversarial(one + odd, {}).get)
     assert verdict == "not held" and "octopus rho 0 2.00 != rho 1 3.00 (1 trials)" in evidence, evidence
 
 
@@ -394,7 +394,7 @@ def test_the_cost_block_projects_the_octopus_reproduction_from_recorded_cpu_time
 
     recs = [rec("ktd-fb", 0, 900.0, 300.0), rec("ktd-fb", 1, 700.0, 360.0), rec("ktd-fb", 2, 800.0, 420.0),
             rec("ktd", 0, 500.0, None), rec("ktd", 1, 450.0, 180.0), rec("bql-ps", 0, 1000.0, 720.0)]
-    text = results._cost(recs)
+    text = tables.cost_markdown(recs)
     assert "| octopus | KTD+FB | 12000 | 3 | 800 | 360 (3) | 0.67 |" in text
     assert "| octopus | KTD | 12000 | 2 | 475 | 180 (1) | 0.26 |" in text   # the mean of the middle two
     projection = text.strip().splitlines()[-1]
@@ -402,9 +402,9 @@ def test_the_cost_block_projects_the_octopus_reproduction_from_recorded_cpu_time
     assert "KTD+FB 44.0 h (440 trials of 12000 steps)" in projection
     assert "KTD 2.0 h (40 trials" in projection and "BQL+PS 8.0 h (40 trials" in projection
     assert "54.0 CPU hours in all, without KTD+FB (unknown rho)" in projection
-    assert "no CPU hours measured yet" in results._cost([rec("ktd", 0, 500.0, None)])
+    assert "no CPU hours measured yet" in tables.cost_markdown([rec("ktd", 0, 500.0, None)])
     # a trial of well under a second shows its time, not 0
-    assert "| octopus | KTD | 12000 | 1 | 0.26 | 0.21 (1) | 0.00 |" in results._cost([rec("ktd", 0, 0.26, 0.21)])
+    assert "| octopus | KTD | 12000 | 1 | 0.26 | 0.21 (1) | 0.00 |" in tables.cost_markdown([rec("ktd", 0, 0.26, 0.21)])
 
 
 def test_the_octopus_adversarial_check_on_the_page_holds_in_the_records():

@@ -26,7 +26,8 @@ from ..agents import AGENTS as AGENT_CLASSES
 from ..domains.references import evaluate_policy
 from .analysis import horizons
 from .backends import run_sweep
-from .results import AGENTS, deviations, deviations_markdown
+from .cells import AGENTS, deviations
+from .tables import deviations_markdown
 from .runner import TrialConfig
 from .store import Store, StoreError
 from .variants import VARIANTS, Variant

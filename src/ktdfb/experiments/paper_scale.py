@@ -1,7 +1,7 @@
 """The octopus at the paper's own scale, agent by agent: what the agents do differently
 there, from the per-trial records (the results page's "The octopus at the paper's scale").
 
-For each agent's 12000-step trials at :data:`ktdfb.experiments.results.PAPER_SCALE`'s
+For each agent's 12000-step trials at :data:`ktdfb.experiments.cells.PAPER_SCALE`'s
 variant, with a perfect trainer: the step of the first success (the arm's first touch of
 the target), and the successes and the mean episode length in each window of
 :data:`WINDOW` steps.  An episode's length is the steps from the previous end (or the

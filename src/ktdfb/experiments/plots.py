@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import pathlib
+
 import numpy as np
 
 from ..agents import DISPLAY_NAMES
 from .analysis import curve_stats, finished_at, group, mean_se
+from .cells import AGENTS, SETTINGS, setting_horizons
 
-__all__ = ["draw_curve", "figure2", "figure2_axes", "figure3", "figure3_panel", "pyplot"]
+__all__ = ["draw_curve", "draw_results", "figure2", "figure2_axes", "figure3", "figure3_panel", "pyplot"]
 
 _COLOURS = {"ktd-fb": "tab:red", "ktd-fb-unknown": "tab:orange", "bql-ps": "tab:blue", "ktd": "tab:gray"}
 AGENT_STYLE = {a: (DISPLAY_NAMES[a], c) for a, c in _COLOURS.items()}
@@ -110,3 +113,39 @@ def figure3(records, domains, rhos, steps, path):
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return rows
+
+
+def draw_results(curves, points, out: pathlib.Path) -> list[str]:
+    """figure2.png and figure3.png (matplotlib, the ``plot`` extra), byte-stable: no
+    metadata that changes between runs."""
+    plt = pyplot()
+    meta = {"Software": None}
+    written = []
+    domains = [d for d in SETTINGS if any(k[0] == d for k in curves)]
+    if domains:
+        fig, axes = plt.subplots(1, len(domains), figsize=(4.2 * len(domains), 3.4), squeeze=False)
+        for ax, d in zip(axes[0], domains):
+            for a in AGENTS:
+                if (d, a) in curves:
+                    t = np.array([p[0] for p in curves[d, a]], float)
+                    m = np.array([p[1].mean for p in curves[d, a]])
+                    se = np.nan_to_num(np.array([p[1].se for p in curves[d, a]]))
+                    draw_curve(ax, a, f"{AGENT_STYLE[a][0]} ({curves[d, a][-1][1].trials})", t, m, se)
+            figure2_axes(ax, d)
+            ax.legend(fontsize=7, loc="upper left")
+        fig.tight_layout()
+        fig.savefig(out / "figure2.png", dpi=100, metadata=meta)
+        plt.close(fig)
+        written.append("figure2.png")
+    domains = [d for d in SETTINGS if any(k[0] == d for k in points)]
+    if domains:
+        fig, axes = plt.subplots(1, len(domains), figsize=(4.2 * len(domains), 3.4), squeeze=False)
+        for ax, d in zip(axes[0], domains):
+            pts = sorted((rho, c) for (dd, rho), c in points.items() if dd == d)
+            figure3_panel(ax, d, [r for r, _ in pts], [c.mean for _, c in pts],
+                          [float(np.nan_to_num(c.se)) for _, c in pts], setting_horizons(d)["figure3"])
+        fig.tight_layout()
+        fig.savefig(out / "figure3.png", dpi=100, metadata=meta)
+        plt.close(fig)
+        written.append("figure3.png")
+    return written

@@ -1,5 +1,5 @@
 """The files ``ktdfb report`` and ``ktdfb reproduce`` write from a set of trials: Table 2
-(Markdown and CSV, :func:`ktdfb.experiments.results.table2_markdown`), Figure 2 and
+(Markdown and CSV, :func:`ktdfb.experiments.tables.table2_markdown`), Figure 2 and
 Figure 3 (PNG and CSV, :mod:`ktdfb.experiments.plots`; skipped, with the reason, without
 matplotlib)."""
 
@@ -9,7 +9,8 @@ import csv
 import pathlib
 
 from .analysis import horizons, longest_trials
-from .results import table2_cells, table2_markdown
+from .cells import table2_cells
+from .tables import table2_markdown
 
 __all__ = ["report_stored", "write_report"]
 

@@ -642,9 +642,10 @@ def cmd_report(args) -> int:
 
 def _report_results(args, records, differing) -> int:
     """``ktdfb report --summaries``: the committed results' files from the records and the
-    summaries of cells without records (:mod:`ktdfb.experiments.results`)."""
+    summaries of cells without records (:mod:`ktdfb.experiments.cells`)."""
     from ..experiments.analysis import longest_trials
-    from ..experiments.results import read_summaries, write_results
+    from ..experiments.cells import read_summaries
+    from ..experiments.results import write_results
 
     if args.summaries is None:
         raise _bad_argument("--page needs --summaries (the results directory's summaries CSV)")
