@@ -117,3 +117,10 @@ def test_benchmarks_and_docs_import_no_test_module():
                      else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
             for n in names:
                 assert not n.split(".")[0].startswith(("test_", "conftest")), f"{p.relative_to(ROOT)} imports {n}"
+
+
+def test_the_store_knows_nothing_of_domains_or_agents():
+    """The store keeps and types rows; what a record may hold is the record module's
+    (``experiments.records``), which alone looks at agents, domains and variants."""
+    targets = {t for _, t in _imports("ktdfb.experiments.store", MODULES["ktdfb.experiments.store"])}
+    assert targets <= {"ktdfb.experiments.records", "ktdfb.experiments.analysis"}, targets

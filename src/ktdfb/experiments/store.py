@@ -18,11 +18,12 @@ import json
 import math
 import os
 import pathlib
-import re
 import sqlite3
 import time
 
 import numpy as np
+
+from .records import check_record, final_arrays, int_list
 
 __all__ = ["Store", "StoreError", "check_store_path", "read_csv_export", "read_records", "append_csv_export"]
 
@@ -398,7 +399,7 @@ class Store:
             if len(digest) != 64 or any(c not in "0123456789abcdef" for c in digest):
                 raise ValueError("final must be a SHA-256 digest")
         else:
-            arrays = None if final is None else _arrays_of(final)
+            arrays = None if final is None else final_arrays(final)
         if agent is None and (not self.readonly or self._has_chunks):
             parts = self._query("SELECT data FROM session_chunks WHERE session = ? ORDER BY part", (sid,))
             if parts and any(not isinstance(d, bytes) for (d,) in parts):
@@ -499,28 +500,6 @@ def append_csv_export(path, records) -> None:
 _MAX_FIELD = 64 * 1024 * 1024   # an episode_ends list of a very long trial fits easily
 
 
-def _int_list(text: str, what: str) -> list[int]:
-    try:
-        v = json.loads(text)
-    except ValueError:
-        raise ValueError(f"{what} must be a JSON list of integers") from None
-    if not (isinstance(v, list) and all(isinstance(x, int) and not isinstance(x, bool) for x in v)):
-        raise ValueError(f"{what} must be a JSON list of integers")
-    return v
-
-
-_USER_DOMAIN = re.compile(r"[A-Za-z_][\w.]*:[A-Za-z_][\w.]*")
-_VERSION = re.compile(r"\d{1,4}\.\d{1,4}\.\d{1,4}([.+-]?[A-Za-z0-9]{1,40}){0,4}")
-
-
-def _arrays_of(blob: bytes) -> dict:
-    """The arrays of a session's final posterior (.npz bytes), read as untrusted data:
-    every member a numeric array whose size the zip declares within the store's limit."""
-    from ..agents.saved import read_arrays
-
-    return read_arrays(blob, "the final posterior")
-
-
 def _typed(value, kind, name):
     """``value`` if SQLite gave it as ``kind`` (int: not a bool; float: an int is widened)."""
     if kind is float and isinstance(value, int) and not isinstance(value, bool):
@@ -540,80 +519,15 @@ def _record_of_row(row) -> dict:
               "variant": _typed(variant, str, "variant"), "label_budget": _typed(label_budget, float, "label_budget"),
               "query": _typed(query, str, "query")}
     rec = {"key": _typed(key, str, "key"), "config": config, "finished": _typed(finished, int, "finished"),
-           "episode_ends": _int_list(_typed(ends, str, "episode_ends"), "episode_ends"),
-           "restarts": _int_list(_typed(restarts, str, "restarts"), "restarts"),
+           "episode_ends": int_list(_typed(ends, str, "episode_ends"), "episode_ends"),
+           "restarts": int_list(_typed(restarts, str, "restarts"), "restarts"),
            "wall_s": _typed(wall_s, float, "wall_s"), "counts": _typed(counts, str, "counts"),
            "version": _typed(version, str, "version"), "platform": _typed(plat, str, "platform"),
            "overflow": _typed(overflow, int, "overflow"),
            "cpu_s": None if cpu_s is None else _typed(cpu_s, float, "cpu_s"),
            "labels": None if labels is None else _typed(labels, int, "labels")}
-    _check_record(rec)
+    check_record(rec)
     return rec
-
-
-def _check_record(rec: dict) -> None:
-    """A row of an export is a record this code could have written (ValueError if not)."""
-    from ..agents import AGENTS
-    from ..runs.session import SEED_MAX
-    from .runner import DOMAINS
-    from .variants import find_variant
-
-    from ..domains.presets import PRESETS
-    from ..agents.queries import QUERY_RULES
-    from .runner import KEY_DEFAULTS, MAX_STEPS
-
-    c = rec["config"]
-    agents = sorted(AGENTS)
-    if c["domain"] not in DOMAINS and not _USER_DOMAIN.fullmatch(c["domain"]):
-        raise ValueError(f"domain must be one of {', '.join(DOMAINS)} or a user's package.module:name, "
-                         f"got {c['domain']!r}"[:200])
-    if c["agent"] not in agents:
-        raise ValueError(f"agent must be one of {', '.join(agents)}, got {c['agent']!r}"[:200])
-    counts = PRESETS[c["domain"]].counts if c["domain"] in PRESETS else None
-    if rec["counts"] not in ("failures", "successes") or counts not in (None, rec["counts"]):
-        raise ValueError(f"counts must be {counts or 'failures or successes'!r}, got {rec['counts']!r}"[:200])
-    if not _VERSION.fullmatch(rec["version"]):
-        raise ValueError(f"version must be a package version such as 0.9.0, got {rec['version']!r}"[:200])
-    for name in ("platform", "variant"):
-        text = rec[name] if name == "platform" else c[name]
-        if len(text) > 1000 or any(ch < " " for ch in text):
-            raise ValueError(f"{name} must be one line of at most 1000 characters")
-    if c["steps"] > MAX_STEPS:
-        raise ValueError(f"steps must be at most {MAX_STEPS}, got {c['steps']}")
-    for name in ("rho_tp", "rho_tn"):
-        if not 0.0 <= c[name] <= 1.0:       # NaN fails too
-            raise ValueError(f"{name} must be in [0, 1], got {c[name]!r}")
-    if not 0 <= c["seed"] <= SEED_MAX:
-        raise ValueError(f"seed must be in [0, 2**63 - 1], got {c['seed']}")
-    if c["steps"] < 1:
-        raise ValueError(f"steps must be positive, got {c['steps']}")
-    for name in ("episode_ends", "restarts"):
-        v = rec[name]
-        if any(not 1 <= x <= c["steps"] for x in v) or any(a >= b for a, b in zip(v, v[1:])):
-            raise ValueError(f"{name} must be increasing steps in [1, {c['steps']}]")
-    if rec["finished"] != len(rec["episode_ends"]):
-        raise ValueError(f"finished = {rec['finished']} but {len(rec['episode_ends'])} episode ends")
-    if not 0 <= rec["overflow"] <= c["steps"] or (rec["overflow"] and rec["episode_ends"]
-                                                   and rec["episode_ends"][-1] >= rec["overflow"]):
-        raise ValueError(f"overflow must be 0 or a step in [1, {c['steps']}] after the last episode end, "
-                         f"got {rec['overflow']}")
-    find_variant(c["domain"], c["variant"])     # ValueError naming the domain's variants
-    if not (math.isfinite(rec["wall_s"]) and rec["wall_s"] >= 0):
-        raise ValueError(f"wall_s must be a finite number >= 0, got {rec['wall_s']!r}")
-    if rec.get("cpu_s") is not None and not (math.isfinite(rec["cpu_s"]) and rec["cpu_s"] >= 0):
-        raise ValueError(f"cpu_s must be empty or a finite number >= 0, got {rec['cpu_s']!r}")
-    try:
-        key = json.loads(rec["key"])
-    except ValueError:
-        raise ValueError("key is not the JSON of a trial configuration") from None
-    if not 0.0 < c["label_budget"] <= 1.0 or (c["query"] not in QUERY_RULES if c["label_budget"] < 1.0
-                                               else c["query"] != ""):
-        raise ValueError(f"label_budget must be in (0, 1] with a query rule below 1 (one of "
-                         f"{', '.join(QUERY_RULES)}), got {c['label_budget']!r}, {c['query']!r}"[:200])
-    if rec.get("labels") is not None and not 0 <= rec["labels"] <= c["steps"]:
-        raise ValueError(f"labels must be empty or in [0, {c['steps']}], got {rec['labels']}")
-    if not isinstance(key, dict) or any(key.get(k, KEY_DEFAULTS.get(k)) != v for k, v in c.items()):
-        raise ValueError("key does not name this row's configuration")
 
 
 def read_csv_export(path) -> list[dict]:
@@ -652,8 +566,8 @@ def read_csv_export(path) -> list[dict]:
                               "variant": row.get("variant") or "",
                               "label_budget": float(row.get("label_budget") or 1.0), "query": row.get("query") or ""}
                     rec = {"key": row["key"], "config": config, "finished": int(row["finished"]),
-                           "episode_ends": _int_list(row["episode_ends"], "episode_ends"),
-                           "restarts": _int_list(row["restarts"], "restarts"),
+                           "episode_ends": int_list(row["episode_ends"], "episode_ends"),
+                           "restarts": int_list(row["restarts"], "restarts"),
                            "wall_s": float(row["wall_s"]), "counts": row["counts"], "version": row["version"],
                            "platform": row.get("platform") or "", "overflow": int(row.get("overflow") or 0),
                            "cpu_s": float(row["cpu_s"]) if row.get("cpu_s") else None,
@@ -661,7 +575,7 @@ def read_csv_export(path) -> list[dict]:
                 except (TypeError, ValueError, RecursionError) as e:   # json.JSONDecodeError is a ValueError
                     raise StoreError(f"{path} line {line}: not a trial record ({e})") from None
                 try:
-                    _check_record(rec)
+                    check_record(rec)
                 except ValueError as e:
                     raise StoreError(f"{path} line {line}: {e}") from None
                 out.append(rec)
