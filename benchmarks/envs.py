@@ -24,7 +24,7 @@ def main():
         env = gym.make(p.env_id, **p.env_kwargs)
         s, _ = env.reset(seed=0)
         feats = p.features()
-        agent = KTDAgent(feats, gamma=p.gamma, sigma_r=p.sigma_r, prior_var=p.prior_var, seed=0)
+        agent = KTDAgent(feats, config=p.agent, seed=0)
         states = [env.reset(seed=i)[0] for i in range(50)]
         it = iter(range(10**9))
         tf = median_time(lambda: feats(states[next(it) % 50]), 400)

@@ -42,7 +42,7 @@ def _record(rho, steps, seed):
 
 def _replay(preset, history, rho, rtol, seed):
     """Q-value posteriors in each next state after each update, and the CPU time per step."""
-    agent = make_agent("ktd-fb", preset.features(), **preset.agent_settings(), rho_tp=rho[0], rho_tn=rho[1],
+    agent = make_agent("ktd-fb", preset.features(), config=preset.agent, rho_tp=rho[0], rho_tn=rho[1],
                        seed=seed)
     old, tmvn.DEFAULT_QMC_RTOL = tmvn.DEFAULT_QMC_RTOL, rtol
     out = []

@@ -40,7 +40,7 @@ def _trial(domain, rho, seed, steps, eps, history=None):
 
 def _replay_greedy(domain, history, eps):
     p = Session(SessionConfig(domain, "ktd")).preset
-    agent = make_agent("ktd-fb-unknown", p.features(), **{**p.agent_settings(), "grid_prune": eps}, seed=0)
+    agent = make_agent("ktd-fb-unknown", p.features(), config=p.agent, grid_prune=eps, seed=0)
     agent.act(history[0].state)
     out = []
     for r in history:

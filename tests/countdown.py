@@ -49,7 +49,7 @@ if ENV_ID not in gym.registry:
 
 def preset() -> DomainPreset:
     return DomainPreset(env_id=ENV_ID, env_kwargs={}, n_actions=2, rbf_low=(0.0, 0.0), rbf_high=(12.0, 3.0),
-                        rbf_centres=(3, 2), periodic=(False, False), prior_var=1.0, counts="successes",
+                        rbf_centres=(3, 2), periodic=(False, False), counts="successes",
                         trainer_policy=lambda s: 0, episode_limit=LIMIT)
 
 

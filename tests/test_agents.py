@@ -675,7 +675,7 @@ def test_grid_pruning_drops_light_points_and_leaves_the_survivors_exact(domain):
     for _ in range(80):
         sess.step(trainer)
     p = sess.preset
-    agents = [make_agent("ktd-fb-unknown", p.features(), **{**p.agent_settings(), "grid_prune": eps}, seed=0)
+    agents = [make_agent("ktd-fb-unknown", p.features(), config=p.agent, grid_prune=eps, seed=0)
               for eps in (0.0, 1e-3)]
     a, b = agents
     lowest = np.ones(36)       # each point's lowest weight relative to the largest, in the exact filter

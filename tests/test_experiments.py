@@ -1,5 +1,6 @@
 """Runner, store, backends and CLI: determinism, resumption, the Dask path, errors."""
 
+import dataclasses
 import json
 import shutil
 import signal
@@ -292,9 +293,10 @@ def test_deviation_variants_are_valid_and_change_only_their_setting():
     for v in VARIANTS:
         preset = v.preset()
         sess = Session(SessionConfig(v.domain, "ktd"), preset=preset, agent_overrides=v.agent_changes)
-        for k, val in v.agent_changes.items():
-            assert getattr(sess.agent.config, k) == val
-        assert sess.agent.config.gamma == preset.gamma and sess.env.unwrapped.spec is not None
+        # every agent setting is the preset's but those the variant changes
+        want = {**dataclasses.asdict(preset.agent), **v.agent_changes}
+        assert dataclasses.asdict(sess.agent.config) == want, v.name
+        assert sess.env.unwrapped.spec is not None
         if v.reference is not None and "train" in v.reference and v.reference["train"]["steps"] > 5000:
             continue   # trains a reference for longer: the 5000-step one stands for it
         agent = v.agents[0] if v.agents else "ktd-fb"

@@ -27,11 +27,11 @@ def _pure_replay(cfg: SessionConfig, history):
     over the closed steps in order (an oracle independent of the fused agent)."""
     sess = Session(cfg)
     feats, p = sess.agent.features, sess.preset
-    mu = np.full(feats.dim, p.prior_mean)
-    Sigma = p.prior_var * np.eye(feats.dim)
+    mu = np.full(feats.dim, p.agent.prior_mean)
+    Sigma = p.agent.prior_var * np.eye(feats.dim)
     for r in history:
-        h = feats(r.state)[r.action] - (0.0 if r.terminal else p.gamma * feats(r.next_state)[r.next_action])
-        mu, Sigma = ktd_update(mu, Sigma, h, r.reward, p.sigma_r)
+        h = feats(r.state)[r.action] - (0.0 if r.terminal else p.agent.gamma * feats(r.next_state)[r.next_action])
+        mu, Sigma = ktd_update(mu, Sigma, h, r.reward, p.agent.sigma_r)
         if r.label is not None:
             mu, Sigma, _ = feedback_update(mu, Sigma, feats(r.state), r.action, r.label, cfg.rho_tp, cfg.rho_tn)
     return mu, Sigma

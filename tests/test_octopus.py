@@ -220,7 +220,7 @@ def test_render_shows_arm_target_and_water():
 def test_the_presets_set_the_agents_refit_schedule_and_overrides_win():
     from ktdfb.runs.session import Session, SessionConfig
 
-    assert {name: p.bqlps_refit_labels for name, p in PRESETS.items()} == \
+    assert {name: p.agent.bqlps_refit_labels for name, p in PRESETS.items()} == \
         {"pendulum": 0, "mountain-car": 0, "acrobot": 0, "octopus": 500}
     assert Session(SessionConfig("octopus", "bql-ps")).agent.config.bqlps_refit_labels == 500
     assert Session(SessionConfig("acrobot", "bql-ps")).agent.config.bqlps_refit_labels == 0
@@ -232,7 +232,7 @@ def test_the_octopus_preset_sets_a_coarser_lazy_grid_and_an_override_wins():
     from ktdfb.agents import AgentConfig
     from ktdfb.runs.session import Session, SessionConfig
 
-    assert {name: p.grid_prune for name, p in PRESETS.items()} == \
+    assert {name: p.agent.grid_prune for name, p in PRESETS.items()} == \
         {"pendulum": AgentConfig.grid_prune, "mountain-car": AgentConfig.grid_prune, "acrobot": AgentConfig.grid_prune,
          "octopus": 1e-9}
     assert AgentConfig.grid_prune == 1e-30
@@ -246,7 +246,7 @@ def test_features_332_per_action_normalised_and_periodic():
     p = PRESETS["octopus"]
     f = p.features()
     assert (f.n_features, f.dim, f.n_actions) == (332, 2656, 8)
-    assert (p.prior_mean, p.prior_var, p.sigma_r, p.episode_limit) == (-20.0, 1.0, math.sqrt(10.0), 1500)
+    assert (p.agent.prior_mean, p.agent.prior_var, p.agent.sigma_r, p.episode_limit) == (-20.0, 1.0, math.sqrt(10.0), 1500)
     obs = _random_states(1, seed=7)[0]
     psi = f.state_features(obs)
     assert psi.shape == (332,) and psi.sum() == pytest.approx(1.0) and (psi > 0).all()

@@ -46,7 +46,7 @@ class AgentConfig:
     to 0 in double precision.  The default, 1e-30, gave the exact filter's episode ends
     in every trial measured (docs/performance.md, "Lazy accuracy grid"; docs/agents.md:
     what pruning can change); the octopus preset sets 1e-9
-    (:attr:`ktdfb.domains.presets.DomainPreset.grid_prune`)"""
+    (:attr:`ktdfb.domains.presets.DomainPreset.agent`)"""
     bqlps_lambda: float = 1e-3
     """L2 penalty lambda ||v||^2 of the BQL+PS feedback policy"""
     bqlps_maxiter: int = 20

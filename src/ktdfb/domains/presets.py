@@ -36,25 +36,12 @@ class DomainPreset:
     """centres per state variable (Table 1: 5x5 = 25, 5x5 = 25, 4^4 = 256; octopus 4 per input)"""
     periodic: tuple
     """state variables that are angles (wrapped distances)"""
-    prior_var: float
-    """prior N(prior_mean, prior_var I) (Table 1)"""
-    prior_mean: float = AgentConfig.prior_mean
-    """Table 1: 0, except -20 for the octopus"""
-    sigma_r: float = AgentConfig.sigma_r
-    """reward noise standard deviation (Table 1: 0.5, octopus sqrt(10))"""
-    gamma: float = AgentConfig.gamma
-    """discount: the paper gives 0.95 for the pendulum only; the same is used everywhere"""
-    bqlps_refit_labels: int = AgentConfig.bqlps_refit_labels
-    """BQL+PS's refit schedule (:attr:`ktdfb.agents.AgentConfig.bqlps_refit_labels`): 0, a
-    refit after every label, except on the octopus: 500, where a 12000-step trial's
-    history reaches 12000 labels and a refit after every label would cost 29 x its cost
-    at 500 labels per label (docs/performance.md, "BQL+PS")"""
-    grid_prune: float = AgentConfig.grid_prune
-    """the unknown-accuracy agent's lazy grid (:attr:`ktdfb.agents.AgentConfig.grid_prune`):
-    1e-30, except on the octopus: 1e-9, where each surviving grid point costs about a
-    known-accuracy step (d = 2656), 1e-30 keeps 6 and 1e-9 3, and no threshold up to 1e-6
-    changed the greedy action in the trials measured; at 1e-12 the acrobot's already
-    differs in 1.5% of its steps (docs/performance.md, "Lazy accuracy grid")"""
+    agent: AgentConfig = AgentConfig()
+    """the agent settings of the domain (every agent of it alike; a trial adds the trainer's
+    accuracy, a variant its changes): Table 1's prior N(prior_mean, prior_var I) and reward
+    noise sigma_r, the discount gamma (the paper gives 0.95 for the pendulum only; the same
+    is used everywhere), and, on the octopus, the cost settings ``bqlps_refit_labels`` and
+    ``grid_prune`` (the ``PRESETS`` entry says why)"""
     counts: str = "successes"
     """what Table 2 counts: 'failures' (pendulum) or 'successes' (goal reached); run lengths
     (Table 2: 2000 steps, Fig. 2: 5000, Fig. 3: 2000) and the paper's values live in
@@ -77,12 +64,6 @@ class DomainPreset:
     """the policy whose verdicts a simulated trainer gives, ``state -> action`` (a label
     says whether the agent's action is this policy's); None for the built-in domains,
     whose reference policies live in :mod:`ktdfb.domains.references`"""
-
-    def agent_settings(self) -> dict:
-        """The :class:`~ktdfb.agents.AgentConfig` fields this preset sets."""
-        return {"gamma": self.gamma, "sigma_r": self.sigma_r, "prior_mean": self.prior_mean,
-                "prior_var": self.prior_var, "bqlps_refit_labels": self.bqlps_refit_labels,
-                "grid_prune": self.grid_prune}
 
     def state_name(self, i: int) -> str:
         return self.state_names[i] if self.state_names and i < len(self.state_names) else f"s[{i}]"
@@ -116,32 +97,41 @@ PRESETS = {
         # theta over the non-failed range; theta_dot: balancing stays within +-2, a
         # falling pendulum reaches ~5.5 rad/s: +-3 covers the states that matter
         rbf_low=(-math.pi / 2, -3.0), rbf_high=(math.pi / 2, 3.0), rbf_centres=(5, 5),
-        periodic=(False, False), prior_var=1.0, counts="failures",
+        periodic=(False, False), counts="failures",
         state_names=("theta", "theta_dot"), action_names=("push left", "no push", "push right"),
         goal="keep the pendulum upright by pushing its cart (a fall, |theta| > pi/2, is a failure)"),
     "mountain-car": DomainPreset(
         env_id="ktdfb/MountainCar-v0", env_kwargs={"start": "1998"}, n_actions=3,
         rbf_low=(-1.2, -0.07), rbf_high=(0.5, 0.07), rbf_centres=(5, 5),
-        periodic=(False, False), prior_var=0.1,
+        periodic=(False, False), agent=AgentConfig(prior_var=0.1),
         state_names=("position", "velocity"), action_names=("throttle left", "coast", "throttle right"),
         goal="drive the underpowered car up the right hill to the flag (x >= 0.5), rocking to gain speed"),
     "acrobot": DomainPreset(
         env_id="ktdfb/Acrobot-v0", env_kwargs={"integrator": "rk4", "start": "gymnasium"}, n_actions=3,
         rbf_low=(-math.pi, -math.pi, -4 * math.pi, -9 * math.pi),
         rbf_high=(math.pi, math.pi, 4 * math.pi, 9 * math.pi), rbf_centres=(4, 4, 4, 4),
-        periodic=(True, True, False, False), prior_var=1.0,
+        periodic=(True, True, False, False),
         state_names=("theta1", "theta2", "theta1_dot", "theta2_dot"),
         action_names=("torque -1", "torque 0", "torque +1"),
         goal="swing the two-link arm's tip above the bar by torquing its middle joint"),
-    # Table 1: 332 features per action, N(-20, I), sigma_r = sqrt(10).  332 = 4 x 83: four
+    # Table 1: 332 features per action, N(-20, I), sigma_r = sqrt(10).  BQL+PS refits after
+    # every label while it holds at most 500, then after every (labels / 500)-th: a 12000-step
+    # trial's history reaches 12000 labels, and a refit after every label would cost 29 x its
+    # cost at 500 labels per label (docs/performance.md, "BQL+PS").  The unknown-accuracy
+    # agent's lazy grid drops a point below 1e-9 of the largest weight (the other domains:
+    # 1e-30): each surviving point costs about a known-accuracy step (d = 2656), 1e-30 keeps
+    # 6 and 1e-9 3, and no threshold up to 1e-6 changed the greedy action in the trials
+    # measured; at 1e-12 the acrobot's already differs in 1.5% of its steps
+    # (docs/performance.md, "Lazy accuracy grid").  332 = 4 x 83: four
     # 1-D RBFs on each of the 82 observations (theta wrapped, periodic) and the tip-to-target
     # distance (octopus_inputs; ranges in envs/octopus.py), normalised to sum 1 (GUESS,
     # docs/octopus.md Sec. 11).  Fig. 2 caption: restart with a failure after 1500 steps.
     "octopus": DomainPreset(
         env_id="ktdfb/OctopusArm-v0", env_kwargs={}, n_actions=8,
         rbf_low=tuple(OCTOPUS_INPUT_LOW), rbf_high=tuple(OCTOPUS_INPUT_HIGH), rbf_centres=(4,),
-        periodic=(True,) + (False,) * 82, prior_var=1.0, prior_mean=-20.0, sigma_r=math.sqrt(10.0),
-        rbf_inputs=octopus_inputs, episode_limit=1500, bqlps_refit_labels=500, grid_prune=1e-9,
+        periodic=(True,) + (False,) * 82,
+        agent=AgentConfig(prior_mean=-20.0, sigma_r=math.sqrt(10.0), bqlps_refit_labels=500, grid_prune=1e-9),
+        rbf_inputs=octopus_inputs, episode_limit=1500,
         state_names=OCTOPUS_STATE_NAMES,
         action_names=("rotate CCW", "rotate CW", "dorsal base half", "transverse base half", "ventral base half",
                       "dorsal tip half", "transverse tip half", "ventral tip half"),

@@ -171,9 +171,8 @@ class Session:
         env_seed, agent_seed, self.trainer_seed, asker_seed = (
             int(x) for x in np.random.SeedSequence(config.seed).generate_state(4))
         self.env = gym.make(self.preset.env_id, render_mode=render_mode, **self.preset.env_kwargs)
-        settings = {**self.preset.agent_settings(), "rho_tp": config.rho_tp, "rho_tn": config.rho_tn,
-                    "seed": agent_seed, **(agent_overrides or {})}
-        self.agent = make_agent(config.agent, self.preset.features(), **settings)
+        self.agent = make_agent(config.agent, self.preset.features(), config=self.preset.agent, seed=agent_seed,
+                                rho_tp=config.rho_tp, rho_tn=config.rho_tn, **(agent_overrides or {}))
         self.on_close = on_close
         self.asker = (Asker(config.label_budget, config.query, seed=asker_seed, horizon=config.horizon)
                       if config.asks else None)

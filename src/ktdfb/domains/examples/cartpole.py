@@ -30,6 +30,6 @@ def preset() -> DomainPreset:
     return DomainPreset(
         env_id="CartPole-v1", env_kwargs={}, n_actions=2,
         rbf_low=(-2.4, -3.0, -0.21, -3.0), rbf_high=(2.4, 3.0, 0.21, 3.0), rbf_centres=(3, 3, 5, 5),
-        periodic=(False,) * 4, prior_var=1.0, counts="failures", trainer_policy=lean_policy,
+        periodic=(False,) * 4, counts="failures", trainer_policy=lean_policy,
         state_names=("x", "x_dot", "theta", "theta_dot"), action_names=("push left", "push right"),
         goal="keep the pole on the cart upright (a fall is a failure; every 500 steps a restart)")
