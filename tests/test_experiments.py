@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import pathlib
 import shutil
 import signal
 import sqlite3
@@ -718,3 +719,51 @@ def test_trials_end_in_the_same_state_compiled_or_loaded_from_the_cache(tmp_path
     fresh, cached = [subprocess.run([sys.executable, "-c", _TRIAL_STATES], env=env, capture_output=True, text=True,
                                     check=True, timeout=3000).stdout for _ in range(2)]
     assert len(fresh.splitlines()) == 16 and fresh == cached
+
+
+def test_the_family_plans_are_the_designs_of_the_committed_records():
+    """``reproduce fewer-labels`` plans exactly the cells of the committed label-budget
+    records (their domains, agents, accuracies, budgets, rules, seeds and lengths), and
+    ``reproduce paper-scale`` the paper's design at the 2-sub-step variant."""
+    import csv
+
+    from ktdfb.experiments.plan import FAMILIES, PAPER_SCALE_VARIANT, fewer_labels_plan, paper_scale_plan
+
+    records = pathlib.Path(__file__).resolve().parents[1] / "docs" / "results" / "records"
+    stored = set()
+    for path in records.glob("*_fewer_labels.csv"):
+        for r in csv.DictReader(open(path, newline="", encoding="utf-8")):
+            if float(r["label_budget"]) < 1.0 or r["agent"] == "ktd-fb":
+                stored.add((r["domain"], r["agent"], float(r["rho_tp"]), float(r["rho_tn"]), int(r["seed"]),
+                            int(r["steps"]), float(r["label_budget"]), r["query"]))
+    planned = {(c.domain, c.agent, c.rho_tp, c.rho_tn, c.seed, c.steps, c.fields()["label_budget"],
+                c.fields()["query"]) for c in fewer_labels_plan(("pendulum", "mountain-car", "acrobot", "octopus"))}
+    assert planned == stored
+    plan = paper_scale_plan()
+    assert {c.variant for c in plan} == {PAPER_SCALE_VARIANT}
+    by = {}
+    for c in plan:
+        by.setdefault((c.agent, c.rho_tp, c.steps), []).append(c.seed)
+    assert {k: sorted(v) for k, v in by.items()} == {
+        **{(a, 1.0, 12000): list(range(40)) for a in ("ktd-fb", "ktd-fb-unknown", "ktd", "bql-ps")},
+        **{("ktd-fb", r, 12000): list(range(40)) for r in (0.5, 0.6, 0.7, 0.8, 0.9)},
+        ("ktd-fb", 0.0, 4000): list(range(10))}
+    from ktdfb.frontends.cli import _parser
+
+    parser = _parser()
+    for _, command, _ in FAMILIES:       # every family's command is one the CLI takes
+        words = command.split()
+        if words[0] == "ktdfb":
+            parser.parse_args(words[1:])
+
+
+def test_reproduce_fewer_labels_runs_its_cells_and_writes_their_table(tmp_path):
+    out = tmp_path / "out"
+    assert main(["reproduce", "fewer-labels", "--domains", "mountain-car", "--trials", "1", "--jobs", "1",
+                 "--quiet", "--out", str(out), "--store", str(tmp_path / "s.sqlite")]) == 0
+    text = (out / "fewer_labels.md").read_text()
+    assert "| mountain-car | KTD+FB | 1, 1 | 0.02 |" in text and "KTD+FB (unknown rho)" in text
+    import csv
+
+    rows = list(csv.DictReader(open(out / "fewer_labels.csv", newline="", encoding="utf-8")))
+    assert len(rows) == 2 * (5 * 2 + 1) + 3 * 2   # KTD+FB: per rho 5 budgets x 2 rules and B = 1; unknown: 3 x 2

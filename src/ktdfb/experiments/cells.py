@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from ..agents import DISPLAY_NAMES
 from ..domains.presets import DOMAINS, fewer_is_better
 from .analysis import finished_at, horizons, mean_se, pooled
+from .plan import PAPER_SCALE_VARIANT
 
 __all__ = ["AGENTS", "PAPER_SCALE", "SETTINGS", "Cell", "Summary", "deviations", "figure2_curves", "figure3_adversarial",
            "figure3_ktd", "figure3_points", "read_summaries", "seeds_text", "setting", "setting_horizons",
@@ -28,7 +29,6 @@ PAPER_SCALE = "octopus (2 sub-steps)"
 release's 25 are the default), the one setting found that gives the paper's counts"""
 
 
-PAPER_SCALE_VARIANT = "control step of 2 RK4 sub-steps (2009 release: 25)"
 
 
 SETTINGS = DOMAINS + (PAPER_SCALE,)

@@ -20,8 +20,8 @@ from .analysis import every_step_asked
 from .cells import (AGENTS, LABELS, PAPER_SCALE_VARIANT, deviations, figure2_curves, figure3_adversarial, figure3_ktd,
                     figure3_points, table2_cells)
 from .plots import draw_results
-from .tables import (claims_markdown, cost_markdown, deviations_markdown, figure2_csv, figure3_csv,
-                     table2_markdown)
+from .tables import (claims_markdown, cost_markdown, deviations_markdown, families_markdown, figure2_csv,
+                     figure3_csv, table2_markdown)
 from .verdicts import claims_both
 
 __all__ = ["fill_page", "render", "write_results"]
@@ -57,7 +57,7 @@ def fill_page(text: str, outputs: dict[str, str]) -> str:
     return _BLOCK.sub(lambda m: m.group(1) + outputs[m.group("name")] + m.group(4), text)
 
 
-_PAGE_ONLY = ("claims.md", "cost.md", "paper_scale.md", "fewer_labels.md", "fewer_labels_targets.md")
+_PAGE_ONLY = ("claims.md", "cost.md", "families.md", "paper_scale.md", "fewer_labels.md", "fewer_labels_targets.md")
 """the outputs only the page shows (the others are files of ``docs/results``)"""
 
 
@@ -68,11 +68,12 @@ def write_results(records, summaries, out, page=None) -> tuple[list[str], str | 
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
     asked = fewer_labels.cells(records)                    # beyond the paper: under a label budget
+    families = families_markdown(records)                  # every family's cost, budgets included
     records = [r for r in records if every_step_asked(r)]   # the paper's setting: every step asked
     parts = _compute(records, summaries)
     outputs = _render(records, summaries, *parts)
     outputs.update({"fewer_labels.md": fewer_labels.markdown(asked), "fewer_labels.csv": fewer_labels.csv_text(asked),
-                    "fewer_labels_targets.md": fewer_labels.targets_markdown(asked)})
+                    "fewer_labels_targets.md": fewer_labels.targets_markdown(asked), "families.md": families})
     written = []
     for name, text in outputs.items():
         if name not in _PAGE_ONLY:

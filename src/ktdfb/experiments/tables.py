@@ -12,7 +12,7 @@ from ..domains.presets import DOMAINS
 from .analysis import PAPER_TABLE2, welch_from_stats
 from .cells import AGENTS, Cell, LABELS, SETTINGS, SUMMARY_COLUMNS, setting_horizons, setting
 
-__all__ = ["claims_markdown", "cost_markdown", "deviations_markdown", "figure2_csv", "figure3_csv", "table2_markdown"]
+__all__ = ["claims_markdown", "cost_markdown", "families_markdown", "deviations_markdown", "figure2_csv", "figure3_csv", "table2_markdown"]
 
 
 def _fmt(c: Cell) -> str:
@@ -165,3 +165,32 @@ def _projected_cost(cpu: dict, domain: str) -> str:
         told = f"{total:.1f} CPU hours in all" + (f", without {', '.join(missing)}" if missing else "")
     return (f"`ktdfb reproduce all --domains {domain}`, at the median CPU time of each agent's recorded trials: "
             + "; ".join(parts) + f"; {told}.")
+
+
+def _cost_key(c: dict) -> tuple:
+    """What a trial's cost depends on: its domain, agent, variant, length and label budget."""
+    return c["domain"], c["agent"], c.get("variant", ""), c["steps"], float(c.get("label_budget", 1.0))
+
+
+def families_markdown(records) -> str:
+    """Each family of the page's cells (:data:`ktdfb.experiments.plan.FAMILIES`): its trials,
+    their CPU hours from the records' ``cpu_s`` (each trial at the median of the recorded
+    trials of its domain, agent, variant, length and budget; a trial with no recorded
+    CPU time of its kind is counted apart) and the one command that reruns it."""
+    from .plan import FAMILIES
+
+    cpu: dict = {}
+    for r in records:
+        if r.get("cpu_s") is not None and not r.get("overflow"):
+            cpu.setdefault(_cost_key(r["config"]), []).append(r["cpu_s"])
+    median = {k: statistics.median(v) for k, v in cpu.items()}
+    lines = ["| family | trials | CPU hours (recorded kinds) | trials of a kind without a recorded CPU time | command |",
+             "|---|---|---|---|---|"]
+    for name, command, plan in FAMILIES:
+        cfgs = plan()
+        known = [median[k] for k in (_cost_key(c.fields()) for c in cfgs) if k in median]
+        unknown = len(cfgs) - len(known)
+        lines.append(f"| {name} | {len(cfgs)} | {sum(known) / 3600:.1f} ({len(known)} trials) | {unknown} | "
+                     f"`{command}` |")
+    return "\n".join(lines) + "\n"
+

@@ -17,7 +17,8 @@ import tempfile
 __all__ = ["REPORT_FILES", "overlap", "written_whole"]
 
 REPORT_FILES = ("table2.md", "table2.csv", "figure2.png", "figure2.csv", "figure3.png", "figure3.csv",
-                "deviations.md", "deviations.csv", "fewer_labels.csv", "fewer_labels.png")
+                "deviations.md", "deviations.csv", "fewer_labels.md", "fewer_labels.csv", "fewer_labels.png",
+                "paper_scale.md")
 """the files ``report`` and ``reproduce`` may write into their ``--out`` folder"""
 
 _SIDECARS = ("", "-wal", "-shm", "-journal")

@@ -206,8 +206,10 @@ def _sweep_commands(command):
                         "name lists the domain's; default: the default settings)")
     r.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     q = command("reproduce", "Table 2, Figure 2, Figure 3 with the paper's beside", [common])
-    q.add_argument("what", choices=("table2", "figure2", "figure3", "all"), metavar="WHAT",
-                   help="table2, figure2, figure3 or all")
+    q.add_argument("what", choices=("table2", "figure2", "figure3", "all", "paper-scale", "fewer-labels"),
+                   metavar="WHAT", help="table2, figure2, figure3 or all; paper-scale (the octopus at 2 RK4 "
+                   "sub-steps, the paper's design: hours per trial set); fewer-labels (the label budgets of "
+                   "docs/reproduction.md on --domains)")
     q.add_argument("--out", type=pathlib.Path, required=True, help="directory for table2.md, PNGs and CSVs")
     q.add_argument("--domains", nargs="+", choices=DOMAINS, default=list(CLASSIC_DOMAINS),
                    help="default: the three classic domains; add octopus for the fourth row (hours per trial set)")
@@ -508,6 +510,8 @@ def cmd_reproduce(args) -> int:
     _check_writable_dir(args.out)
     _check_store_path(args.store)
     _refuse_overlap({"--out": _report_outputs(args.out)}, {"--store": args.store})
+    if args.what in ("paper-scale", "fewer-labels"):
+        return _reproduce_family(args)
     cfgs, hz, trials, rhos = reproduce_plan(args.what, args.domains, args.trials, args.quick,
                                             label_budget=args.label_budget, query=args.query)
     t0 = time.time()
@@ -534,6 +538,45 @@ def cmd_reproduce(args) -> int:
     if skipped:
         print(f"ktdfb: figures skipped: {skipped}", file=sys.stderr)
     print(f"wrote {', '.join(written)} to {args.out} ({wall:.0f} s)")
+    return 0
+
+
+def _reproduce_family(args) -> int:
+    """``reproduce paper-scale`` / ``fewer-labels``: the family's trials
+    (:func:`ktdfb.experiments.plan.paper_scale_plan`, :func:`~ktdfb.experiments.plan.fewer_labels_plan`)
+    into the store, and its tables into ``--out``: table2.md (and paper_scale.md) at the
+    paper's scale, fewer_labels.md and .csv for the label budgets."""
+    from ..experiments import fewer_labels, paper_scale
+    from ..experiments.cells import AGENTS as ORDER
+    from ..experiments.cells import LABELS, PAPER_SCALE, table2_cells
+    from ..experiments.plan import PAPER_SCALE_VARIANT, fewer_labels_plan, paper_scale_plan
+    from ..experiments.tables import table2_markdown
+
+    if args.label_budget != 1.0:
+        raise SystemExit(f"ktdfb: --label-budget is part of the {args.what} family's design; leave it out")
+    if args.what == "paper-scale":
+        if args.domains != list(CLASSIC_DOMAINS) and args.domains != ["octopus"]:
+            raise SystemExit("ktdfb: paper-scale is the octopus: leave --domains out (or give octopus)")
+        cfgs = paper_scale_plan(args.trials or (4 if args.quick else None))
+    else:
+        cfgs = fewer_labels_plan(args.domains, args.trials or (4 if args.quick else None))
+    t0 = time.time()
+    records = [r for r in _sweep(cfgs, args).values() if not r.get("overflow")]
+    wall = time.time() - t0
+    args.out.mkdir(parents=True, exist_ok=True)
+    if args.what == "paper-scale":
+        md, table_csv = table2_markdown(table2_cells(records, (), (PAPER_SCALE,)), (PAPER_SCALE,))
+        outputs = {"table2.md": f"# Table 2 at the paper's scale (the octopus at 2 RK4 sub-steps)\n\n{md}",
+                   "table2.csv": table_csv,
+                   "paper_scale.md": paper_scale.markdown(records, ORDER, PAPER_SCALE_VARIANT, LABELS)}
+    else:
+        cells = fewer_labels.cells(records)
+        outputs = {"fewer_labels.md": fewer_labels.markdown(cells), "fewer_labels.csv": fewer_labels.csv_text(cells)}
+    for name, text in outputs.items():
+        with written_whole(args.out / name) as tmp:
+            tmp.write_text(text, encoding="utf-8")
+    print(next(iter(outputs.values())))
+    print(f"wrote {', '.join(outputs)} to {args.out} ({len(cfgs)} trials, {wall:.0f} s)")
     return 0
 
 
