@@ -4,7 +4,7 @@ Run:  .venv/bin/python benchmarks/covariance.py
 
 The unknown-accuracy agent applies each grid posterior's recorded update (rank r) and
 computes its next product Sigma Phi' (M columns).  BLAS does that in an update pass
-(dsyrk on the triangle) and one dsymv pass per column; ``_linalg.sym_update_prod_t``
+(dsyrk on the triangle) and one dsymv pass per column; ``maths.linalg.sym_update_prod_t``
 does both in one pass.  Timed per triangle, in alternating blocks, for a triangle that
 stays in L2 (the same one again) and for 36 distinct ones cycled (the grid; out of L2),
 with np.copyto of one d x d matrix beside (the floor's unit).  BLAS on one thread.

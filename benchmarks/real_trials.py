@@ -20,7 +20,7 @@ Each piece is printed as a multiple of one ``np.copyto`` of the d x d Sigma, tim
 same process before and after each window (the floor of a covariance step is one such
 pass).  For the labelled steps of a window it also prints the median truncation
 probability alpha, the share of labels by the route their feedback moments took
-(``_feedback_kernels.mixture_item``: the tail bound alone, the light side at a looser
+(``maths.feedback_kernels.mixture_item``: the tail bound alone, the light side at a looser
 tolerance, or the direct QMC run) and the median QMC points per label (all 8 shifts;
 each run's count is the smallest ``qmc_max_points`` at which the public engine does not
 warn, found again outside the timed region).
@@ -147,7 +147,7 @@ def _points(fn, m, S, rtol):
 
 
 def _route(m, S, w_in, w_out, rtol):
-    """(route, QMC points) of one label's feedback moments, as ``_feedback_kernels.mixture_item``
+    """(route, QMC points) of one label's feedback moments, as ``maths.feedback_kernels.mixture_item``
     takes them: 'exact' (k <= 3), 'bound' (no integration), 'light' (the light side at a
     looser tolerance) or 'direct' (the orthant, and the complement where needed, to rtol)."""
     k = m.size

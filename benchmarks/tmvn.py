@@ -16,7 +16,7 @@ import numpy as np
 from _timing import median_time
 from scipy.stats import multivariate_normal
 
-from ktdfb.maths import linalg as _linalg, tmvn
+from ktdfb.maths import linalg, tmvn
 
 TARGET_US = {2: 50.0, 3: 300.0, 7: 20_000.0}
 
@@ -73,9 +73,9 @@ def main() -> None:
     out = np.empty_like(Sigma)
     pieces = {
         "Sigma A'": lambda: Sigma @ A.T,
-        "symmetry/finite check": lambda: _linalg.is_symmetric_finite(Sigma, 1e-10),
+        "symmetry/finite check": lambda: linalg.is_symmetric_finite(Sigma, 1e-10),
         "7-D moments of A x": lambda: tmvn.truncated_moments(A @ mu, S, lower),
-        "dsyr2k + mirror": lambda: _linalg.sym_update(Sigma, G @ (0.1 * S), G, out),
+        "dsyr2k + mirror": lambda: linalg.sym_update(Sigma, G @ (0.1 * S), G, out),
         "one np.copyto of Sigma": lambda: np.copyto(out, Sigma),
     }
     print("  " + ", ".join(f"{name} {median_time(f, 5) * 1e3:.0f} ms" for name, f in pieces.items()))

@@ -129,7 +129,7 @@ def test_scrambled_sobol_keeps_the_net_property():
 
 
 def test_sym_update_and_mirror():
-    from ktdfb.maths import linalg as _linalg
+    from ktdfb.maths import linalg
 
     rng = np.random.default_rng(0)
     d, k = 150, 3
@@ -138,13 +138,13 @@ def test_sym_update_and_mirror():
     U = rng.normal(size=(d, k))
     V = rng.normal(size=(d, k))
     out = np.empty_like(S)
-    _linalg.sym_update(S, U, V, out)
+    linalg.sym_update(S, U, V, out)
     assert np.array_equal(out, out.T)
     assert np.abs(out - (S + (U @ V.T + V @ U.T) / 2)).max() < 1e-12 * np.abs(S).max()
-    ok, asym = _linalg.is_symmetric_finite(out, 1e-12)
+    ok, asym = linalg.is_symmetric_finite(out, 1e-12)
     assert ok and asym == 0.0
     bad = out.copy()
     bad[3, 7] += 1.0
-    assert _linalg.is_symmetric_finite(bad, 1e-12)[1] > 0.5
+    assert linalg.is_symmetric_finite(bad, 1e-12)[1] > 0.5
     bad[2, 2] = np.nan
-    assert not _linalg.is_symmetric_finite(bad, 1e-12)[0]
+    assert not linalg.is_symmetric_finite(bad, 1e-12)[0]

@@ -68,7 +68,7 @@ def _fused_terms(post, noise, h, r, sigma_r, Phi_s, action, phi_next_cols):
     Sigma h comes from the cached Sigma Phi_s' (column a) and ``phi_next_cols`` =
     gamma Sigma phi(s', a') (or None).  Returns (beta, diag_add, mu1, Ph, s) with
     Sigma_bar = beta Sigma + diag_add I, Ph = Sigma_bar h, Sigma_1 = Sigma_bar - Ph Ph' / s.
-    The feedback part (Alg. 2) is ``_feedback_kernels.fused_feedback``.
+    The feedback part (Alg. 2) is ``feedback_kernels.fused_feedback``.
     """
     Cs = post.prod_phi(Phi_s)
     return _ktd_terms(post.mu, Cs[:, action], phi_next_cols, noise, h, r, sigma_r)
@@ -376,7 +376,7 @@ class KTDFBAgent(KTDAgent):
             self.post.mu = mu1
             self.post.update_rank1(beta, -1.0 / s, Ph, diag_add)
             return
-        # Alg. 2 on top of Alg. 1, compiled (_feedback_kernels.fused_feedback): one pass over
+        # Alg. 2 on top of Alg. 1, compiled (feedback_kernels.fused_feedback): one pass over
         # (d, M) data, then one rank-(M) update of Sigma's triangle
         d, k = self.dim, self.n_actions - 1
         W = np.empty((d, k + 1), order="F")
@@ -544,7 +544,7 @@ class UnknownRhoKTDFBAgent(KTDAgent):
             g.update_rank1(beta, -1.0 / s, Ph, diag_add)
             return
         # the compiled Alg. 2 step for every grid point in one call
-        # (_feedback_kernels.fused_feedback_grid), one QMC point set for all; nothing is written
+        # (feedback_kernels.fused_feedback_grid), one QMC point set for all; nothing is written
         # until every grid point has succeeded
         d, k = self.dim, self.n_actions - 1
         sob_v, sob_s = tmvn.qmc_points(k, self.rng)

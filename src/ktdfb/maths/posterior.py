@@ -65,7 +65,7 @@ def carry_product_t(CT, Phi, last):
 
 
 # From this dimension on, a posterior's recorded update and its next product are one
-# compiled pass over the triangle (``_linalg.sym_update_prod_t``) instead of BLAS's
+# compiled pass over the triangle (``linalg.sym_update_prod_t``) instead of BLAS's
 # update pass and one dsymv pass per action: the triangle no longer fits in cache, so
 # each BLAS pass reads it from memory again (docs/performance.md, "Real trials").  The
 # classic domains (d <= 768) stay on the BLAS path, which their stored results used.
@@ -89,7 +89,7 @@ class Posterior:
     An update of Sigma is recorded at once (version, factors) but applied to the
     triangle at its next read (``L``), i.e. in the next act(), right before that act's
     products: the write and the read of Sigma then follow each other.  At d >=
-    ``FUSED_MIN_DIM`` the two are one pass (``_linalg.sym_update_prod_t``); below it, the
+    ``FUSED_MIN_DIM`` the two are one pass (``linalg.sym_update_prod_t``); below it, the
     BLAS update (dsyr, dsyrk or dsyr2k) and then one dsymv per column.
     """
 
@@ -215,10 +215,10 @@ class PosteriorGrid:
 
     * everything that is not a pass over a triangle is done for all grid points at once:
       means (n, d), cached products (n, M, d) = (Sigma_i Phi')', factors (n, r, d), one
-      compiled feedback call (``_feedback_kernels.fused_feedback_grid``); the Python and numpy
+      compiled feedback call (``feedback_kernels.fused_feedback_grid``); the Python and numpy
       overhead per step no longer grows with n (it was ~5 ms of a 44 ms step at d = 768);
     * the recorded update and the next product are one compiled pass over each triangle
-      (``_linalg.sym_update_prod_t``), not BLAS's update pass and one dsymv pass per
+      (``linalg.sym_update_prod_t``), not BLAS's update pass and one dsymv pass per
       action: the n triangles do not fit in L2, so each is read and written once per step.
       Every application of an update (``L``, ``full``, the product) goes through that
       kernel, so a posterior does not depend on which read applied it.

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from .. import linalg as _linalg
+from .. import linalg
 from .items import (ASYM, BAD_COV, BAD_MEAN, INF_LOWER, NAN_LOWER, NOT_PD, OK, QMC_MIN_POINTS, SYM_RTOL,
                      batch, batch_complement, batch_prob_small)
 from ._qmc import N_SHIFTS
@@ -302,7 +302,7 @@ def plane_truncated_moments(mean, cov, A, lower, *, rng=None, qmc_rtol=DEFAULT_Q
     means = mean.reshape(-1, d)
     covs = np.ascontiguousarray(cov.reshape(-1, d, d))
     for i in range(covs.shape[0]):
-        finite, asym = _linalg.is_symmetric_finite(covs[i], SYM_RTOL)
+        finite, asym = linalg.is_symmetric_finite(covs[i], SYM_RTOL)
         where = f" in item {i} of the batch" if batched else ""
         if not finite:
             raise ValueError(f"cov must be finite (found NaN or inf{where})")
@@ -334,6 +334,6 @@ def plane_truncated_moments(mean, cov, A, lower, *, rng=None, qmc_rtol=DEFAULT_Q
         G = np.ascontiguousarray(scipy.linalg.cho_solve(cS, P.T, check_finite=False).T)
         # E[x] = mu + G (E[y] - A mu);  Cov[x] = Sigma + G (Cov[y] - S) G'  (one tiled pass)
         m_all[i] = mu + G @ (ym.mean - my)
-        _linalg.sym_update(Sig, G @ (ym.cov - S), G, c_all[i])
+        linalg.sym_update(Sig, G @ (ym.cov - S), G, c_all[i])
         lp[i] = ym.log_prob
     return _pack(batched, lp, m_all, c_all)
