@@ -34,8 +34,7 @@ demo: $(STAMP)
 
 # docs/results' tables, figures and docs/reproduction.md's blocks from the committed records
 results: $(STAMP)
-	$(BIN)/ktdfb report --store docs/results/records/*.csv --summaries docs/results/summaries_without_records.csv \
-		--out docs/results --page docs/reproduction.md
+	$(BIN)/python docs/build_results.py
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/tmvn.py

@@ -12,7 +12,7 @@ import subprocess
 import pytest
 
 from ktdfb.frontends.cli import main
-from ktdfb.experiments import cells, results, tables, verdicts
+from ktdfb.experiments import cells, tables, verdicts
 from ktdfb.experiments.analysis import _truncation_mismatch, longest_trials, mean_se, pooled, welch
 from ktdfb.experiments.store import read_csv_export
 
@@ -128,11 +128,22 @@ def test_a_claim_fails_in_the_domain_where_it_fails():
     assert verdicts._exact(lambda d: ((same, "a"), (cells.Cell(1.0, 0.51, 10), "b")))[0] == "not held"
 
 
+def _build_results():
+    """docs/build_results.py, the docs build's step that ``make results`` runs."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("build_results", ROOT / "docs" / "build_results.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def test_an_unknown_page_block_is_an_error():
-    assert results.fill_page("x\n<!-- begin a.md -->\nold\n<!-- end a.md -->\n", {"a.md": "new\n"}) == \
+    fill_page = _build_results().fill_page
+    assert fill_page("x\n<!-- begin a.md -->\nold\n<!-- end a.md -->\n", {"a.md": "new\n"}) == \
         "x\n<!-- begin a.md -->\nnew\n<!-- end a.md -->\n"
     with pytest.raises(KeyError):
-        results.fill_page("<!-- begin b.md -->\n<!-- end b.md -->", {"a.md": ""})
+        fill_page("<!-- begin b.md -->\n<!-- end b.md -->", {"a.md": ""})
 
 
 def test_the_committed_results_are_what_make_results_writes(tmp_path):
@@ -141,9 +152,7 @@ def test_the_committed_results_are_what_make_results_writes(tmp_path):
     version, so only their presence is compared)."""
     page = tmp_path / "reproduction.md"
     shutil.copy(PAGE, page)
-    records = sorted((RESULTS / "records").glob("*.csv"))
-    assert main(["report", "--store", *map(str, records), "--summaries", str(SUMMARIES),
-                 "--out", str(tmp_path / "results"), "--page", str(page)]) == 0
+    assert _build_results().main(["--out", str(tmp_path / "results"), "--page", str(page)]) == 0
     assert page.read_text() == PAGE.read_text(), "docs/reproduction.md is stale: run make results"
     committed = {p.name for p in RESULTS.iterdir() if p.is_file()} - {SUMMARIES.name}
     written = {p.name for p in (tmp_path / "results").iterdir()}
@@ -164,8 +173,7 @@ def test_the_records_hold_each_trial_once_and_agree_on_one_platform():
 
 def test_report_summaries_arguments_are_checked(tmp_path, capsys):
     records = sorted((RESULTS / "records").glob("*.csv"))[:1]
-    for argv, text in ((["--page", str(PAGE)], "--page needs --summaries"),
-                       (["--summaries", str(tmp_path / "none.csv")], "no such file"),
+    for argv, text in ((["--summaries", str(tmp_path / "none.csv")], "no such file"),
                        (["--summaries", str(SUMMARIES), "--domains", "acrobot"], "--domains cannot be combined")):
         with pytest.raises(SystemExit):
             main(["report", "--store", *map(str, records), "--out", str(tmp_path / "o"), *argv])

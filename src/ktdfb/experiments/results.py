@@ -1,11 +1,11 @@
 """The results page: every output ``make results`` writes from the committed records.
 
 ``docs/results/`` holds the data (``records/*.csv``, as ``ktdfb export`` writes them, and
-``summaries_without_records.csv``); ``make results`` calls ``ktdfb report --summaries``,
-which calls :func:`write_results`.  Every output is a pure function of those files, so a
-test regenerates them and compares.  The records are those the current code reproduces: a
-version that changes some trials' results removes the records it invalidates (``CHANGELOG.md``
-says which) and they are rerun.  The cells are built in :mod:`ktdfb.experiments.cells`, the
+``summaries_without_records.csv``); ``make results`` runs ``docs/build_results.py``, which
+calls :func:`write_results` and refills the page's blocks.  Every output is a pure
+function of those files, so a test regenerates them and compares.  The records are those
+the current code reproduces: a version that changes some trials' results removes the
+records it invalidates (``CHANGELOG.md`` says which) and they are rerun.  The cells are built in :mod:`ktdfb.experiments.cells`, the
 claims judged in :mod:`ktdfb.experiments.verdicts`, the text written in
 :mod:`ktdfb.experiments.tables` and the figures drawn in :mod:`ktdfb.experiments.plots`.
 """
@@ -13,7 +13,6 @@ claims judged in :mod:`ktdfb.experiments.verdicts`, the text written in
 from __future__ import annotations
 
 import pathlib
-import re
 
 from . import fewer_labels, paper_scale
 from .analysis import every_step_asked
@@ -24,7 +23,7 @@ from .tables import (claims_markdown, cost_markdown, deviations_markdown, famili
                      figure3_csv, table2_markdown)
 from .verdicts import claims_both
 
-__all__ = ["fill_page", "render", "write_results"]
+__all__ = ["render", "write_results"]
 
 
 def render(records, summaries) -> dict[str, str]:
@@ -48,23 +47,15 @@ def _compute(records, summaries):
     return table2_cells(records, summaries), figure2_curves(records, summaries), figure3_points(records, summaries)
 
 
-_BLOCK = re.compile(r"(<!-- begin (?P<name>[\w.]+) -->\n)(.*?)(<!-- end (?P=name) -->)", re.S)
-
-
-def fill_page(text: str, outputs: dict[str, str]) -> str:
-    """``text`` with each block ``<!-- begin NAME -->...<!-- end NAME -->`` replaced by
-    ``outputs[NAME]``; an unknown NAME raises KeyError."""
-    return _BLOCK.sub(lambda m: m.group(1) + outputs[m.group("name")] + m.group(4), text)
-
-
 _PAGE_ONLY = ("claims.md", "cost.md", "families.md", "paper_scale.md", "fewer_labels.md", "fewer_labels_targets.md")
 """the outputs only the page shows (the others are files of ``docs/results``)"""
 
 
-def write_results(records, summaries, out, page=None) -> tuple[list[str], str | None]:
-    """Write :func:`render`'s files (all but ``claims.md`` and ``cost.md``, which only the page shows)
-    and the figures into ``out``, and refill ``page``'s blocks; returns (the names written,
-    why the figures were skipped or None), as :func:`ktdfb.experiments.report.write_report`."""
+def write_results(records, summaries, out) -> tuple[list[str], str | None, dict[str, str]]:
+    """Write :func:`render`'s files (all but :data:`_PAGE_ONLY`, which only the page shows)
+    and the figures into ``out``; returns (the names written, why the figures were skipped
+    or None, every output by name: the page's blocks, which the docs build writes into
+    ``docs/reproduction.md``: ``docs/build_results.py``)."""
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
     asked = fewer_labels.cells(records)                    # beyond the paper: under a label budget
@@ -86,8 +77,4 @@ def write_results(records, summaries, out, page=None) -> tuple[list[str], str | 
             written.append("fewer_labels.png")
     except ImportError as e:
         skipped = str(e)
-    if page is not None:
-        page = pathlib.Path(page)
-        page.write_text(fill_page(page.read_text(encoding="utf-8"), outputs), encoding="utf-8")
-        written.append(str(page))
-    return written, skipped
+    return written, skipped, outputs

@@ -144,7 +144,7 @@ _EXAMPLES = {
   ktdfb report --store results/full/store.sqlite --out results/partial
   ktdfb report --store machine1.sqlite machine2.sqlite trials.csv --out results/merged
   ktdfb report --store docs/results/records/*.csv --summaries docs/results/summaries_without_records.csv \
-      --out docs/results --page docs/reproduction.md      (make results)""",
+      --out results/committed      (the results page's files)""",
     "export": """examples:
   ktdfb export --store runs.sqlite --out trials.csv
   ktdfb export --store runs.sqlite --out trials.parquet""",
@@ -258,9 +258,6 @@ def _store_commands(command):
                     help="CSV of cells whose trials survive only as (mean, s.e., trials) over named seeds, pooled "
                          "with the records (docs/results/summaries_without_records.csv); writes the results "
                          "directory's files: table2, figure2, figure3, deviations")
-    rs.add_argument("--page", type=pathlib.Path, default=None,
-                    help="with --summaries: a Markdown page whose <!-- begin NAME --> ... <!-- end NAME --> "
-                         "blocks are refilled (docs/reproduction.md)")
     rs.add_argument("--domains", nargs="+", choices=DOMAINS, default=None,
                     help="default: every domain with trials in the store")
     ex = command("export", "every trial of a store, every field, as CSV (or Parquet)")
@@ -650,15 +647,14 @@ def cmd_report(args) -> int:
             raise _bad_argument(f"--store {path}: no such file")
     _check_writable_dir(args.out)
     inputs = {"--store": args.store, "--summaries": args.summaries}
-    _refuse_overlap({"--out": _report_outputs(args.out)}, {**inputs, "--page": args.page})
-    _refuse_overlap({"--page": args.page}, inputs)
+    _refuse_overlap({"--out": _report_outputs(args.out)}, inputs)
     try:
         differing: list = []
         records = read_records(args.store, differing)
     except StoreError as e:
         raise SystemExit(f"ktdfb: error: {e}") from None
     stores = " ".join(str(p) for p in args.store)
-    if args.summaries is not None or args.page is not None:
+    if args.summaries is not None:
         return _report_results(args, records, differing)
     records, aside = default_settings(records)
     if aside:   # Table 2 and the figures are of the default settings: variants go to the results page
@@ -690,20 +686,16 @@ def _report_results(args, records, differing) -> int:
     from ..experiments.cells import read_summaries
     from ..experiments.results import write_results
 
-    if args.summaries is None:
-        raise _bad_argument("--page needs --summaries (the results directory's summaries CSV)")
     if args.domains:
         raise _bad_argument("--domains cannot be combined with --summaries: the results hold every domain")
     if not args.summaries.is_file():
         raise _bad_argument(f"--summaries {args.summaries}: no such file")
-    if args.page is not None and not args.page.is_file():
-        raise _bad_argument(f"--page {args.page}: no such file")
     try:
         summaries = read_summaries(args.summaries)
         records = longest_trials(records, differing)
     except ValueError as e:
         raise SystemExit(f"ktdfb: error: {e}") from None
-    written, skipped = write_results(records, summaries, args.out, args.page)
+    written, skipped, _ = write_results(records, summaries, args.out)
     if skipped:
         print(f"ktdfb: figures skipped: {skipped}", file=sys.stderr)
     print(f"wrote {', '.join(written)} ({len(records)} trials from records, {len(summaries)} summary rows)")
