@@ -16,13 +16,14 @@ name                      agent
 ``"bql-ps"``              :class:`BQLPSAgent` (KTD + policy shaping, Sec. 5)
 ========================  ==================================================
 
-Hot path.  The reference math is in the pure functions; an agent computes the same
-posterior with one symmetric product Sigma [h, A'] (``dsymm``, one triangle) and one
-symmetric rank-(k+1) update (``dsyr2k``, one triangle) per step: the reward update and
-the feedback update are fused algebraically (Sigma_final = beta Sigma + W D W',
-W = [Sigma_bar h, G]).  Sigma is kept as its lower triangle (C order); the ``Sigma``
-property returns the full symmetric matrix.  ``tests/test_agents.py`` proves the two
-routes agree.  Inputs are validated before anything is changed, so a bad call leaves
+Hot path.  The maths is :func:`ktdfb.maths.ktd.ktd_terms` (Alg. 1) and
+:func:`ktdfb.maths.feedback_kernels.fused_feedback` (Alg. 2 after it), which the pure
+``ktd_update`` and ``feedback_update`` call too, on full matrices.  An agent keeps Sigma
+as its lower triangle (C order; the ``Sigma`` property returns the full matrix) and pays
+one symmetric product Sigma [h, A'] and one symmetric rank-(k+1) update of the triangle
+per step: the reward and feedback updates are fused (Sigma_final = beta Sigma + W D W',
+W = [Sigma_bar h, G]).  ``tests/test_agents.py`` holds the agents to independent oracles
+(batch Bayesian regression, exact posterior moments) and to the pure functions.  Inputs are validated before anything is changed, so a bad call leaves
 the agent as it was.
 """
 
@@ -46,7 +47,7 @@ from .config import AgentConfig
 from .exploration import EXPLORATION_RULES
 from ..maths.feedback_kernels import difference_gram_min_eig, fused_feedback, fused_feedback_grid
 from ..maths.feedback import difference_matrix, label_weights
-from ..maths.ktd import ProcessNoise
+from ..maths.ktd import ProcessNoise, ktd_terms
 
 __all__ = [
     "KTDAgent",
@@ -75,16 +76,9 @@ def _fused_terms(post, noise, h, r, sigma_r, Phi_s, action, phi_next_cols):
 
 
 def _ktd_terms(mu, Sphi, phi_next_cols, noise, h, r, sigma_r):
-    """Alg. 1's (beta, diag_add, mu1, Ph, s) from Sigma phi(s, a) = ``Sphi``: one posterior
-    (mu (d,)) or a grid of them (mu, Sphi, phi_next_cols (n, d); mu1, Ph (n, d), s (n,))."""
-    Sh = Sphi if phi_next_cols is None else Sphi - phi_next_cols
-    beta, diag_add = noise.factors
-    # P = Sigma_bar h;  s = sigma_r^2 + h' P;  gain = P / s
-    Ph = beta * Sh + diag_add * h
-    s = sigma_r**2 + Ph @ h
-    innov = (r - mu @ h) / s
-    mu1 = mu + Ph * (innov[:, None] if np.ndim(innov) else innov)
-    return beta, diag_add, mu1, Ph, s
+    """:func:`ktdfb.maths.ktd.ktd_terms` with Sigma h = ``Sphi`` - ``phi_next_cols``
+    (Sigma phi(s, a) and gamma Sigma phi(s', a'), or None): one posterior or a grid."""
+    return ktd_terms(mu, Sphi if phi_next_cols is None else Sphi - phi_next_cols, noise, h, r, sigma_r)
 
 
 # Jitter added to S = A Sigma A', relative to its rounding level |A|^2 max diag(Sigma), when a

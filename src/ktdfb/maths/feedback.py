@@ -33,7 +33,7 @@ import numpy as np
 import scipy.linalg
 
 from . import tmvn
-from .feedback_kernels import mixture_kernel
+from .feedback_kernels import fused_feedback, mixture_kernel
 from .ktd import check_moments
 
 __all__ = ["difference_matrix", "label_weights", "feedback_update", "feedback_y_posterior"]
@@ -108,6 +108,9 @@ def feedback_update(mu, Sigma, Phi_s, action, good, rho_tp, rho_tn, *, rng=None)
     rho_tp, rho_tn : trainer accuracy in [0, 1] (rho < 0.5: an adversarial trainer)
     rng : randomises the quasi-Monte Carlo engine when M - 1 >= 4 (None: fixed seed)
 
+    The algebra is the agents' compiled step (:func:`ktdfb.maths.feedback_kernels.fused_feedback`)
+    with no reward part: one implementation for both, here on a full matrix.
+
     Returns
     -------
     (mu, Sigma, log_evidence): new arrays and log Z (``docs/algorithms.md`` Sec. 3).
@@ -131,24 +134,32 @@ def feedback_update(mu, Sigma, Phi_s, action, good, rho_tp, rho_tn, *, rng=None)
         if w_in == 0.0:
             raise ValueError("the label has zero probability under rho_tp, rho_tn")
         return mu.copy(), Sigma.copy(), math.log(w_out)
-    # A = D_a Phi_s;  P = Sigma A';  S = A P
+    # A = D_a Phi_s;  S = A Sigma A' must be positive definite (checked here, so that the
+    # kernel below never needs the agents' jitter)
     A = difference_matrix(M, int(action)) @ Phi_s
-    P = Sigma @ A.T
-    S = A @ P
-    S = 0.5 * (S + S.T)
-    m = A @ mu
+    S = A @ (Sigma @ A.T)
     try:
-        cS = scipy.linalg.cho_factor(S, lower=True, check_finite=False)
+        scipy.linalg.cho_factor(0.5 * (S + S.T), lower=True, check_finite=False)
     except np.linalg.LinAlgError:
         if np.linalg.matrix_rank(A) < A.shape[0]:
             raise ValueError("D_a Phi_s Sigma Phi_s' D_a' is singular: the features of the actions "
                              "must be linearly independent (Phi_s of full row rank)") from None
         raise ValueError("Sigma must be positive definite: D_a Phi_s Sigma Phi_s' D_a' is not (Sigma is "
                          "indefinite or singular along the action differences)") from None
-    Ey, Cy, logZ = feedback_y_posterior(m, S, bool(good), rho_tp, rho_tn, rng=rng)
-    # G = P S^-1;  mu <- mu + G (E[y] - m);  Sigma <- Sigma + G (Cov[y] - S) G'
-    G = scipy.linalg.cho_solve(cS, P.T, check_finite=False).T
-    mu_new = mu + G @ (Ey - m)
-    Sigma_new = Sigma + G @ (Cy - S) @ G.T
-    Sigma_new = 0.5 * (Sigma_new + Sigma_new.T)
-    return mu_new, Sigma_new, logZ
+    # the agents' compiled step with no reward part (Ph = 0, s = 1, Sigma_bar = Sigma): the
+    # mixture moments of y, G = Sigma A' S^-1, mu + G (E[y] - m) and the factors W = [0, G],
+    # U = [0, G (Cov[y] - S)] of Sigma + (U W' + W U') / 2
+    d, k = mu.size, M - 1
+    Sigma = np.ascontiguousarray(Sigma)
+    W, U, Z = (np.empty((d, k + 1), order="F") for _ in range(3))
+    mu2, zero = np.empty(d), np.zeros(d)
+    sob_v, sob_s = tmvn.qmc_points(k, rng)
+    st, logZ, _ = fused_feedback(np.asfortranarray(Sigma @ Phi_s.T), np.ascontiguousarray(Phi_s), int(action), zero,
+                                 zero, 1.0, mu, 1.0, 0.0, Sigma, w_in, w_out, sob_v, sob_s, tmvn.DEFAULT_QMC_RTOL,
+                                 tmvn.DEFAULT_QMC_MAX_POINTS, 0.0, W, U, Z, mu2)
+    if st == 1:
+        raise ValueError("Sigma must be positive definite: D_a Phi_s Sigma Phi_s' D_a' is not")
+    if st == 2:
+        raise ValueError("the label has zero probability under rho_tp, rho_tn")
+    Sigma_new = Sigma + 0.5 * (U @ W.T + W @ U.T)
+    return mu2, 0.5 * (Sigma_new + Sigma_new.T), float(logZ)

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ProcessNoise", "ktd_update", "td_vector"]
+__all__ = ["ProcessNoise", "ktd_terms", "ktd_update", "td_vector"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -118,6 +118,24 @@ def check_moments(mu, Sigma, *, definite=False):
     return mu, Sigma
 
 
+def ktd_terms(mu, Sh, noise: ProcessNoise, h, r, sigma_r):
+    """Alg. 1's algebra from Sigma h = ``Sh``, without reading Sigma: (beta, q, mu1, Ph, s)
+    with Sigma_bar = beta Sigma + q I (:attr:`ProcessNoise.factors`), Ph = Sigma_bar h,
+    s = sigma_r^2 + h' Ph and mu1 = mu + Ph (r - h' mu) / s; the new covariance is then
+    Sigma_bar - Ph Ph' / s, formed by the caller in its own storage.
+
+    One posterior (mu, Sh (d,)) or a grid of them (mu, Sh (n, d); mu1, Ph (n, d), s (n,)).
+    The one implementation of the step: :func:`ktd_update` (full matrices) and the agents
+    (a stored triangle, and a grid of posteriors) both call it.  Inputs are trusted."""
+    beta, q = noise.factors
+    # P = Sigma_bar h;  s = sigma_r^2 + h' P;  gain = P / s
+    Ph = beta * Sh + q * h
+    s = sigma_r**2 + Ph @ h
+    innov = (r - mu @ h) / s
+    mu1 = mu + Ph * (innov[:, None] if np.ndim(innov) else innov)
+    return beta, q, mu1, Ph, s
+
+
 def ktd_update(mu, Sigma, h, r, sigma_r, Sigma_w=None):
     """One KTD step (Alg. 1): the posterior of w after observing r = h' w + noise.
 
@@ -126,6 +144,9 @@ def ktd_update(mu, Sigma, h, r, sigma_r, Sigma_w=None):
     gain = Sigma_bar h / s
     mu    <- mu + gain (r - h' mu)
     Sigma <- Sigma_bar - gain (Sigma_bar h)'   (symmetrised)
+
+    The algebra is :func:`ktd_terms`, the routine the agents' fast path calls on its stored
+    triangle; here Sigma is a full matrix.
 
     Parameters
     ----------
@@ -149,15 +170,10 @@ def ktd_update(mu, Sigma, h, r, sigma_r, Sigma_w=None):
     if not (np.isfinite(sigma_r) and sigma_r > 0):
         raise ValueError(f"sigma_r must be finite and > 0, got {sigma_r}")
     noise = ProcessNoise.coerce(Sigma_w)
-    Sigma_bar = noise.predict(Sigma)
-    # P = Sigma_bar h;  s = sigma_r^2 + h' P;  gain = P / s
     with np.errstate(over="ignore", invalid="ignore"):   # an overflow is reported below
-        P = Sigma_bar @ h
-        s = sigma_r**2 + h @ P
-        gain = P / s
-        mu_new = mu + gain * (r - h @ mu)
-        # Sigma = Sigma_bar - gain P'  (symmetric rank-1 downdate)
-        Sigma_new = Sigma_bar - np.outer(gain, P)
+        _, _, mu_new, Ph, s = ktd_terms(mu, Sigma @ h, noise, h, r, sigma_r)
+        # Sigma = Sigma_bar - Ph Ph' / s  (symmetric rank-1 downdate)
+        Sigma_new = noise.predict(Sigma) - np.outer(Ph, Ph / s)
         Sigma_new = 0.5 * (Sigma_new + Sigma_new.T)
     if not (np.isfinite(mu_new).all() and np.isfinite(Sigma_new).all()):
         # a Sigma near the largest double overflows in h' Sigma h or the outer product
