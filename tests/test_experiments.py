@@ -767,3 +767,19 @@ def test_reproduce_fewer_labels_runs_its_cells_and_writes_their_table(tmp_path):
 
     rows = list(csv.DictReader(open(out / "fewer_labels.csv", newline="", encoding="utf-8")))
     assert len(rows) == 2 * (5 * 2 + 1) + 3 * 2   # KTD+FB: per rho 5 budgets x 2 rules and B = 1; unknown: 3 x 2
+
+
+def test_reproduce_paper_scale_runs_its_plan_and_writes_its_tables(tmp_path, monkeypatch):
+    """The command's path from plan to files, on a plan cut to two short KTD trials (the real
+    plan is checked against the paper's design above)."""
+    from ktdfb.experiments import plan
+
+    short = [TrialConfig.of("octopus", "ktd", 1.0, 1.0, s, 30, variant=plan.PAPER_SCALE_VARIANT) for s in (0, 1)]
+    monkeypatch.setattr(plan, "paper_scale_plan", lambda n_trials=None: short)
+    out = tmp_path / "out"
+    assert main(["reproduce", "paper-scale", "--jobs", "1", "--quiet", "--out", str(out),
+                 "--store", str(tmp_path / "s.sqlite")]) == 0
+    assert {p.name for p in out.iterdir()} == {"table2.md", "table2.csv", "paper_scale.md"}
+    assert "octopus (2 sub-steps)" in (out / "table2.md").read_text()
+    with Store(tmp_path / "s.sqlite") as store:
+        assert {r["config"]["variant"] for r in store.records()} == {plan.PAPER_SCALE_VARIANT}
