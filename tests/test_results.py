@@ -9,6 +9,7 @@ import pathlib
 import shutil
 import subprocess
 
+import numpy as np
 import pytest
 
 from ktdfb.frontends.cli import main
@@ -450,3 +451,13 @@ def test_report_puts_a_legend_in_every_figure2_panel_and_names_each_differing_se
                                                  command="test")
     assert skipped is None and len(legends) == 2 and len(set(map(id, legends))) == 2
     assert note.count("ktd seed 0") == 1
+
+
+def test_mean_se_is_the_same_to_the_last_bit_in_any_order():
+    """Two cells of the same counts, gathered in different seed orders, compare equal
+    exactly (the rounding of a sum depends on its order)."""
+    rng = np.random.default_rng(0)
+    x = rng.integers(0, 20, 100).astype(float)
+    ref = mean_se(x)
+    for _ in range(20):
+        assert mean_se(rng.permutation(x)) == ref

@@ -178,7 +178,10 @@ def longest_trials(records, differing: list | None = None) -> list[dict]:
 
 
 def mean_se(x) -> tuple[float, float]:
-    x = np.asarray(x, float)
+    """(mean, standard error) of the values ``x``, the same to the last bit in whatever order
+    they come (they are summed sorted), so that two cells of the same trials' counts
+    compare equal exactly (the claims' "held exactly"); s.e. NaN for one value."""
+    x = np.sort(np.asarray(x, float))
     if x.size == 0:
         return math.nan, math.nan
     return float(x.mean()), float(x.std(ddof=1) / math.sqrt(x.size)) if x.size > 1 else math.nan
