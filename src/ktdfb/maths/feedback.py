@@ -134,14 +134,17 @@ def feedback_update(mu, Sigma, Phi_s, action, good, rho_tp, rho_tn, *, rng=None)
         if w_in == 0.0:
             raise ValueError("the label has zero probability under rho_tp, rho_tn")
         return mu.copy(), Sigma.copy(), math.log(w_out)
-    # A = D_a Phi_s;  S = A Sigma A' must be positive definite (checked here, so that the
-    # kernel below never needs the agents' jitter)
-    A = difference_matrix(M, int(action)) @ Phi_s
-    S = A @ (Sigma @ A.T)
+    # Cs = Sigma Phi_s', the one product with Sigma, serves the check and the kernel below.
+    # S = D_a Phi_s Sigma Phi_s' D_a' must be positive definite (checked here, so that the
+    # kernel never needs the agents' jitter)
+    Sigma = np.ascontiguousarray(Sigma)
+    Cs = np.asfortranarray(Sigma @ Phi_s.T)
+    D = difference_matrix(M, int(action))
+    S = D @ (Phi_s @ Cs) @ D.T
     try:
         scipy.linalg.cho_factor(0.5 * (S + S.T), lower=True, check_finite=False)
     except np.linalg.LinAlgError:
-        if np.linalg.matrix_rank(A) < A.shape[0]:
+        if np.linalg.matrix_rank(D @ Phi_s) < M - 1:
             raise ValueError("D_a Phi_s Sigma Phi_s' D_a' is singular: the features of the actions "
                              "must be linearly independent (Phi_s of full row rank)") from None
         raise ValueError("Sigma must be positive definite: D_a Phi_s Sigma Phi_s' D_a' is not (Sigma is "
@@ -150,11 +153,10 @@ def feedback_update(mu, Sigma, Phi_s, action, good, rho_tp, rho_tn, *, rng=None)
     # mixture moments of y, G = Sigma A' S^-1, mu + G (E[y] - m) and the factors W = [0, G],
     # U = [0, G (Cov[y] - S)] of Sigma + (U W' + W U') / 2
     d, k = mu.size, M - 1
-    Sigma = np.ascontiguousarray(Sigma)
     W, U, Z = (np.empty((d, k + 1), order="F") for _ in range(3))
     mu2, zero = np.empty(d), np.zeros(d)
     sob_v, sob_s = tmvn.qmc_points(k, rng)
-    st, logZ, _ = fused_feedback(np.asfortranarray(Sigma @ Phi_s.T), np.ascontiguousarray(Phi_s), int(action), zero,
+    st, logZ, _ = fused_feedback(Cs, np.ascontiguousarray(Phi_s), int(action), zero,
                                  zero, 1.0, mu, 1.0, 0.0, Sigma, w_in, w_out, sob_v, sob_s, tmvn.DEFAULT_QMC_RTOL,
                                  tmvn.DEFAULT_QMC_MAX_POINTS, 0.0, W, U, Z, mu2)
     if st == 1:
