@@ -21,7 +21,7 @@ from ..agents import DISPLAY_NAMES
 from ..domains.presets import fewer_is_better
 from .analysis import finished_at, mean_se, welch
 
-__all__ = ["STEPS", "BUDGETS", "TARGETS", "cells", "comparisons", "targets", "csv_text", "markdown",
+__all__ = ["STEPS", "BUDGETS", "RULES", "TARGETS", "cells", "comparisons", "targets", "csv_text", "markdown",
            "targets_markdown", "figure"]
 
 STEPS = {"pendulum": 2000, "mountain-car": 2000, "acrobot": 2000, "octopus": 4000}
@@ -29,7 +29,8 @@ STEPS = {"pendulum": 2000, "mountain-car": 2000, "acrobot": 2000, "octopus": 400
 BUDGETS = (0.02, 0.05, 0.1, 0.2, 0.5, 1.0)
 TARGETS = {"pendulum": 0.1, "acrobot": 0.1, "mountain-car": 0.02}
 """the budget at which ``active`` is held to its target on each classic domain"""
-_RULES = ("active", "random")
+RULES = ("active", "random")
+"""the query rules each budget below 1 is run and compared under"""
 _COLUMNS = ("domain", "agent", "rho_tp", "rho_tn", "query", "label_budget", "steps", "trials", "labels_mean",
             "mean", "se", "seeds")
 
@@ -191,7 +192,7 @@ def figure(cs, path) -> bool:
     for ax, dom in zip(axes[0], domains):
         for (agent, rho), (label, color) in _STYLE.items():
             every = cs.get((dom, agent, rho, "", 1.0))
-            for rule, ls in zip(_RULES, ("-", "--")):
+            for rule, ls in zip(RULES, ("-", "--")):
                 pts = [(_stats(c)) for (d, a, r, q, b), c in sorted(cs.items(), key=lambda kv: kv[0][4])
                        if (d, a, r, q) == (dom, agent, rho, rule)]
                 if every is not None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 from ..agents import AGENTS
 from ..agents.queries import DEFAULT_QUERY
 from .analysis import horizons
+from .fewer_labels import BUDGETS, RULES, STEPS
 from .runner import TrialConfig
 
 __all__ = ["FAMILIES", "FEWER_LABELS", "FIG3_RHOS", "PAPER_SCALE_VARIANT", "fewer_labels_plan", "paper_scale_plan",
@@ -73,23 +74,20 @@ def paper_scale_plan(n_trials=None) -> list[TrialConfig]:
 
 
 FEWER_LABELS: dict[str, dict[str, tuple]] = {
-    "ktd-fb": {"rhos": ((1.0, 1.0), (0.8, 0.7)), "budgets": (0.02, 0.05, 0.1, 0.2, 0.5, 1.0)},
+    "ktd-fb": {"rhos": ((1.0, 1.0), (0.8, 0.7)), "budgets": BUDGETS},
     "ktd-fb-unknown": {"rhos": ((0.8, 0.7),), "budgets": (0.05, 0.1, 0.2)},
 }
-"""the label-budget design on the classic domains (20 trials of 2000 steps per cell, both
-query rules ``active`` and ``random`` below B = 1): per agent, the trainer's accuracies and
-the budgets; the octopus: KTD+FB at rho = 1, B in :data:`FEWER_LABELS_OCTOPUS`, 10 trials of
+"""the label-budget design on the classic domains (20 trials of 2000 steps per cell, each
+rule of :data:`ktdfb.experiments.fewer_labels.RULES` below B = 1): per agent, the trainer's
+accuracies and the budgets; the octopus: KTD+FB at rho = 1, B in :data:`FEWER_LABELS_OCTOPUS`, 10 trials of
 4000 steps"""
 FEWER_LABELS_OCTOPUS = (0.05, 0.2)
-FEWER_LABELS_RULES = ("active", "random")
 
 
 def fewer_labels_plan(domains, n_trials=None) -> list[TrialConfig]:
     """The results page's "Fewer labels" trials on ``domains`` (:data:`FEWER_LABELS`):
     each cell's seeds 0..19 (octopus 0..9, ``n_trials`` replacing either) at the section's
     horizon (:data:`ktdfb.experiments.fewer_labels.STEPS`)."""
-    from .fewer_labels import STEPS
-
     cfgs = []
     for d in domains:
         if d == "octopus":
@@ -100,7 +98,7 @@ def fewer_labels_plan(domains, n_trials=None) -> list[TrialConfig]:
         for agent, cell in design.items():
             for (tp, tn) in cell["rhos"]:
                 for b in cell["budgets"]:
-                    for q in (FEWER_LABELS_RULES if b < 1.0 else (DEFAULT_QUERY,)):
+                    for q in (RULES if b < 1.0 else (DEFAULT_QUERY,)):
                         cfgs += [TrialConfig.of(d, agent, tp, tn, s, STEPS[d], label_budget=b, query=q)
                                  for s in range(n)]
     return cfgs
