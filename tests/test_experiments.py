@@ -783,3 +783,12 @@ def test_reproduce_paper_scale_runs_its_plan_and_writes_its_tables(tmp_path, mon
     assert "octopus (2 sub-steps)" in (out / "table2.md").read_text()
     with Store(tmp_path / "s.sqlite") as store:
         assert {r["config"]["variant"] for r in store.records()} == {plan.PAPER_SCALE_VARIANT}
+
+
+def test_reproduce_family_arguments_are_checked(tmp_path, capsys):
+    for argv, text in ((["paper-scale", "--domains", "pendulum"], "paper-scale is the octopus"),
+                       (["fewer-labels", "--label-budget", "0.1"], "part of the fewer-labels family's design")):
+        with pytest.raises(SystemExit) as e:
+            main(["reproduce", *argv, "--out", str(tmp_path / "o"), "--store", str(tmp_path / "s.sqlite")])
+        assert e.value.code == 2 and text in capsys.readouterr().err
+    assert not (tmp_path / "o").exists() and not (tmp_path / "s.sqlite").exists()

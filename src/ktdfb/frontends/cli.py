@@ -2,12 +2,12 @@
 
     ktdfb run DOMAIN AGENT [--steps N] [--trials N] [--rho-tp X] [--rho-tn Y] [--seed S]
               [--jobs J] [--store PATH] [--address tcp://HOST:PORT] [--json]
-    ktdfb reproduce {table2,figure2,figure3,all} --out DIR [--domains ...] [--trials N]
-              [--quick] [--jobs J] [--store PATH] [--address A]
+    ktdfb reproduce {table2,figure2,figure3,all,paper-scale,fewer-labels} --out DIR
+              [--domains ...] [--trials N] [--quick] [--jobs J] [--store PATH] [--address A]
     ktdfb live DOMAIN [--agent A] [--host H [--allow-remote]] [--port P] [--store PATH]
               [--steps-per-second N] [--window W]
     ktdfb replay SESSION --store PATH
-    ktdfb report --store PATH... --out DIR [--domains ...]
+    ktdfb report --store PATH... --out DIR [--domains ...] [--summaries CSV]
     ktdfb export --store PATH --out FILE.csv|FILE.parquet
 
 Bad arguments give a one-line error and exit status 2 before any store is opened; a run
@@ -511,13 +511,7 @@ def cmd_reproduce(args) -> int:
         return _reproduce_family(args)
     cfgs, hz, trials, rhos = reproduce_plan(args.what, args.domains, args.trials, args.quick,
                                             label_budget=args.label_budget, query=args.query)
-    t0 = time.time()
-    done = list(_sweep(cfgs, args).values())     # all of the plan's settings (its label budget too)
-    records, overflowed = [r for r in done if not r.get("overflow")], [r for r in done if r.get("overflow")]
-    wall = time.time() - t0
-    if overflowed:
-        print(f"ktdfb: note: the posterior overflowed in {len(overflowed)} trial(s); they are left out",
-              file=sys.stderr)
+    records, wall = _run_plan(cfgs, args)
     per = ", ".join(f"{d} {trials[d]}" for d in args.domains)
     head = (f"# Table 2 (reproduced)\n\n`ktdfb reproduce {args.what}"
             f"{f' --trials {args.trials}' if args.trials else ''}{' --quick' if args.quick else ''}"
@@ -538,6 +532,18 @@ def cmd_reproduce(args) -> int:
     return 0
 
 
+def _run_plan(cfgs, args) -> tuple[list, float]:
+    """A plan's trials through the sweep: (the records whose posterior did not overflow,
+    the seconds it took); the overflowed ones are named in a note and left out."""
+    t0 = time.time()
+    done = list(_sweep(cfgs, args).values())     # all of the plan's settings (its label budget too)
+    records, overflowed = [r for r in done if not r.get("overflow")], [r for r in done if r.get("overflow")]
+    if overflowed:
+        print(f"ktdfb: note: the posterior overflowed in {len(overflowed)} trial(s); they are left out",
+              file=sys.stderr)
+    return records, time.time() - t0
+
+
 def _reproduce_family(args) -> int:
     """``reproduce paper-scale`` / ``fewer-labels``: the family's trials
     (:func:`ktdfb.experiments.plan.paper_scale_plan`, :func:`~ktdfb.experiments.plan.fewer_labels_plan`)
@@ -550,16 +556,14 @@ def _reproduce_family(args) -> int:
     from ..experiments.tables import table2_markdown
 
     if args.label_budget != 1.0:
-        raise SystemExit(f"ktdfb: --label-budget is part of the {args.what} family's design; leave it out")
+        raise _bad_argument(f"--label-budget is part of the {args.what} family's design; leave it out")
     if args.what == "paper-scale":
         if args.domains != list(CLASSIC_DOMAINS) and args.domains != ["octopus"]:
-            raise SystemExit("ktdfb: paper-scale is the octopus: leave --domains out (or give octopus)")
+            raise _bad_argument("paper-scale is the octopus: leave --domains out (or give octopus)")
         cfgs = paper_scale_plan(args.trials or (4 if args.quick else None))
     else:
         cfgs = fewer_labels_plan(args.domains, args.trials or (4 if args.quick else None))
-    t0 = time.time()
-    records = [r for r in _sweep(cfgs, args).values() if not r.get("overflow")]
-    wall = time.time() - t0
+    records, wall = _run_plan(cfgs, args)
     args.out.mkdir(parents=True, exist_ok=True)
     if args.what == "paper-scale":
         md, table_csv = table2_markdown(table2_cells(records, (), (PAPER_SCALE,)), (PAPER_SCALE,))
