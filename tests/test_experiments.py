@@ -217,7 +217,7 @@ def test_dask_path_equals_local():
 @pytest.mark.parametrize("argv,match", [
     (["run", "cartpole", "ktd"], "invalid choice"),
     (["run", "pendulum", "dqn"], "invalid choice"),
-    (["run", "pendulum", "ktd", "--rho-tp", "1.5"], "must be in"),
+    (["run", "pendulum", "ktd", "--rho-tp", "1.5"], "argument --rho-tp: must be a number in [0, 1], got 1.5"),
     (["run", "pendulum", "ktd", "--steps", "0"], "must be > 0"),
     (["run", "pendulum", "ktd", "--store", "/nonexistent/dir/s.sqlite"], "not writable"),
 ])
@@ -256,7 +256,7 @@ def test_reproduce_plan_uses_each_domains_horizons_and_trials():
     assert trials == {"pendulum": 100, "octopus": 40} and rhos == FIG3_RHOS
     by = {}
     for c in cfgs:
-        by.setdefault((c.domain, c.agent, c.rho_tp), set()).add(c.steps)
+        by.setdefault((c.domain, c.agent, c.session.rho_tp), set()).add(c.steps)
     # Table 2 and Figure 2 share one run per seed at Figure 2's horizon
     assert by[("pendulum", "ktd", 1.0)] == {5000} and by[("octopus", "bql-ps", 1.0)] == {12000}
     # Figure 3: pendulum at 2000 steps reuses the 5000-step rho = 1 runs; octopus at 12000
@@ -662,7 +662,7 @@ def test_run_takes_a_variant_and_refuses_an_unknown_one(capsys):
     assert got["variant"] == "UCB c = 8" and got["per_trial"] == want and got["overflowed"] == []
     with pytest.raises(SystemExit) as e:
         main(["run", "pendulum", "ktd", "--variant", "UCB c = 9", "--steps", "60", "--trials", "1", "--quiet"])
-    assert e.value.code == 2 and "variant must be one of" in capsys.readouterr().err
+    assert e.value.code == 2 and "argument --variant: must be one of" in capsys.readouterr().err
 
 
 def test_a_sweep_starts_its_trials_round_by_round_so_a_cut_short_one_is_balanced():
@@ -736,14 +736,14 @@ def test_the_family_plans_are_the_designs_of_the_committed_records():
             if float(r["label_budget"]) < 1.0 or r["agent"] == "ktd-fb":
                 stored.add((r["domain"], r["agent"], float(r["rho_tp"]), float(r["rho_tn"]), int(r["seed"]),
                             int(r["steps"]), float(r["label_budget"]), r["query"]))
-    planned = {(c.domain, c.agent, c.rho_tp, c.rho_tn, c.seed, c.steps, c.fields()["label_budget"],
+    planned = {(c.domain, c.agent, c.session.rho_tp, c.session.rho_tn, c.seed, c.steps, c.fields()["label_budget"],
                 c.fields()["query"]) for c in fewer_labels_plan(("pendulum", "mountain-car", "acrobot", "octopus"))}
     assert planned == stored
     plan = paper_scale_plan()
     assert {c.variant for c in plan} == {PAPER_SCALE_VARIANT}
     by = {}
     for c in plan:
-        by.setdefault((c.agent, c.rho_tp, c.steps), []).append(c.seed)
+        by.setdefault((c.agent, c.session.rho_tp, c.steps), []).append(c.seed)
     assert {k: sorted(v) for k, v in by.items()} == {
         **{(a, 1.0, 12000): list(range(40)) for a in ("ktd-fb", "ktd-fb-unknown", "ktd", "bql-ps")},
         **{("ktd-fb", r, 12000): list(range(40)) for r in (0.5, 0.6, 0.7, 0.8, 0.9)},

@@ -72,3 +72,53 @@ def test_the_built_in_presets_pass_their_own_check_and_name_what_people_see():
     for name, preset in PRESETS.items():
         check_preset(preset, name)
         assert preset.goal and len(preset.action_names) == preset.n_actions and preset.state_names
+
+
+# ------------------------------------------------------------ a setting checked once
+
+
+def test_the_trainers_accuracy_is_checked_once_on_its_way_to_the_agent(monkeypatch):
+    # What a check is counted by: the rule rho_tp, rho_tn obey (AgentConfig's check_rho).
+    # The session's configuration checks them when made; the trial, the session and the
+    # agent built from it take them as they are, and the agent ends with them.
+    import ktdfb.agents.config as config_module
+    from ktdfb.experiments.runner import TrialConfig, run_trial
+    from ktdfb.domains.presets import resolve_preset
+    from ktdfb.runs.session import Session, SessionConfig
+
+    seen = []
+    rule = config_module.check_rho
+
+    def counting(tp, tn):
+        seen.append((tp, tn))
+        return rule(tp, tn)
+
+    monkeypatch.setattr(config_module, "check_rho", counting)
+    cfg = TrialConfig(SessionConfig("pendulum", "ktd-fb", 0.8, 0.7, seed=3), steps=5)
+    assert seen.count((0.8, 0.7)) == 1
+    sess = Session(cfg.session.validate())
+    run_trial(cfg.validate())
+    assert seen.count((0.8, 0.7)) == 1
+    assert (sess.agent.config.rho_tp, sess.agent.config.rho_tn) == (0.8, 0.7)
+    # every other agent setting is the preset's
+    assert sess.agent.config == resolve_preset("pendulum").agent.changed(rho_tp=0.8, rho_tn=0.7)
+    with pytest.raises(ValueError, match=r"rho_tn must be a number in \[0, 1\], got 1.5"):
+        SessionConfig("pendulum", "ktd-fb", 0.8, 1.5)
+
+
+def test_an_agent_config_hands_on_only_the_accuracy_and_names_unknown_settings():
+    from ktdfb.agents.config import AgentConfig
+
+    base = AgentConfig(gamma=0.9, ucb_c=1.0, rho_tp=0.6)
+    told = base.with_accuracy_of(AgentConfig(gamma=0.5, rho_tp=0.9, rho_tn=0.8))
+    assert told == AgentConfig(gamma=0.9, ucb_c=1.0, rho_tp=0.9, rho_tn=0.8)
+    assert base.rho_tp == 0.6          # the original is frozen, unchanged
+    assert base.with_accuracy_of(AgentConfig(rho_tp=0.6)) is base
+    with pytest.raises(ValueError, match="other must be an AgentConfig"):
+        base.with_accuracy_of({"rho_tp": 0.9})
+    with pytest.raises(ValueError, match=r"unknown agent setting\(s\): \['learning_rate'\]"):
+        base.changed(learning_rate=0.1)
+    with pytest.raises(ValueError, match="gamma must be in"):
+        base.changed(gamma=2.0)
+    with pytest.raises(ValueError, match="sigma_r must be"):
+        AgentConfig(sigma_r=-1.0)

@@ -1,7 +1,9 @@
-"""The agents' settings: one frozen :class:`AgentConfig`, checked once by :meth:`AgentConfig.validate`."""
+"""The agents' settings: one frozen :class:`AgentConfig`, checked once, when it is made."""
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -58,7 +60,32 @@ class AgentConfig:
     history); fewer refits change the trajectory, since each stops at ``bqlps_maxiter``
     iterations (docs/agents.md, docs/performance.md)"""
 
+    def __post_init__(self):
+        self.validate()
+
+    def changed(self, **changes) -> AgentConfig:
+        """This configuration with ``changes`` (ValueError naming a setting that does not exist;
+        the result is checked as any configuration is, when made)."""
+        bad = set(changes) - set(self.__dataclass_fields__)
+        if bad:
+            raise ValueError(f"unknown agent setting(s): {sorted(bad)}")
+        return dataclasses.replace(self, **changes)
+
+    def with_accuracy_of(self, other: AgentConfig) -> AgentConfig:
+        """This configuration with ``other``'s ``rho_tp`` and ``rho_tn``, not checked again:
+        ``other`` checked them when it was made, and no other setting's check involves them
+        (how a session hands its trainer's accuracy to its agent)."""
+        if not isinstance(other, AgentConfig):
+            raise ValueError(f"other must be an AgentConfig, got {other!r}"[:200])
+        if (self.rho_tp, self.rho_tn) == (other.rho_tp, other.rho_tn):
+            return self
+        out = copy.copy(self)
+        object.__setattr__(out, "rho_tp", other.rho_tp)
+        object.__setattr__(out, "rho_tn", other.rho_tn)
+        return out
+
     def validate(self) -> AgentConfig:
+        """Every setting checked (ValueError naming it); run when the configuration is made."""
         def finite_pos(name, v, strict=True):
             if not (isinstance(v, (int, float)) and math.isfinite(v) and (v > 0 if strict else v >= 0)):
                 raise ValueError(f"{name} must be a finite number {'>' if strict else '>='} 0, got {v!r}")

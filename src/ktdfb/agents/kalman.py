@@ -129,13 +129,10 @@ class KTDAgent:
 
     def _configure(self, features, n_actions, dim, config, seed, overrides=None):
         """Everything but the posterior (which :meth:`_init_state` or a loaded file gives)."""
-        cfg = config or AgentConfig()
-        if overrides:
-            bad = set(overrides) - set(AgentConfig.__dataclass_fields__)
-            if bad:
-                raise ValueError(f"unknown agent setting(s): {sorted(bad)}")
-            cfg = AgentConfig(**{**asdict(cfg), **overrides})
-        self.config = cfg.validate()
+        cfg = AgentConfig() if config is None else config
+        if not isinstance(cfg, AgentConfig):
+            raise ValueError(f"config must be an AgentConfig, got {cfg!r}"[:200])
+        cfg = self.config = cfg.changed(**overrides) if overrides else cfg     # checked when made
         if not callable(features):
             raise ValueError("features must be callable: state -> Phi_s of shape (n_actions, dim)")
         self.features = features
@@ -913,7 +910,7 @@ def _read_agent_file(path, features, only=None):
         if isinstance(cfg.get("rho_grid"), list):
             cfg["rho_grid"] = tuple(cfg["rho_grid"])
         try:
-            meta["config"] = AgentConfig(**cfg).validate()
+            meta["config"] = AgentConfig(**cfg)
         except (TypeError, ValueError) as e:
             raise ValueError(f"settings that are not an agent's ({e})"[:300]) from None
         if len(meta["config"].rho_grid) > MAX_RHO_GRID:

@@ -186,7 +186,7 @@ def _agent_path(save_dir, cfg):
         return None
     from ..runs.evaluation import agent_file_name
 
-    return pathlib.Path(save_dir) / agent_file_name(cfg.domain, cfg.agent, cfg.rho_tp, cfg.rho_tn, cfg.seed,
+    return pathlib.Path(save_dir) / agent_file_name(cfg.domain, cfg.agent, cfg.session.rho_tp, cfg.session.rho_tn, cfg.seed,
                                                     cfg.steps, variant=cfg.variant, label_budget=cfg.label_budget,
                                                     query=cfg.query)
 
@@ -209,7 +209,7 @@ def _order(todo, configs, done) -> list:
     the longest first (a rough per-step cost model), so the last trial to start is a
     short one."""
     def cell(c):
-        return c.domain, c.agent, c.rho_tp, c.rho_tn, c.steps, c.variant, c.label_budget, c.query
+        return c.domain, c.agent, c.session.rho_tp, c.session.rho_tn, c.steps, c.variant, c.label_budget, c.query
 
     stored = Counter(cell(c) for c in configs if c.key in done)
     by_cell = defaultdict(list)

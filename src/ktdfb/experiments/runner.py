@@ -19,7 +19,6 @@ transition is not terminal for the agent (the arm did not reach a terminal state
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import hashlib
 import importlib.resources
@@ -77,16 +76,15 @@ class TrialConfig:
 
     domain = property(lambda self: self.session.domain)
     agent = property(lambda self: self.session.agent)
-    rho_tp = property(lambda self: self.session.rho_tp)
-    rho_tn = property(lambda self: self.session.rho_tn)
     seed = property(lambda self: self.session.seed)
     label_budget = property(lambda self: self.session.label_budget)
     query = property(lambda self: self.session.query)
 
-    def validate(self) -> TrialConfig:
+    def __post_init__(self):
+        """Checked when made (ValueError naming the field); the session checked itself when it
+        was made, and its domain is resolved by :meth:`validate`."""
         if not isinstance(self.session, SessionConfig):
-            raise ValueError(f"session must be a SessionConfig, got {self.session!r}")
-        self.session.validate()          # domain, agent, rho, seed
+            raise ValueError(f"session must be a SessionConfig, got {self.session!r}"[:200])
         if self.session.window != 0:
             raise ValueError(f"a trial's session has window 0 (its trainer answers at once), got {self.session.window!r}")
         positive_int("steps", self.steps)
@@ -99,13 +97,18 @@ class TrialConfig:
         if v.agents is not None and self.agent not in v.agents:
             raise ValueError(f"variant {self.variant!r} changes only the trials of {', '.join(v.agents)}; "
                              f"agent {self.agent!r} would run its default trial")
+
+    def validate(self) -> TrialConfig:
+        """The domain resolved (ValueError naming it); the fields were checked when made."""
+        self.session.validate()
         return self
 
     def fields(self) -> dict:
         """The flat configuration a record holds (and its key names, with the code):
         domain, agent, rho_tp, rho_tn, seed, steps, variant, and the label budget and its
         query rule (the rule is ``""`` where the budget is 1: every step is asked)."""
-        return {"domain": self.domain, "agent": self.agent, "rho_tp": self.rho_tp, "rho_tn": self.rho_tn,
+        return {"domain": self.domain, "agent": self.agent, "rho_tp": self.session.rho_tp,
+                "rho_tn": self.session.rho_tn,
                 "seed": self.seed, "steps": self.steps, "variant": self.variant,
                 "label_budget": float(self.label_budget), "query": self.query if self.label_budget < 1.0 else ""}
 
@@ -178,18 +181,18 @@ def run_trial(cfg: TrialConfig, *, progress=None, save_agent=None) -> dict:
     or without it).  ``save_agent``: a path where the final agent is written
     (:func:`ktdfb.runs.evaluation.save_trained`).
     """
-    cfg.validate()
+    if not isinstance(cfg, TrialConfig):
+        raise ValueError(f"cfg must be a TrialConfig, got {cfg!r}"[:200])
     # a budget is spread over the trial (its key already names the length)
-    session = dataclasses.replace(cfg.session, horizon=cfg.steps) if cfg.session.asks else cfg.session
     if cfg.variant:
         v = find_variant(cfg.domain, cfg.variant)
-        sess = Session(session, preset=v.preset(), agent_overrides=v.agent_changes)
+        sess = Session(cfg.session, preset=v.preset(), agent_overrides=v.agent_changes, horizon=cfg.steps)
         policy = v.trainer_policy() if sess.agent.uses_feedback else None
     else:
-        sess = Session(session)
+        sess = Session(cfg.session, horizon=cfg.steps)
         policy = reference_policy(cfg.domain) if sess.agent.uses_feedback else None
-    trainer = None if policy is None else SimulatedTrainer(policy, cfg.rho_tp, cfg.rho_tn, seed=sess.trainer_seed,
-                                                           n_actions=sess.agent.n_actions)
+    trainer = None if policy is None else SimulatedTrainer(policy, cfg.session.rho_tp, cfg.session.rho_tn,
+                                                           seed=sess.trainer_seed, n_actions=sess.agent.n_actions)
     every = max(1, cfg.steps // 100)
     overflow = 0
     t0, c0 = time.perf_counter(), time.thread_time()

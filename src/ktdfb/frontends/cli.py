@@ -89,7 +89,29 @@ MAX_TRIALS = 100_000
 MAX_JOBS = _cores()
 """--jobs: at most one worker per core this process may use (each holds a copy of the
 agent's state: 0.3 GB for the octopus' KTD+FB, 2 GB for its unknown-accuracy agent)"""
-_rho = _bounded(float, 0.0, 1.0, "a number in [0, 1]")
+
+
+def _number(text: str) -> float:
+    """An argparse type: a number, parsed only; the configuration it goes into checks its
+    range (:func:`_config_error` names the option)."""
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+
+
+_OPTIONS = ("rho_tp", "rho_tn", "seed", "steps", "variant", "window", "label_budget", "query")
+"""configuration fields the commands take as options of the same name (``--rho-tp``)"""
+
+
+def _config_error(e: ValueError) -> SystemExit:
+    """A configuration's ValueError as a one-line argument error naming the option, where it
+    names one of :data:`_OPTIONS` (``rho_tp must be ...`` -> ``argument --rho-tp: must be ...``)."""
+    msg = str(e)
+    name, _, rest = msg.partition(" ")
+    if name in _OPTIONS:
+        msg = f"argument --{name.replace('_', '-')}: {rest}"
+    return _bad_argument(msg)
 
 
 def _budget(text: str) -> float:
@@ -198,8 +220,8 @@ def _sweep_commands(command):
     r.add_argument("agent", choices=AGENT_NAMES, metavar="AGENT", help=", ".join(AGENT_NAMES))
     r.add_argument("--steps", type=_steps, default=2000, help="steps per trial (default 2000)")
     r.add_argument("--trials", type=_trials, default=100, help="trials (seeds seed..seed+trials-1; default 100)")
-    r.add_argument("--rho-tp", type=_rho, default=1.0, help="trainer true-positive rate in [0, 1] (default 1)")
-    r.add_argument("--rho-tn", type=_rho, default=1.0, help="trainer true-negative rate in [0, 1] (default 1)")
+    r.add_argument("--rho-tp", type=_number, default=1.0, help="trainer true-positive rate in [0, 1] (default 1)")
+    r.add_argument("--rho-tn", type=_number, default=1.0, help="trainer true-negative rate in [0, 1] (default 1)")
     r.add_argument("--seed", type=_seed, default=0, help="first trial seed (default 0)")
     r.add_argument("--variant", default="", metavar="NAME",
                    help="a deviation variant of the domain's settings (ktdfb.experiments.variants; an unknown "
@@ -238,9 +260,9 @@ def _live_command(command):
     lv.add_argument("--window", type=_nonneg, default=10,
                     help="steps a label may come late and still reach its step's update (default 10)")
     lv.add_argument("--seed", type=_seed, default=0, help="session seed: environment, agent (default 0)")
-    lv.add_argument("--rho-tp", type=_rho, default=1.0,
+    lv.add_argument("--rho-tp", type=_number, default=1.0,
                     help="true-positive rate the known-accuracy agent (--agent ktd-fb) assumes (default 1)")
-    lv.add_argument("--rho-tn", type=_rho, default=1.0,
+    lv.add_argument("--rho-tn", type=_number, default=1.0,
                     help="true-negative rate the known-accuracy agent assumes (default 1)")
     lv.add_argument("--max-steps", type=_steps, default=None, help="end the session after N steps")
     _budget_options(lv)
@@ -417,7 +439,7 @@ CONNECT_TIMEOUT_S = 20
 
 
 def _sweep(cfgs, args) -> dict:
-    """Run the configs (skipping stored ones): the configs checked and the cluster reached
+    """Run the configs (skipping stored ones): their domains resolved and the cluster reached
     before the store is opened (a bad argument creates no file), the store closed after.
     An interrupt (Ctrl-C, SIGTERM) stops the workers and says what is kept; trials the
     store refused are reported with the file that holds them (exit 1)."""
@@ -458,14 +480,19 @@ def _sweep(cfgs, args) -> dict:
 
 def cmd_run(args) -> int:
     from ..experiments.runner import TrialConfig
+    from ..runs.session import SessionConfig
 
     if args.seed + args.trials - 1 > SEED_MAX:
         raise _bad_argument(f"--seed {args.seed} with --trials {args.trials}: the last seed would "
                          f"pass 2**63 - 1")
     _check_store_path(args.store)
-    cfgs = [TrialConfig.of(args.domain, args.agent, args.rho_tp, args.rho_tn, args.seed + i, args.steps,
-                           variant=args.variant, label_budget=args.label_budget, query=args.query)
-            for i in range(args.trials)]
+    try:       # each configuration checks itself as it is made
+        cfgs = [TrialConfig(SessionConfig(args.domain, args.agent, args.rho_tp, args.rho_tn, args.seed + i,
+                                          label_budget=args.label_budget, query=args.query),
+                            args.steps, args.variant)
+                for i in range(args.trials)]
+    except ValueError as e:
+        raise _config_error(e) from None
     t0 = time.time()
     res = _sweep(cfgs, args)
     overflowed = [c.seed for c in cfgs if res[c.key].get("overflow")]
@@ -596,7 +623,7 @@ def cmd_live(args) -> int:
         cfg = SessionConfig(args.domain, args.agent, args.rho_tp, args.rho_tn, args.seed, args.window,
                             label_budget=args.label_budget, query=args.query).validate()
     except ValueError as e:
-        raise _bad_argument(str(e)) from None
+        raise _config_error(e) from None
     try:
         loopback = is_loopback(args.host)
     except OSError as e:

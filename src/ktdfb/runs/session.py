@@ -22,15 +22,17 @@ labels gives the same posterior bit for bit.
 
 from __future__ import annotations
 
+import functools
 import time
 from collections import deque
+import dataclasses
 from dataclasses import asdict, dataclass, field
 
 import gymnasium as gym
 import numpy as np
 
 from ..agents import AGENTS, make_agent
-from ..maths.feedback import check_rho
+from ..agents.config import AgentConfig
 from ..domains.presets import preset_named_by_data, resolve_preset
 from ..agents.queries import DEFAULT_QUERY, Asker, check_budget
 
@@ -73,18 +75,17 @@ class SessionConfig:
     """under a label budget: the steps the budget is spread over (a trial's length, a live
     session's step limit); None: :data:`ktdfb.agents.queries.DEFAULT_HORIZON`"""
 
-    def validate(self) -> SessionConfig:
-        resolve_preset(self.domain)    # ValueError naming it: neither built in nor importable
-        return self.check_fields()
-
-    def check_fields(self) -> SessionConfig:
-        """Every field but the domain's preset checked (ValueError naming the field): what a
-        configuration read from a store can be checked for before its domain is trusted."""
+    def __post_init__(self):
+        """Every field checked when the configuration is made (ValueError naming the field),
+        so a configuration that exists is a valid one and nothing downstream checks it again.
+        The domain is only checked to be a string: resolving it may import a user's module,
+        which :meth:`validate` does (a configuration read from a store is checked without
+        trusting its domain: :func:`ktdfb.domains.presets.preset_named_by_data`)."""
         if not isinstance(self.domain, str):
             raise ValueError(f"domain must be a string, got {self.domain!r}"[:200])
         if not isinstance(self.agent, str) or self.agent not in AGENTS:
             raise ValueError(f"agent must be one of {', '.join(sorted(AGENTS))}, got {self.agent!r}"[:200])
-        check_rho(self.rho_tp, self.rho_tn)
+        _ = self.accuracy     # rho_tp, rho_tn: checked here, once, by their own type
         if not (isinstance(self.seed, int) and not isinstance(self.seed, bool) and 0 <= self.seed <= SEED_MAX):
             raise ValueError(f"seed must be an integer in [0, 2**63 - 1] (a store holds it as a signed "
                              f"64-bit integer), got {self.seed!r}")
@@ -97,7 +98,19 @@ class SessionConfig:
         if self.label_budget < 1.0 and not AGENTS[self.agent].uses_feedback:
             raise ValueError(f"agent {self.agent!r} takes no labels: a label budget below 1 is for the agents "
                              "that learn from feedback")
+
+    def validate(self) -> SessionConfig:
+        """The domain resolved (ValueError naming it: neither built in nor importable); the
+        fields were checked when the configuration was made."""
+        resolve_preset(self.domain)
         return self
+
+    @functools.cached_property
+    def accuracy(self) -> AgentConfig:
+        """``rho_tp`` and ``rho_tn`` as the agent settings they are, checked by their type when
+        this configuration is made; the session's agent takes them from here as they are
+        (:meth:`ktdfb.agents.config.AgentConfig.with_accuracy_of`), unchecked again."""
+        return AgentConfig(rho_tp=self.rho_tp, rho_tn=self.rho_tn)
 
     @property
     def asks(self) -> bool:
@@ -108,7 +121,7 @@ class SessionConfig:
     @classmethod
     def from_dict(cls, data) -> SessionConfig:
         """The configuration a store logged (untrusted): a JSON object of this class's
-        fields, each checked (:meth:`check_fields`); its domain is not resolved here
+        fields, each checked (as any configuration is, when made); its domain is not resolved here
         (:func:`ktdfb.domains.presets.preset_named_by_data` decides whether it may be).  ValueError,
         one line, naming what is wrong."""
         if not isinstance(data, dict):
@@ -122,9 +135,7 @@ class SessionConfig:
             v = data.get(name, 1.0)
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ValueError(f"{name} must be a number in [0, 1], got {v!r}"[:200])
-        cfg = cls(**data)
-        cfg.check_fields()
-        return cfg
+        return cls(**data)      # each field checked as it is made
 
 
 @dataclass
@@ -162,19 +173,26 @@ class Session:
     """
 
     def __init__(self, config: SessionConfig, *, render_mode: str | None = None, on_close=None,
-                 preset=None, agent_overrides: dict | None = None):
+                 preset=None, agent_overrides: dict | None = None, horizon: int | None = None):
         """``preset`` / ``agent_overrides``: a variant of the domain's preset and agent
-        settings (studies of the paper's unstated settings); default: the preset as is."""
-        self.config = config.validate()
+        settings (studies of the paper's unstated settings); default: the preset as is.
+        ``horizon``: the steps a label budget is spread over where not ``config.horizon``
+        (a trial: its length)."""
+        if not isinstance(config, SessionConfig):
+            raise ValueError(f"config must be a SessionConfig, got {config!r}"[:200])
+        self.config = config      # checked when it was made
         self.preset = resolve_preset(config.domain) if preset is None else preset
         # the first three of four words: a fourth stream (the asker's) leaves them as they were
         env_seed, agent_seed, self.trainer_seed, asker_seed = (
             int(x) for x in np.random.SeedSequence(config.seed).generate_state(4))
         self.env = gym.make(self.preset.env_id, render_mode=render_mode, **self.preset.env_kwargs)
-        self.agent = make_agent(config.agent, self.preset.features(), config=self.preset.agent, seed=agent_seed,
-                                rho_tp=config.rho_tp, rho_tn=config.rho_tn, **(agent_overrides or {}))
+        base = (dataclasses.replace(self.preset.agent, **agent_overrides) if agent_overrides
+                else self.preset.agent)
+        self.agent = make_agent(config.agent, self.preset.features(), config=base.with_accuracy_of(config.accuracy),
+                                seed=agent_seed)
         self.on_close = on_close
-        self.asker = (Asker(config.label_budget, config.query, seed=asker_seed, horizon=config.horizon)
+        self.asker = (Asker(config.label_budget, config.query, seed=asker_seed,
+                            horizon=config.horizon if horizon is None else horizon)
                       if config.asks else None)
         self.labels_given = 0
         """labels the agent has absorbed (a trainer's answer, or a person's label)"""
