@@ -514,6 +514,7 @@ def test_a_hostile_csv_row_is_refused(tmp_path, column, value, match):
 @pytest.mark.parametrize("config,match", [
     ({"extra": 1}, "unknown"),
     ({"rho_tp": "0.9"}, "rho_tp must be a number"),
+    ({"rho_tn": "9" * 10**6}, "rho_tn must be a number"),      # a huge value: a short message
     ({"window": -1}, "window must be a non-negative integer"),
     ({"agent": ["ktd"]}, "agent must be one of"),
 ])
@@ -524,7 +525,8 @@ def test_a_hostile_session_configuration_is_one_line(tmp_path, capsys, config, m
     for argv in (["replay", "S", "--store", str(path)], ["evaluate", "S", "--store", str(path)]):
         with pytest.raises(SystemExit) as e:
             main(argv)
-        assert match in _one_line(e, capsys, 2 if argv[0] == "evaluate" else 1), argv
+        line = _one_line(e, capsys, 2 if argv[0] == "evaluate" else 1)
+        assert match in line and len(line) < 500, argv
 
 
 def test_a_damaged_session_row_is_one_line(tmp_path, capsys):

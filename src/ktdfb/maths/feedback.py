@@ -54,7 +54,7 @@ def check_rho(rho_tp, rho_tn):
     for name, v in (("rho_tp", rho_tp), ("rho_tn", rho_tn)):
         if isinstance(v, (bool, np.bool_)) or not (isinstance(v, (int, float, np.integer, np.floating))
                                                    and 0.0 <= v <= 1.0):
-            raise ValueError(f"{name} must be a number in [0, 1], got {v!r}")
+            raise ValueError(f"{name} must be a number in [0, 1], got {v!r}"[:200])
     return float(rho_tp), float(rho_tn)
 
 

@@ -131,10 +131,6 @@ class SessionConfig:
         if extra or missing:
             raise ValueError(f"a session configuration has the fields {', '.join(sorted(names))}: "
                              f"unknown {sorted(extra)[:5]}, missing {sorted(missing)}"[:300])
-        for name in ("rho_tp", "rho_tn"):
-            v = data.get(name, 1.0)
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise ValueError(f"{name} must be a number in [0, 1], got {v!r}"[:200])
         return cls(**data)      # each field checked as it is made
 
 
