@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from ..agents import AGENTS
 from ..agents.queries import DEFAULT_QUERY
+from ..domains.presets import CLASSIC_DOMAINS, DOMAINS
 from .analysis import horizons
 from .fewer_labels import BUDGETS, RULES, STEPS
 from .runner import TrialConfig
@@ -113,13 +114,13 @@ def _deviation_plan():
 
 FAMILIES = (
     ("Table 2, Figures 2-3: the classic domains", "ktdfb reproduce all --store full.sqlite --out full",
-     lambda: reproduce_plan("all", ("pendulum", "mountain-car", "acrobot"))[0]),
+     lambda: reproduce_plan("all", CLASSIC_DOMAINS)[0]),
     ("the octopus (default settings)", "ktdfb reproduce all --domains octopus --store octopus.sqlite --out octopus",
      lambda: reproduce_plan("all", ("octopus",))[0]),
     ("the octopus at the paper's scale", "ktdfb reproduce paper-scale --store paper_scale.sqlite --out paper_scale",
      paper_scale_plan),
-    ("fewer labels", "ktdfb reproduce fewer-labels --domains pendulum mountain-car acrobot octopus "
-     "--store fewer.sqlite --out fewer", lambda: fewer_labels_plan(("pendulum", "mountain-car", "acrobot", "octopus"))),
+    ("fewer labels", f"ktdfb reproduce fewer-labels --domains {' '.join(DOMAINS)} "
+     "--store fewer.sqlite --out fewer", lambda: fewer_labels_plan(DOMAINS)),
     ("deviations (KTD+FB and KTD)", "python -m ktdfb.experiments.deviations --store deviations.sqlite",
      _deviation_plan),
 )

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 
-from ..domains.presets import DOMAINS
+from ..domains.presets import CLASSIC_DOMAINS, DOMAINS
 from .analysis import welch_from_stats
 from .cells import Cell, FEWER_IS_BETTER, PAPER_SCALE, SETTINGS, setting
 
@@ -128,7 +128,7 @@ def claims(cells, points, ktd3, adversarial, settings=DOMAINS) -> list[tuple[str
     ]
 
 
-PAPER_SCALE_SETTINGS = ("pendulum", "mountain-car", "acrobot", PAPER_SCALE)
+PAPER_SCALE_SETTINGS = (*CLASSIC_DOMAINS, PAPER_SCALE)
 """the paper's own scale: the classic domains, and the octopus at the setting that gives
 the paper's counts"""
 
