@@ -124,3 +124,10 @@ def test_the_store_knows_nothing_of_domains_or_agents():
     (``experiments.records``), which alone looks at agents, domains and variants."""
     targets = {t for _, t in _imports("ktdfb.experiments.store", MODULES["ktdfb.experiments.store"])}
     assert targets <= {"ktdfb.experiments.records", "ktdfb.experiments.analysis"}, targets
+
+
+def test_the_tables_agent_order_is_the_registrys_agents():
+    from ktdfb.agents import AGENTS
+    from ktdfb.experiments.cells import AGENTS as ORDER
+
+    assert sorted(ORDER) == sorted(AGENTS) and len(set(ORDER)) == len(ORDER)

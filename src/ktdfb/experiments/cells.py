@@ -45,6 +45,7 @@ def setting(name: str) -> tuple[str, str]:
 
 
 AGENTS = ("ktd-fb", "ktd-fb-unknown", "ktd", "bql-ps")
+"""the agents of :data:`ktdfb.agents.AGENTS` in the order of the paper's Table 2 columns"""
 
 
 LABELS = DISPLAY_NAMES
