@@ -218,7 +218,14 @@ def test_dask_path_equals_local():
     (["run", "cartpole", "ktd"], "invalid choice"),
     (["run", "pendulum", "dqn"], "invalid choice"),
     (["run", "pendulum", "ktd", "--rho-tp", "1.5"], "argument --rho-tp: must be a number in [0, 1], got 1.5"),
-    (["run", "pendulum", "ktd", "--steps", "0"], "must be > 0"),
+    (["run", "pendulum", "ktd", "--steps", "0"], "argument --steps: must be a positive integer, got 0"),
+    (["run", "pendulum", "ktd", "--seed", "-1"], "argument --seed: must be an integer in [0, 2**63 - 1]"),
+    (["run", "pendulum", "ktd-fb", "--label-budget", "0"], "argument --label-budget: must be a number in (0, 1]"),
+    (["run", "pendulum", "ktd-fb", "--label-budget", "0.5", "--query", "psychic"],
+     "argument --query: must be one of active, uncertainty, early, random, got 'psychic'"),
+    (["run", "pendulum", "ktd", "--label-budget", "0.5"], "agent 'ktd' takes no labels"),
+    (["reproduce", "table2", "--quick", "--label-budget", "1.5", "--out", "/tmp/never"],
+     "argument --label-budget: must be a number"),
     (["run", "pendulum", "ktd", "--store", "/nonexistent/dir/s.sqlite"], "not writable"),
 ])
 def test_cli_bad_arguments(argv, match, capsys):

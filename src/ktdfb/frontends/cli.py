@@ -100,6 +100,14 @@ def _number(text: str) -> float:
         raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
 
 
+def _integer(text: str) -> int:
+    """An argparse type: an integer, parsed only (as :func:`_number`)."""
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+
+
 _OPTIONS = ("rho_tp", "rho_tn", "seed", "steps", "variant", "window", "label_budget", "query")
 """configuration fields the commands take as options of the same name (``--rho-tp``)"""
 
@@ -114,12 +122,6 @@ def _config_error(e: ValueError) -> SystemExit:
     return _bad_argument(msg)
 
 
-def _budget(text: str) -> float:
-    """An argparse type: a label budget in (0, 1]."""
-    v = _bounded(float, 0.0, 1.0, "a number in (0, 1]")(text)
-    if v <= 0.0:
-        raise argparse.ArgumentTypeError(f"must be in (0, 1], got {v}")
-    return v
 _positive = _bounded(int, 1, None, "a positive integer")
 _trials = _bounded(int, 1, MAX_TRIALS, "a positive integer")
 _jobs = _bounded(int, 1, MAX_JOBS, "a positive integer (at most this machine's cores)")
@@ -127,7 +129,6 @@ _steps = _bounded(int, 1, MAX_STEPS, "a positive integer")
 _episodes = _bounded(int, 1, MAX_EPISODES, "a positive integer")
 _episode_steps = _bounded(int, 1, MAX_EPISODE_STEPS, "a positive integer")
 _frames = _bounded(int, 1, MAX_FRAMES, "a positive integer")
-_nonneg = _bounded(int, 0, None, "a non-negative integer")
 _seed = _bounded(int, 0, SEED_MAX, "a non-negative integer")
 _port = _bounded(int, 1, 65535, "an integer port")
 _sps = _bounded(float, 0.2, 60.0, "a number of steps per second")
@@ -218,11 +219,11 @@ def _sweep_commands(command):
     r.add_argument("domain", type=_domain, metavar="DOMAIN",
                    help=f"{', '.join(DOMAINS)}, or package.module:name of a DomainPreset")
     r.add_argument("agent", choices=AGENT_NAMES, metavar="AGENT", help=", ".join(AGENT_NAMES))
-    r.add_argument("--steps", type=_steps, default=2000, help="steps per trial (default 2000)")
+    r.add_argument("--steps", type=_integer, default=2000, help="steps per trial (default 2000)")
     r.add_argument("--trials", type=_trials, default=100, help="trials (seeds seed..seed+trials-1; default 100)")
     r.add_argument("--rho-tp", type=_number, default=1.0, help="trainer true-positive rate in [0, 1] (default 1)")
     r.add_argument("--rho-tn", type=_number, default=1.0, help="trainer true-negative rate in [0, 1] (default 1)")
-    r.add_argument("--seed", type=_seed, default=0, help="first trial seed (default 0)")
+    r.add_argument("--seed", type=_integer, default=0, help="first trial seed (default 0)")
     r.add_argument("--variant", default="", metavar="NAME",
                    help="a deviation variant of the domain's settings (ktdfb.experiments.variants; an unknown "
                         "name lists the domain's; default: the default settings)")
@@ -257,9 +258,9 @@ def _live_command(command):
     lv.add_argument("--store", type=pathlib.Path, default=pathlib.Path("ktdfb-live.sqlite"),
                     help="SQLite store for the session log and the trained agent (default ktdfb-live.sqlite)")
     lv.add_argument("--steps-per-second", type=_sps, default=5.0, help="initial speed in [0.2, 60] (default 5)")
-    lv.add_argument("--window", type=_nonneg, default=10,
+    lv.add_argument("--window", type=_integer, default=10,
                     help="steps a label may come late and still reach its step's update (default 10)")
-    lv.add_argument("--seed", type=_seed, default=0, help="session seed: environment, agent (default 0)")
+    lv.add_argument("--seed", type=_integer, default=0, help="session seed: environment, agent (default 0)")
     lv.add_argument("--rho-tp", type=_number, default=1.0,
                     help="true-positive rate the known-accuracy agent (--agent ktd-fb) assumes (default 1)")
     lv.add_argument("--rho-tn", type=_number, default=1.0,
@@ -297,10 +298,10 @@ def _store_commands(command):
 
 
 def _budget_options(p):
-    p.add_argument("--label-budget", type=_budget, default=1.0, metavar="B",
+    p.add_argument("--label-budget", type=_number, default=1.0, metavar="B",
                    help="the share of steps the trainer is asked about, in (0, 1] (default 1: every step, the "
                         "paper's); for the agents that learn from feedback")
-    p.add_argument("--query", choices=QUERY_RULES, default=DEFAULT_QUERY, metavar="RULE",
+    p.add_argument("--query", default=DEFAULT_QUERY, metavar="RULE",
                    help=f"which steps to ask about under a budget: {', '.join(QUERY_RULES)} (default "
                         f"{DEFAULT_QUERY}: the label's expected information; docs/agents.md)")
 
@@ -536,8 +537,11 @@ def cmd_reproduce(args) -> int:
     _refuse_overlap({"--out": _report_outputs(args.out)}, {"--store": args.store})
     if args.what in ("paper-scale", "fewer-labels"):
         return _reproduce_family(args)
-    cfgs, hz, trials, rhos = reproduce_plan(args.what, args.domains, args.trials, args.quick,
-                                            label_budget=args.label_budget, query=args.query)
+    try:       # the plan's configurations check the label budget and rule
+        cfgs, hz, trials, rhos = reproduce_plan(args.what, args.domains, args.trials, args.quick,
+                                                label_budget=args.label_budget, query=args.query)
+    except ValueError as e:
+        raise _config_error(e) from None
     records, wall = _run_plan(cfgs, args)
     per = ", ".join(f"{d} {trials[d]}" for d in args.domains)
     head = (f"# Table 2 (reproduced)\n\n`ktdfb reproduce {args.what}"
