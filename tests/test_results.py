@@ -461,3 +461,24 @@ def test_mean_se_is_the_same_to_the_last_bit_in_any_order():
     ref = mean_se(x)
     for _ in range(20):
         assert mean_se(rng.permutation(x)) == ref
+
+
+def test_titles_and_table_notes_take_the_count_from_the_domains_preset(monkeypatch):
+    # a domain that counts failures, registered as built in: its titles and Table 2's
+    # note say so, with no list of domains that count failures anywhere but its preset
+    import dataclasses
+
+    from ktdfb.domains import presets
+    from ktdfb.experiments import cells
+    from ktdfb.experiments.plots import title
+    from ktdfb.experiments.tables import counts_note
+
+    falls = dataclasses.replace(presets.PRESETS["acrobot"], counts="failures")
+    monkeypatch.setitem(presets.PRESETS, "acrobot", falls)
+    assert cells.counts_of("acrobot") == "failures"
+    assert title("acrobot") == "Acrobot (failures)" and title("pendulum") == "Inverted pendulum (failures)"
+    assert title("octopus (2 sub-steps)") == "Octopus arm, paper's scale (successes)"
+    assert counts_note(["pendulum", "acrobot", "mountain-car"]) == \
+        "pendulum, acrobot failures (fewer is better), mountain-car successes (more is better)"
+    # a record's domain that is not built in is named, never imported
+    assert title("mypkg.mod:preset") == "mypkg.mod:preset" and cells.counts_of("mypkg.mod:preset") is None

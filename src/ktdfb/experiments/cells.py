@@ -15,11 +15,11 @@ import csv
 from dataclasses import dataclass, field
 
 from ..agents import DISPLAY_NAMES
-from ..domains.presets import DOMAINS, fewer_is_better
+from ..domains.presets import DOMAINS, PRESETS, fewer_is_better
 from .analysis import finished_at, horizons, mean_se, pooled
 from .plan import PAPER_SCALE_VARIANT
 
-__all__ = ["AGENTS", "PAPER_SCALE", "SETTINGS", "Cell", "Summary", "deviations", "figure2_curves", "figure3_adversarial",
+__all__ = ["AGENTS", "PAPER_SCALE", "SETTINGS", "Cell", "Summary", "counts_of", "deviations", "figure2_curves", "figure3_adversarial",
            "figure3_ktd", "figure3_points", "read_summaries", "seeds_text", "setting", "setting_horizons",
            "table2_cells"]
 
@@ -42,6 +42,13 @@ _SETTING = {PAPER_SCALE: ("octopus", PAPER_SCALE_VARIANT)}
 def setting(name: str) -> tuple[str, str]:
     """(domain, variant) of a setting of :data:`SETTINGS` (a domain: its default settings)."""
     return _SETTING.get(name, (name, ""))
+
+
+def counts_of(name: str) -> str | None:
+    """What a setting's domain counts, 'failures' or 'successes', from its built-in preset
+    (None for a domain that is not built in: a record's domain is data, never imported)."""
+    preset = PRESETS.get(setting(name)[0])
+    return None if preset is None else preset.counts
 
 
 AGENTS = ("ktd-fb", "ktd-fb-unknown", "ktd", "bql-ps")

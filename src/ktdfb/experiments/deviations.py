@@ -23,6 +23,7 @@ import sys
 from threadpoolctl import threadpool_limits
 
 from ..agents import AGENTS as AGENT_CLASSES
+from ..domains.presets import fewer_is_better
 from ..domains.references import evaluate_policy
 from .analysis import horizons
 from .backends import run_sweep
@@ -60,10 +61,11 @@ def _blind(v: Variant, agent: str) -> bool:
 
 def _reference_quality(variants: list[Variant]) -> list[str]:
     """Mean steps per episode of each distinct (domain, reference, environment) among the
-    variants that change one (the pendulum's reference is not used for it: it balances)."""
+    variants that change one (not in a domain that counts failures, as the pendulum does: its
+    reference balances, and an episode it finishes is a fall)."""
     lines, seen = [], set()
     for v in variants:
-        if v.domain == "pendulum" or (v.reference is None and "env_kwargs" not in v.preset_changes):
+        if fewer_is_better(v.domain) or (v.reference is None and "env_kwargs" not in v.preset_changes):
             continue
         key = (v.domain, json.dumps(v.reference, sort_keys=True), json.dumps(v.preset_changes.get("env_kwargs"),
                                                                              sort_keys=True))

@@ -182,7 +182,7 @@ def figure(cs, path) -> bool:
     False where there is nothing to draw."""
     from matplotlib.ticker import NullFormatter
 
-    from .plots import TITLES, pyplot
+    from .plots import pyplot, title
 
     domains = [d for d in STEPS if any(k[0] == d and k[4] < 1.0 for k in cs)]   # a domain with a budget run
     if not domains:
@@ -206,7 +206,7 @@ def figure(cs, path) -> bool:
                             label=f"{label}, {rule}")
         ax.set_xscale("log")
         ax.xaxis.set_minor_formatter(NullFormatter())   # a span under a decade labels its minor ticks
-        ax.set_title(TITLES.get(dom, dom) + f", {STEPS[dom]} steps")
+        ax.set_title(title(dom) + f", {STEPS[dom]} steps")
         ax.set_xlabel("labels given per trial")
         ax.set_ylabel("finished episodes")
         ax.grid(alpha=0.3)

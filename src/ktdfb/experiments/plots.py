@@ -8,16 +8,23 @@ import numpy as np
 
 from ..agents import DISPLAY_NAMES
 from .analysis import curve_stats, finished_at, group, mean_se
-from .cells import AGENTS, SETTINGS, setting_horizons
+from .cells import AGENTS, PAPER_SCALE, SETTINGS, counts_of, setting_horizons
 
-__all__ = ["draw_curve", "draw_results", "figure2", "figure2_axes", "figure3", "figure3_panel", "pyplot"]
+__all__ = ["draw_curve", "draw_results", "figure2", "figure2_axes", "figure3", "figure3_panel", "pyplot", "title"]
 
 _COLOURS = {"ktd-fb": "tab:red", "ktd-fb-unknown": "tab:orange", "bql-ps": "tab:blue", "ktd": "tab:gray"}
 AGENT_STYLE = {a: (DISPLAY_NAMES[a], c) for a, c in _COLOURS.items()}
 """each agent's (name, colour) in the figures, in the order they are drawn"""
-TITLES = {"pendulum": "Inverted pendulum (failures)", "mountain-car": "Mountain car (successes)",
-          "acrobot": "Acrobot (successes)", "octopus": "Octopus arm (successes)",
-          "octopus (2 sub-steps)": "Octopus arm, paper's scale (successes)"}
+TITLES = {"pendulum": "Inverted pendulum", "mountain-car": "Mountain car", "acrobot": "Acrobot",
+          "octopus": "Octopus arm", PAPER_SCALE: "Octopus arm, paper's scale"}
+"""each setting's name in the figures (:func:`title` adds what its domain counts)"""
+
+
+def title(name: str) -> str:
+    """A panel's title: the setting's name and what its domain counts, e.g. 'Inverted pendulum
+    (failures)' (:func:`ktdfb.experiments.cells.counts_of`)."""
+    counts = counts_of(name)
+    return TITLES.get(name, name) + ("" if counts is None else f" ({counts})")
 
 
 def pyplot():
@@ -45,7 +52,7 @@ def draw_curve(ax, agent, label, t, mean, se) -> None:
 
 def figure2_axes(ax, domain) -> None:
     """Figure 2's title, axis labels and grid for one domain's panel."""
-    ax.set_title(TITLES.get(domain, domain))
+    ax.set_title(title(domain))
     ax.set_xlabel("time step")
     ax.set_ylabel("finished episodes")
     ax.grid(alpha=0.3)
@@ -56,7 +63,7 @@ def figure3_panel(ax, domain, rhos, means, ses, steps) -> None:
     one s.e. bars."""
     ax.errorbar(rhos, means, yerr=ses, marker="o", color="tab:red", capsize=3, lw=1.5)
     ax.axvline(0.5, color="gray", lw=0.8, ls=":")
-    ax.set_title(TITLES.get(domain, domain))
+    ax.set_title(title(domain))
     ax.set_xlabel("rho_TP = rho_TN (< 0.5: adversarial)")
     ax.set_ylabel(f"finished episodes in {steps} steps")
     ax.grid(alpha=0.3)

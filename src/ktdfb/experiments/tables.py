@@ -10,9 +10,9 @@ import statistics
 
 from ..domains.presets import DOMAINS
 from .analysis import PAPER_TABLE2, welch_from_stats
-from .cells import AGENTS, Cell, LABELS, SETTINGS, SUMMARY_COLUMNS, setting_horizons, setting
+from .cells import AGENTS, Cell, LABELS, SETTINGS, SUMMARY_COLUMNS, counts_of, setting_horizons, setting
 
-__all__ = ["claims_markdown", "cost_markdown", "families_markdown", "deviations_markdown", "figure2_csv", "figure3_csv", "table2_markdown"]
+__all__ = ["claims_markdown", "cost_markdown", "counts_note", "families_markdown", "deviations_markdown", "figure2_csv", "figure3_csv", "table2_markdown"]
 
 
 def _fmt(c: Cell) -> str:
@@ -29,6 +29,16 @@ def _csv(rows) -> str:
     buf = io.StringIO()
     csv.writer(buf, lineterminator="\n").writerows(rows)
     return buf.getvalue()
+
+
+def counts_note(settings) -> str:
+    """What each setting's domain counts, from its preset, the settings of one count together:
+    'pendulum failures (fewer is better), mountain-car, acrobot successes (more is better)'."""
+    by: dict[str, list[str]] = {}
+    for name in settings:
+        by.setdefault(counts_of(name) or "episodes", []).append(name)
+    better = {"failures": " (fewer is better)", "successes": " (more is better)"}
+    return ", ".join(f"{', '.join(names)} {what}{better.get(what, '')}" for what, names in by.items())
 
 
 def table2_markdown(cells, domains=SETTINGS) -> tuple[str, str]:
@@ -50,7 +60,7 @@ def table2_markdown(cells, domains=SETTINGS) -> tuple[str, str]:
             rows.append([d, a, repr(c.mean), repr(c.se), c.trials, repr(pm), repr(pse), repr(ratio), repr(p),
                          "; ".join(c.sources)])
     at = ", ".join(f"{d} {setting_horizons(d)['table2']}" for d in domains)
-    note = ("\nCounts: pendulum failures (fewer is better), other domains successes (more is better); finished "
+    note = (f"\nCounts: {counts_note(domains)}; finished "
             f"episodes after the first steps ({at}) with a perfect trainer (rho_tp = rho_tn = 1). "
             "p: Welch's two-sided t-test against KTD+FB.\n")
     return "\n".join(lines) + "\n" + note, _csv(rows)
