@@ -2,18 +2,28 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+DEMO_STAMP := $(VENV)/.installed-demo
+# no byte-compiling of every installed module (12 s of a fresh install, measured): Python
+# compiles what it imports, on first import
+PIP_INSTALL := $(BIN)/python -m pip install --quiet --no-compile
 
 .PHONY: venv install test test-slow lint demo results bench api-docs clean clean-cache
 
 venv: $(BIN)/python
 
+# the pip a Python >= 3.11 venv ships (>= 22.3) installs the package editable (PEP 660)
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
 
+# everything the tests, the linter and the docs use
 $(STAMP): $(BIN)/python pyproject.toml
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(PIP_INSTALL) -e '.[dev]'
 	touch $(STAMP)
+
+# what the demo uses: the package and matplotlib (its figures)
+$(DEMO_STAMP): $(BIN)/python pyproject.toml
+	$(PIP_INSTALL) -e '.[plot]'
+	touch $(DEMO_STAMP)
 
 install: $(STAMP)
 
@@ -29,7 +39,7 @@ test-slow: $(STAMP)
 	$(BIN)/python -m pytest -m slow
 
 # the main job on embedded defaults: the quick Table 2 / Figures 2-3 reproduction
-demo: $(STAMP)
+demo: $(DEMO_STAMP)
 	$(BIN)/python -m ktdfb.frontends.demo --out results/demo
 
 # docs/results' tables, figures and docs/reproduction.md's blocks from the committed records
