@@ -799,3 +799,28 @@ def test_reproduce_family_arguments_are_checked(tmp_path, capsys):
             main(["reproduce", *argv, "--out", str(tmp_path / "o"), "--store", str(tmp_path / "s.sqlite")])
         assert e.value.code == 2 and text in capsys.readouterr().err
     assert not (tmp_path / "o").exists() and not (tmp_path / "s.sqlite").exists()
+
+
+def test_a_sweeps_eta_is_measured_from_its_first_steps_not_from_the_compilation(monkeypatch):
+    # the first run compiles for a minute before any step: an ETA from the start would
+    # read hours; measured from the first progress it reads the trials' own rate
+    import io
+
+    from ktdfb.experiments import backends
+
+    clock = [1000.0]
+    monkeypatch.setattr(backends.time, "time", lambda: clock[0])
+
+    class Trial:
+        def __init__(self, key):
+            self.key, self.steps = key, 100
+
+    todo = [Trial("a"), Trial("b")]
+    out = io.StringIO()
+    progress = backends.Progress(todo, file=out)
+    clock[0] += 60.0                 # compiling: no step
+    progress.advance("a", 10)
+    clock[0] += 10.0                 # 90 more steps in 10 s: 9 steps/s, 100 steps left
+    progress.trial_done(todo[0])
+    assert out.getvalue().strip().splitlines()[-1].endswith(
+        "trials 1/2 finished, steps 100/200 (50%), elapsed 70 s, eta 11 s")

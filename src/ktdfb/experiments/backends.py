@@ -115,6 +115,9 @@ class Progress:
         self.bar = None
         self.quiet = quiet or not todo
         self._last_line = self.t0
+        self._first: tuple[float, int] | None = None
+        """(time, steps) of the first progress: the rate is measured from there, not from the
+        start, which the first run's kernel compilation would weigh on"""
         if not self.quiet and self.file.isatty():
             from tqdm import tqdm
 
@@ -130,6 +133,8 @@ class Progress:
         if self.quiet or delta <= 0:
             return
         self.steps[key] = steps_done
+        if self._first is None:
+            self._first = (time.time(), sum(self.steps.values()))
         if self.bar is not None:
             self.bar.update(delta)
         elif time.time() - self._last_line >= self.PLAIN_EVERY_S:
@@ -149,7 +154,9 @@ class Progress:
         self._last_line = now = time.time()
         done = sum(self.steps.values())
         el = now - self.t0
-        eta = f"{el / done * (self.total - done):.0f} s" if done else "?"
+        eta = "?"
+        if self._first is not None and done > self._first[1] and now > self._first[0]:
+            eta = f"{(now - self._first[0]) / (done - self._first[1]) * (self.total - done):.0f} s"
         print(f"ktdfb: trials {self.trials_done}/{self.n_trials} finished, steps {done}/{self.total} "
               f"({100 * done / self.total:.0f}%), elapsed {el:.0f} s, eta {eta}", file=self.file, flush=True)
 
