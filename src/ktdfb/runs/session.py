@@ -25,7 +25,6 @@ from __future__ import annotations
 import functools
 import time
 from collections import deque
-import dataclasses
 from dataclasses import asdict, dataclass, field
 
 import gymnasium as gym
@@ -182,8 +181,7 @@ class Session:
         env_seed, agent_seed, self.trainer_seed, asker_seed = (
             int(x) for x in np.random.SeedSequence(config.seed).generate_state(4))
         self.env = gym.make(self.preset.env_id, render_mode=render_mode, **self.preset.env_kwargs)
-        base = (dataclasses.replace(self.preset.agent, **agent_overrides) if agent_overrides
-                else self.preset.agent)
+        base = self.preset.agent.changed(**agent_overrides) if agent_overrides else self.preset.agent
         self.agent = make_agent(config.agent, self.preset.features(), config=base.with_accuracy_of(config.accuracy),
                                 seed=agent_seed)
         self.on_close = on_close
