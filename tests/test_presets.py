@@ -122,3 +122,15 @@ def test_an_agent_config_hands_on_only_the_accuracy_and_names_unknown_settings()
         base.changed(gamma=2.0)
     with pytest.raises(ValueError, match="sigma_r must be"):
         AgentConfig(sigma_r=-1.0)
+
+
+def test_a_sessions_variant_settings_are_checked_by_the_agent_config():
+    from ktdfb.runs.session import Session, SessionConfig
+
+    cfg = SessionConfig("pendulum", "ktd-fb", 0.9, 0.9)
+    with pytest.raises(ValueError, match=r"unknown agent setting\(s\): \['nope'\]"):
+        Session(cfg, agent_overrides={"nope": 1})
+    with pytest.raises(ValueError, match="ucb_c must be"):
+        Session(cfg, agent_overrides={"ucb_c": -1.0})
+    sess = Session(cfg, agent_overrides={"ucb_c": 8.0})
+    assert (sess.agent.config.ucb_c, sess.agent.config.rho_tp) == (8.0, 0.9)
