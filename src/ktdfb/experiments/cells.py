@@ -15,7 +15,7 @@ import csv
 from dataclasses import dataclass, field
 
 from ..agents import DISPLAY_NAMES
-from ..domains.presets import DOMAINS, PRESETS, fewer_is_better
+from ..domains.presets import DOMAINS, PRESETS
 from .analysis import finished_at, horizons, mean_se, pooled
 from .plan import PAPER_SCALE_VARIANT
 
@@ -56,10 +56,6 @@ AGENTS = ("ktd-fb", "ktd-fb-unknown", "ktd", "bql-ps")
 
 
 LABELS = DISPLAY_NAMES
-
-
-# the domains whose count is of failures (the pendulum): fewer is better; the others count successes
-FEWER_IS_BETTER = {d for d in DOMAINS if fewer_is_better(d)}
 
 
 SUMMARY_COLUMNS = ("figure", "domain", "agent", "variant", "rho_tp", "rho_tn", "step", "mean", "se", "trials",

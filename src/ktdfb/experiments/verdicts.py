@@ -7,7 +7,7 @@ import math
 
 from ..domains.presets import CLASSIC_DOMAINS, DOMAINS
 from .analysis import welch_from_stats
-from .cells import Cell, FEWER_IS_BETTER, PAPER_SCALE, SETTINGS, setting
+from .cells import Cell, PAPER_SCALE, SETTINGS, counts_of
 
 __all__ = ["ALPHA", "PAPER_SCALE_SETTINGS", "claims", "claims_both"]
 
@@ -16,7 +16,7 @@ ALPHA = 0.05            # a claim of a difference holds at two-sided p < ALPHA
 
 
 def _better(domain, a: Cell, b: Cell) -> bool:
-    return a.mean < b.mean if setting(domain)[0] in FEWER_IS_BETTER else a.mean > b.mean
+    return a.mean < b.mean if counts_of(domain) == "failures" else a.mean > b.mean
 
 
 def _settings_of(cells) -> list[str]:
