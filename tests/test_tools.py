@@ -21,6 +21,7 @@ from ktdfb.runs.evaluation import evaluate, load_trained
 from ktdfb.experiments.backends import Progress, run_sweep
 from ktdfb.experiments.runner import TrialConfig, run_trial
 from ktdfb.experiments.store import Store
+from ktdfb.agents import AGENTS
 from ktdfb.domains.presets import PRESETS, resolve_preset
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -53,6 +54,18 @@ def test_the_package_is_typed_and_licensed():
     assert meta["urls"] and (ROOT / "src" / "ktdfb" / "py.typed").is_file()
 
 
+def test_the_first_run_estimate_is_the_slowest_pair_measured():
+    from ktdfb.runs.warmup import FIRST_RUN_S, first_run_estimate
+
+    assert set(FIRST_RUN_S) == set(PRESETS) and all(set(row) == set(AGENTS) for row in FIRST_RUN_S.values())
+    assert first_run_estimate([]) == 0
+    assert first_run_estimate([("pendulum", "ktd")]) == FIRST_RUN_S["pendulum"]["ktd"]
+    both = [("pendulum", "ktd"), ("octopus", "ktd-fb")]
+    assert first_run_estimate(both) == max(FIRST_RUN_S["pendulum"]["ktd"], FIRST_RUN_S["octopus"]["ktd-fb"])
+    # a user's own domain counts as the agent's slowest built-in one
+    assert first_run_estimate([("my-domain", "bql-ps")]) == max(row["bql-ps"] for row in FIRST_RUN_S.values())
+
+
 def test_a_first_run_says_it_is_compiling(monkeypatch, capsys):
     import ktdfb.runs.warmup
 
@@ -60,7 +73,9 @@ def test_a_first_run_says_it_is_compiling(monkeypatch, capsys):
     main(["run", "pendulum", "ktd", "--steps", "20", "--trials", "1", "--jobs", "1", "--quiet"])
     assert "compiling kernels (first run only" not in capsys.readouterr().err    # --quiet says nothing
     main(["run", "pendulum", "ktd", "--steps", "20", "--trials", "1", "--jobs", "1"])
-    assert "compiling kernels (first run only" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "compiling kernels (first run only" in err
+    assert f"about {ktdfb.runs.warmup.FIRST_RUN_S['pendulum']['ktd']} s on 2 cores" in err   # this run's pair
     monkeypatch.undo()
     assert ktdfb.runs.warmup.kernels_cached()      # this suite has compiled them by now
 

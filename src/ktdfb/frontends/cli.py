@@ -458,7 +458,7 @@ def _sweep(cfgs, args) -> dict:
         raise _bad_argument(f"--spill {args.spill}: " + ("needs --store" if args.store is None
                                                          else "not a writable folder"))
     client = _connect(args.address) if args.address else None
-    _say_if_compiling(args.quiet, {c.agent for c in cfgs})
+    _say_if_compiling(args.quiet, {(c.domain, c.agent) for c in cfgs})
     store = _open_store(args.store)
     try:
         return run_sweep(cfgs, store=store, jobs=args.jobs, address=client, quiet=args.quiet,
@@ -646,7 +646,7 @@ def cmd_live(args) -> int:
         if e.errno in (None, errno.EADDRNOTAVAIL):
             raise _bad_argument(e.strerror or str(e)) from None
         raise SystemExit(f"ktdfb: error: {e.strerror}") from None
-    _say_if_compiling(agents=(args.agent,))
+    _say_if_compiling(pairs=((args.domain, args.agent),))
     store = _open_store(args.store)
     try:
         runner = LiveRunner(cfg, steps_per_second=args.steps_per_second, store=store, max_steps=args.max_steps)
@@ -824,13 +824,13 @@ def cmd_replay(args) -> int:
     return 0 if same else 1
 
 
-def _say_if_compiling(quiet=False, agents=()):
+def _say_if_compiling(quiet=False, pairs=()):
     """Say so, and about how long it takes, before numba compiles the kernels (once; then
     they load from its cache)."""
     from ..runs.warmup import first_run_estimate, kernels_cached
 
     if not quiet and not kernels_cached():
-        est = first_run_estimate(agents or AGENT_NAMES)
+        est = first_run_estimate(pairs)
         print(f"ktdfb: compiling kernels (first run only on this machine, then loaded from numba's cache): "
               f"about {est} s on 2 cores (one worker compiles while the others wait)", file=sys.stderr, flush=True)
 

@@ -15,7 +15,12 @@ __all__: list[str] = []
 # the first run of each built-in domain and agent on an empty cache, in seconds, on a
 # 2-core machine (benchmarks/compile.py, docs/performance.md "First run"): most of it is
 # numba compiling the feedback kernel and the truncated-normal engine it calls
-FIRST_RUN_S = {"ktd": 5, "ktd-fb": 61, "ktd-fb-unknown": 91, "bql-ps": 44}
+FIRST_RUN_S = {
+    "pendulum": {"ktd": 2, "ktd-fb": 38, "ktd-fb-unknown": 50, "bql-ps": 20},
+    "mountain-car": {"ktd": 2, "ktd-fb": 41, "ktd-fb-unknown": 51, "bql-ps": 22},
+    "acrobot": {"ktd": 2, "ktd-fb": 37, "ktd-fb-unknown": 46, "bql-ps": 20},
+    "octopus": {"ktd": 8, "ktd-fb": 64, "ktd-fb-unknown": 107, "bql-ps": 65},
+}
 
 # the modules that define cached kernels (numba writes MODULE.FUNCTION-LINE.pyXY.nbi
 # beside them, in __pycache__)
@@ -38,10 +43,13 @@ def kernels_cached() -> bool:
     return True
 
 
-def first_run_estimate(agents) -> int:
-    """Seconds the kernels of a first run of ``agents`` take to compile, about (the most
-    measured over the built-in domains: :data:`FIRST_RUN_S`)."""
-    return max((FIRST_RUN_S.get(a, max(FIRST_RUN_S.values())) for a in agents), default=0)
+def first_run_estimate(pairs) -> int:
+    """Seconds the kernels of a first run of ``pairs`` ((domain, agent) each) take to
+    compile, about: the most measured (:data:`FIRST_RUN_S`) over the pairs; a domain
+    not measured (a user's own) counts as the agent's slowest built-in one."""
+    slowest = {a: max(row[a] for row in FIRST_RUN_S.values()) for a in next(iter(FIRST_RUN_S.values()))}
+    worst = max(slowest.values())
+    return max((FIRST_RUN_S.get(d, slowest).get(a, worst) for d, a in pairs), default=0)
 
 
 _WARM: set = set()
