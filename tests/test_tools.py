@@ -66,6 +66,24 @@ def test_the_first_run_estimate_is_the_slowest_pair_measured():
     assert first_run_estimate([("my-domain", "bql-ps")]) == max(row["bql-ps"] for row in FIRST_RUN_S.values())
 
 
+def test_compile_fills_the_cache_for_each_pair_asked(monkeypatch, capsys):
+    import ktdfb.runs.warmup
+
+    assert main(["compile", "--domains", "pendulum", "--agents", "ktd"]) == 0     # the real work
+    assert "[1/1] pendulum ktd (up to about" in capsys.readouterr().out
+    done = []
+    monkeypatch.setattr(ktdfb.runs.warmup, "compile_once", lambda d, a: done.append((d, a)))
+    assert main(["compile", "--domains", "acrobot", "pendulum", "acrobot", "--agents", "bql-ps", "ktd"]) == 0
+    assert done == [("acrobot", "bql-ps"), ("acrobot", "ktd"), ("pendulum", "bql-ps"), ("pendulum", "ktd")]
+    out = capsys.readouterr().out
+    assert "[4/4] pendulum ktd (up to about" in out and "ktdfb compile: done in" in out
+    main(["compile"])
+    assert len(done) == 4 + len(PRESETS) * len(AGENTS)          # default: every built-in domain and agent
+    with pytest.raises(SystemExit) as e:
+        main(["compile", "--agents", "ktd-nope"])
+    assert e.value.code == 2 and "ktd-nope" in capsys.readouterr().err
+
+
 def test_a_first_run_says_it_is_compiling(monkeypatch, capsys):
     import ktdfb.runs.warmup
 

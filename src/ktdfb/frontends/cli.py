@@ -179,6 +179,10 @@ _EXAMPLES = {
     "evaluate": """examples:
   ktdfb evaluate SESSION_ID --store ktdfb-live.sqlite --episodes 20
   ktdfb evaluate agents/pendulum_ktd-fb_rho1.0-1.0_seed0_2000.npz --episodes 50 --json""",
+    "compile": """examples:
+  ktdfb compile                                  # every built-in domain and agent
+  ktdfb compile --domains pendulum acrobot --agents ktd-fb bql-ps
+  NUMBA_CACHE_DIR=/opt/ktdfb-cache ktdfb compile   # a cache that runs with the same NUMBA_CACHE_DIR load""",
 }
 
 
@@ -198,7 +202,19 @@ def _parser():
     _live_command(command)
     _store_commands(command)
     _agent_commands(command)
+    _compile_command(command)
     return p
+
+
+def _compile_command(command):
+    """``compile``: fill numba's cache before the first run."""
+    c = command("compile", "compile the kernels of built-in domains and agents into numba's cache",
+                more=" now, once per machine, instead of in the first run of each (e.g. while building a "
+                     "container image or a cluster's workers); a kernel already cached is loaded, not compiled")
+    c.add_argument("--domains", nargs="+", choices=DOMAINS, default=list(DOMAINS), metavar="DOMAIN",
+                   help=f"{', '.join(DOMAINS)} (default: all)")
+    c.add_argument("--agents", nargs="+", choices=AGENT_NAMES, default=list(AGENT_NAMES), metavar="AGENT",
+                   help=f"{', '.join(AGENT_NAMES)} (default: all)")
 
 
 def _sweep_commands(command):
@@ -904,6 +920,29 @@ def _sigterm_as_interrupt():
     return lambda: signal.signal(signal.SIGTERM, before)
 
 
+def cmd_compile(args) -> int:
+    """Each (domain, agent)'s kernels compiled (or loaded) in turn, as a sweep's worker does
+    before its first trial (:func:`ktdfb.runs.warmup.compile_once`), one line per pair."""
+    import time
+
+    from ..runs.warmup import FIRST_RUN_S, compile_once
+
+    pairs = [(d, a) for d in dict.fromkeys(args.domains) for a in dict.fromkeys(args.agents)]
+    where = os.environ.get("NUMBA_CACHE_DIR") or "__pycache__ beside the package's modules"
+    print(f"ktdfb compile: compiling or loading the kernels of {len(pairs)} (domain, agent) pairs into numba's "
+          f"cache ({where}); on an empty cache a pair takes up to about the time given, later pairs less "
+          "(they share kernels)", flush=True)
+    t_all = time.perf_counter()
+    for i, (domain, agent) in enumerate(pairs, 1):
+        print(f"[{i}/{len(pairs)}] {domain} {agent} (up to about {FIRST_RUN_S[domain][agent]} s) ...", end=" ",
+              flush=True)
+        t0 = time.perf_counter()
+        compile_once(domain, agent)
+        print(f"{time.perf_counter() - t0:.1f} s", flush=True)
+    print(f"ktdfb compile: done in {time.perf_counter() - t_all:.0f} s", flush=True)
+    return 0
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     restore = _sigterm_as_interrupt()
@@ -933,6 +972,8 @@ def _dispatch(args) -> int:
         return cmd_watch(args)
     if args.cmd == "evaluate":
         return cmd_evaluate(args)
+    if args.cmd == "compile":
+        return cmd_compile(args)
     return cmd_reproduce(args)
 
 
