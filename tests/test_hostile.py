@@ -412,21 +412,34 @@ def test_a_hostile_agent_file_is_one_line(tmp_path, capsys, change, match):
     assert match in _one_line(e, capsys, 2)
 
 
+_WATCH_PEAK = """
+import resource, sys
+from ktdfb.agents import make_agent
+from ktdfb.domains.presets import PRESETS
+from ktdfb.runs.evaluation import watch
+n = watch(make_agent("ktd", PRESETS["pendulum"].features()), "pendulum", sys.argv[1], steps=int(sys.argv[2]))
+print(n, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * (1 if sys.platform == "darwin" else 1024))
+"""
+
+
 def test_watch_streams_its_frames_and_writes_each_one(tmp_path):
+    # the peak memory of a fresh process (every allocation, Pillow's images included) for
+    # 100 and for 1000 frames: 900 more frames may add at most a tenth of a frame each (a
+    # 300 x 240 RGB frame is 216 KB; holding them would add 194 MB, their GIF palettes 65 MB)
     pytest.importorskip("PIL")
     from PIL import Image
 
-    from ktdfb.runs.evaluation import watch
-
-    agent = make_agent("ktd", PRESETS["pendulum"].features())
     peaks = []
     for steps in (100, 1000):
-        tracemalloc.start()
-        n = watch(agent, "pendulum", tmp_path / f"w{steps}.gif", steps=steps)
-        peaks.append(tracemalloc.get_traced_memory()[1])
-        tracemalloc.stop()
-        assert n == steps and Image.open(tmp_path / f"w{steps}.gif").n_frames == steps
-    assert peaks[1] < 1.5 * peaks[0], peaks      # a 300 x 240 frame is 216 KB: 1000 would be 216 MB
+        gif = tmp_path / f"w{steps}.gif"
+        out = subprocess.run([sys.executable, "-c", _WATCH_PEAK, str(gif), str(steps)], capture_output=True,
+                             text=True, timeout=300)
+        assert out.returncode == 0, out.stderr
+        n, peak = map(int, out.stdout.split())
+        assert n == steps and Image.open(gif).n_frames == steps
+        peaks.append(peak)
+    frame = 300 * 240 * 3
+    assert peaks[1] - peaks[0] < 900 * frame / 10, peaks
 
 
 def test_report_curves_hold_memory_per_cell_not_per_trial(tmp_path):
