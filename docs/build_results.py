@@ -3,7 +3,7 @@
     python docs/build_results.py [--out DIR] [--page PAGE]
 
 Reads the committed per-trial records (``docs/results/records/*.csv``, each trial once: its
-longest run) and the summaries of cells whose records were not kept, writes every table,
+longest run), writes every table,
 CSV and figure of :func:`ktdfb.experiments.results.write_results` into ``--out`` (default
 ``docs/results``) and refills each ``<!-- begin NAME -->...<!-- end NAME -->`` block of
 ``--page`` (default ``docs/reproduction.md``) with the output of that name.  A block whose
@@ -18,7 +18,6 @@ import re
 import sys
 
 from ktdfb.experiments.analysis import longest_trials
-from ktdfb.experiments.cells import read_summaries
 from ktdfb.experiments.results import write_results
 from ktdfb.experiments.store import read_records
 
@@ -41,13 +40,11 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     differing: list = []
     records = longest_trials(read_records(sorted((RESULTS / "records").glob("*.csv")), differing), differing)
-    summaries = read_summaries(RESULTS / "summaries_without_records.csv")
-    written, skipped, outputs = write_results(records, summaries, args.out)
+    written, skipped, outputs = write_results(records, args.out)
     args.page.write_text(fill_page(args.page.read_text(encoding="utf-8"), outputs), encoding="utf-8")
     if skipped:
         print(f"figures skipped: {skipped}", file=sys.stderr)
-    print(f"wrote {', '.join(written)}, {args.page} ({len(records)} trials from records, "
-          f"{len(summaries)} summary rows)")
+    print(f"wrote {', '.join(written)}, {args.page} ({len(records)} trials from records)")
     return 0
 
 

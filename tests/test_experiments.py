@@ -574,19 +574,13 @@ def test_run_json_is_strict_json_with_one_trial(capsys):
     assert got["finished_se"] is None and got["trials"] == 1 and len(got["per_trial"]) == 1
 
 
-def test_pooled_summaries_equal_the_trials_themselves():
+def test_welch_from_summaries_equals_welch_on_the_trials():
     import numpy as np
 
-    from ktdfb.experiments.analysis import mean_se, pooled, welch, welch_from_stats
+    from ktdfb.experiments.analysis import mean_se, welch, welch_from_stats
 
     rng = np.random.default_rng(0)
     x = rng.poisson(18.0, size=100).astype(float)
-    parts = [x[:30], x[30:31], x[31:70], x[70:]]           # a group of one trial among them
-    got = pooled([(*mean_se(p), len(p)) for p in parts])
-    m, se = mean_se(x)
-    assert got[2] == 100 and abs(got[0] - m) < 1e-12 and abs(got[1] - se) < 1e-12
-    one = pooled([(4.0, float("nan"), 1)])
-    assert one[0] == 4.0 and one[2] == 1 and np.isnan(one[1])          # one trial: no s.e.
     y = rng.poisson(20.0, size=60).astype(float)
     assert welch_from_stats((*mean_se(x), 100), (*mean_se(y), 60)) == pytest.approx(welch(x, y), rel=1e-10)
 

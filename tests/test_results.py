@@ -14,36 +14,12 @@ import pytest
 
 from ktdfb.frontends.cli import main
 from ktdfb.experiments import cells, tables, verdicts
-from ktdfb.experiments.analysis import _truncation_mismatch, longest_trials, mean_se, pooled, welch
+from ktdfb.experiments.analysis import _truncation_mismatch, longest_trials, mean_se, welch
 from ktdfb.experiments.store import read_csv_export
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results"
 PAGE = ROOT / "docs" / "reproduction.md"
-SUMMARIES = RESULTS / "summaries_without_records.csv"
-
-
-def _summary(seeds, values):
-    m, se = mean_se(values)
-    return cells.Summary("table2", "acrobot", "ktd", "", (1.0, 1.0), 2000, m, se, len(values), frozenset(seeds),
-                           "", "abc1234", "")
-
-
-def test_a_summary_pools_with_records_of_other_seeds_and_each_seed_counts_once():
-    """Against the trials themselves: disjoint records pool with the summary exactly; records
-    of all its seeds replace it; records of some of its seeds are left out (already in it)."""
-    earlier = {0: 3.0, 1: 5.0, 2: 10.0}
-    whole = {**earlier, 3: 7.0, 4: 1.0}
-    s = _summary(earlier, list(earlier.values()))
-    cell = cells._combine({3: 7.0, 4: 1.0}, s)
-    assert cell.stats == pytest.approx((*mean_se(list(whole.values())), 5))
-    assert cell.sources == ["summary abc1234 0-2", "records 3-4"]
-    cell = cells._combine({**whole, 1: 6.0}, s)           # all its seeds rerun: the records replace it
-    assert cell.stats == pytest.approx((*mean_se([3.0, 6.0, 10.0, 7.0, 1.0]), 5))
-    assert cell.sources == ["records 0-4"]
-    cell = cells._combine({1: 99.0, 3: 7.0, 4: 1.0}, s)  # seed 1 is counted in the summary
-    assert cell.stats == pytest.approx((*mean_se(list(whole.values())), 5))
-    assert pooled([s.stats]) == pytest.approx(s.stats)
 
 
 def _trial(domain, agent, seed, ends, *, steps=2000, variant="", overflow=0):
@@ -52,9 +28,9 @@ def _trial(domain, agent, seed, ends, *, steps=2000, variant="", overflow=0):
 
 
 def test_deviation_rows_come_from_the_variants_trials_and_the_default_row_from_the_default_trials():
-    """Counted by hand: a variant's records pool with its summary (each seed once), a
-    trial that overflowed before the horizon is left out and said, and the default row
-    holds the default trials of the agents the domain's variants ran."""
+    """Counted by hand: a variant's row is its records, a trial that overflowed before the
+    horizon is left out and said, and the default row holds the default trials of the
+    agents the domain's variants ran."""
     name = "start at rest"
     recs = [_trial("acrobot", "ktd", 5, [10, 20, 30], variant=name),
             _trial("acrobot", "ktd", 6, [10], variant=name),
@@ -62,14 +38,13 @@ def test_deviation_rows_come_from_the_variants_trials_and_the_default_row_from_t
             _trial("acrobot", "ktd", 8, [10, 20], variant=name, overflow=2500),      # valid to 2000
             _trial("acrobot", "ktd", 0, [1, 2, 3, 4]), _trial("acrobot", "ktd", 1, [1, 2]),
             _trial("acrobot", "bql-ps", 0, [1])]     # no variant of BQL+PS ran: not in the default row
-    summary = cells.Summary("deviation", "acrobot", "ktd", name, (1.0, 1.0), 2000, 2.0, 0.5, 5,
-                              frozenset(range(5)), "", "abc1234", "")
-    rows = {(d, v): by for d, v, t, by in cells.deviations(recs, [summary])}
+    rows = {(d, v): by for d, v, t, by in cells.deviations(recs)}
     cell, note = rows["acrobot", name]["ktd"]
-    assert cell.stats == pytest.approx(pooled([(2.0, 0.5, 5), (*mean_se([3, 1, 2]), 3)]))
-    assert note == "1 of 9 overflowed" and cell.sources == ["summary abc1234 0-4", "records 5-6 8"]
+    assert cell.stats == pytest.approx((*mean_se([3, 1, 2]), 3))
+    assert note == "1 of 4 overflowed" and cell.sources == ["records 5-6 8"]
     default = rows["acrobot", "default (RK4, Gymnasium start)"]
     assert set(default) == {"ktd"} and default["ktd"][0].stats == pytest.approx((*mean_se([4, 2]), 2))
+    assert default["ktd"][1] == ""
     assert ("pendulum", "UCB c = 8") not in rows     # nothing ran
 
 
@@ -83,7 +58,7 @@ def test_deviation_p_values_are_welch_against_the_paper_and_the_rows_ktd_fb():
     bq = {0: [1, 2, 3, 4, 5, 6], 1: [2, 4, 6, 8], 2: [3]}
     recs = [_trial("octopus", "ktd-fb", s, e, steps=4000, variant=name) for s, e in fb.items()]
     recs += [_trial("octopus", "bql-ps", s, e, steps=4000, variant=name) for s, e in bq.items()]
-    devs = [row for row in cells.deviations(recs, []) if row[1] == name]
+    devs = [row for row in cells.deviations(recs) if row[1] == name]
     md, text = tables.deviations_markdown(devs)
     rows = {r["agent"]: r for r in csv.DictReader(io.StringIO(text))}
     a, b = [len(e) for e in fb.values()], [len(e) for e in bq.values()]
@@ -95,20 +70,10 @@ def test_deviation_p_values_are_welch_against_the_paper_and_the_rows_ktd_fb():
     assert f"| {paper.pvalue:.2g}; -; - | -; -; {float(rows['bql-ps']['p_vs_ktd_fb']):.2g} |" in line
 
 
-def test_seed_ranges_read_back():
-    for seeds in ([0], [0, 1, 2, 5], [*range(30), *range(70, 100)], []):
-        assert cells._parse_seeds(cells.seeds_text(seeds)) == frozenset(seeds)
-
-
-def test_a_malformed_summaries_file_is_refused_naming_its_line(tmp_path):
-    bad = tmp_path / "s.csv"
-    bad.write_text("figure,domain\ntable2,acrobot\n")
-    with pytest.raises(ValueError, match="the header must be"):
-        cells.read_summaries(bad)
-    lines = SUMMARIES.read_text().splitlines()
-    bad.write_text("\n".join([lines[0], lines[1].replace(",2000,", ",two thousand,", 1)]) + "\n")
-    with pytest.raises(ValueError, match="line 2"):
-        cells.read_summaries(bad)
+def test_seed_ranges_are_written_as_runs():
+    assert cells.seeds_text([]) == "" and cells.seeds_text([3]) == "3"
+    assert cells.seeds_text([5, 0, 1, 2]) == "0-2 5"
+    assert cells.seeds_text([*range(30), *range(70, 100)]) == "0-29 70-99"
 
 
 def _cell(values):
@@ -155,7 +120,7 @@ def test_the_committed_results_are_what_make_results_writes(tmp_path):
     shutil.copy(PAGE, page)
     assert _build_results().main(["--out", str(tmp_path / "results"), "--page", str(page)]) == 0
     assert page.read_text() == PAGE.read_text(), "docs/reproduction.md is stale: run make results"
-    committed = {p.name for p in RESULTS.iterdir() if p.is_file()} - {SUMMARIES.name}
+    committed = {p.name for p in RESULTS.iterdir() if p.is_file()}
     written = {p.name for p in (tmp_path / "results").iterdir()}
     assert written == committed, "docs/results holds files make results does not write, or lacks some"
     for name in sorted(written):
@@ -172,14 +137,15 @@ def test_the_records_hold_each_trial_once_and_agree_on_one_platform():
     assert longest_trials(recs)
 
 
-def test_report_summaries_arguments_are_checked(tmp_path, capsys):
-    records = sorted((RESULTS / "records").glob("*.csv"))[:1]
-    for argv, text in ((["--summaries", str(tmp_path / "none.csv")], "no such file"),
-                       (["--summaries", str(SUMMARIES), "--domains", "acrobot"], "--domains cannot be combined")):
-        with pytest.raises(SystemExit):
-            main(["report", "--store", *map(str, records), "--out", str(tmp_path / "o"), *argv])
-        assert text in capsys.readouterr().err
+def test_report_results_writes_the_results_files_and_checks_its_arguments(tmp_path, capsys):
+    records = sorted((RESULTS / "records").glob("acrobot_ktd*.csv"))
+    with pytest.raises(SystemExit):
+        main(["report", "--store", *map(str, records), "--out", str(tmp_path / "o"), "--results", "--domains", "acrobot"])
+    assert "--domains cannot be combined with --results" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+    assert main(["report", "--store", *map(str, records), "--out", str(tmp_path / "o"), "--results"]) == 0
+    table = (tmp_path / "o" / "table2.md").read_text()
+    assert "| acrobot | ktd-fb | 20.32 +- 0.17 | 100 |" in table and "| pendulum | ktd-fb | not run | 0 |" in table
 
 
 # ------------------------------------------------------------ the tree speaks of itself only
@@ -352,9 +318,8 @@ def test_rho_half_is_set_beside_ktd_at_figure_3s_horizon_on_the_same_seeds():
     'rho = 0.5 reduces KTD+FB to KTD' compares KTD's records at 12000 steps over the seeds
     of the rho = 0.5 point (a label that carries no information leaves KTD's posterior)."""
     recs = longest_trials([r for p in sorted((RESULTS / "records").glob("*.csv")) for r in read_csv_export(p)])
-    summaries = cells.read_summaries(SUMMARIES)
-    table = cells.table2_cells(recs, summaries)
-    points = cells.figure3_points(recs, summaries)
+    table = cells.table2_cells(recs)
+    points = cells.figure3_points(recs)
     if ("octopus", 0.5) not in points:
         pytest.skip("no octopus record at rho = 0.5")
     ktd3 = cells.figure3_ktd(recs, table, points)

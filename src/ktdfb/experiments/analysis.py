@@ -11,7 +11,7 @@ import numpy as np
 from scipy import stats
 
 __all__ = ["PAPER_TABLE2", "PAPER_HORIZONS", "horizons", "finished_at", "curve", "curve_stats", "default_settings", "every_step_asked", "group",
-           "longest_trials", "mean_se", "pooled", "same_platform", "welch", "welch_from_stats"]
+           "longest_trials", "mean_se", "same_platform", "welch", "welch_from_stats"]
 
 # Table 2 of the paper: finished episodes after 2000 steps (octopus: 4000), perfect trainer
 PAPER_TABLE2 = {
@@ -198,27 +198,6 @@ def welch(a, b) -> float:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # one constant group is fine for Welch
         return float(stats.ttest_ind(a, b, equal_var=False).pvalue)
-
-
-def pooled(summaries) -> tuple[float, float, int]:
-    """(mean, s.e., n) of the union of disjoint groups of trials given only as
-    ``(mean, se, n)`` each: exact, as from the trials themselves (the sums of squares add,
-    with ``n_a n_b / (n_a + n_b) (m_a - m_b)^2`` for the gap between two means).  For a
-    cell whose earlier trials survive only as a table (a store that was lost); the groups
-    must hold different seeds.  A group of one trial has s.e. NaN and adds no spread of
-    its own."""
-    n, m, ss = 0, 0.0, 0.0
-    for mean_k, se_k, n_k in summaries:
-        n_k = int(n_k)
-        if n_k < 1:
-            continue
-        ss_k = 0.0 if n_k == 1 else (n_k - 1) * n_k * float(se_k) ** 2
-        ss += ss_k + (n * n_k / (n + n_k)) * (float(mean_k) - m) ** 2
-        m += (float(mean_k) - m) * n_k / (n + n_k)
-        n += n_k
-    if n == 0:
-        return math.nan, math.nan, 0
-    return m, (math.sqrt(ss / (n - 1) / n) if n > 1 else math.nan), n
 
 
 def welch_from_stats(a: tuple, b: tuple) -> float:

@@ -1,27 +1,21 @@
 """A results page's cells: one (mean, s.e., trials) per setting, agent and accuracy,
-from the per-trial records, and from the summaries of trials whose records were not kept.
+from the per-trial records (one per trial: its longest run).
 
-A record counts toward a cell at a horizon when it holds that many steps
-(:func:`_valid_to`).  A summary row (``summaries_without_records.csv``) is (mean, s.e.,
-trials) of one cell over a named seed set, with the commit that committed it.  It pools
-with the records of the same cell exactly (:func:`ktdfb.experiments.analysis.pooled`), each
-seed counted once: records replace the summary only when they hold every one of its seeds;
-records of some of its seeds are left out (they are already counted in it).
+A record counts toward a cell at a horizon when it holds that many steps and its
+posterior did not overflow before (:func:`_valid_to`); a cell names the seeds it holds.
 """
 
 from __future__ import annotations
 
-import csv
 from dataclasses import dataclass, field
 
 from ..agents import DISPLAY_NAMES
 from ..domains.presets import DOMAINS, PRESETS
-from .analysis import finished_at, horizons, mean_se, pooled
+from .analysis import finished_at, horizons, mean_se
 from .plan import PAPER_SCALE_VARIANT
 
-__all__ = ["AGENTS", "PAPER_SCALE", "SETTINGS", "Cell", "Summary", "counts_of", "deviations", "figure2_curves", "figure3_adversarial",
-           "figure3_ktd", "figure3_points", "read_summaries", "seeds_text", "setting", "setting_horizons",
-           "table2_cells"]
+__all__ = ["AGENTS", "PAPER_SCALE", "SETTINGS", "Cell", "counts_of", "deviations", "figure2_curves", "figure3_adversarial",
+           "figure3_ktd", "figure3_points", "seeds_text", "setting", "setting_horizons", "table2_cells"]
 
 
 PAPER_SCALE = "octopus (2 sub-steps)"
@@ -58,39 +52,12 @@ AGENTS = ("ktd-fb", "ktd-fb-unknown", "ktd", "bql-ps")
 LABELS = DISPLAY_NAMES
 
 
-SUMMARY_COLUMNS = ("figure", "domain", "agent", "variant", "rho_tp", "rho_tn", "step", "mean", "se", "trials",
-                   "seeds", "code", "commit", "note")
-
-
 FIGURE2_EVERY = 100     # Figure 2's curves are tabled every 100 steps
-
-
-@dataclass(frozen=True)
-class Summary:
-    """One row of ``summaries_without_records.csv``: a cell (``figure``: table2, figure2,
-    figure3 or deviation) whose trials survive only as (mean, se, trials) over ``seeds``."""
-    figure: str
-    domain: str
-    agent: str
-    variant: str
-    rho: tuple[float, float]
-    step: int
-    mean: float
-    se: float
-    trials: int
-    seeds: frozenset
-    code: str
-    commit: str
-    note: str
-
-    @property
-    def stats(self) -> tuple[float, float, int]:
-        return self.mean, self.se, self.trials
 
 
 @dataclass
 class Cell:
-    """A cell's pooled (mean, s.e., trials) and where its trials come from."""
+    """A cell's (mean, s.e., trials) and the seeds of its records."""
     mean: float
     se: float
     trials: int
@@ -102,7 +69,7 @@ class Cell:
 
 
 def seeds_text(seeds) -> str:
-    """{0, 1, 2, 5} -> '0-2 5' (and back by :func:`_parse_seeds`)."""
+    """{0, 1, 2, 5} -> '0-2 5'."""
     seeds, out, i = sorted(seeds), [], 0
     while i < len(seeds):
         j = i
@@ -113,55 +80,11 @@ def seeds_text(seeds) -> str:
     return " ".join(out)
 
 
-def _parse_seeds(text: str) -> frozenset:
-    seeds: set[int] = set()
-    for part in text.split():
-        lo, _, hi = part.partition("-")
-        seeds.update(range(int(lo), int(hi or lo) + 1))
-    return frozenset(seeds)
-
-
-def read_summaries(path) -> list[Summary]:
-    """The rows of a summaries CSV (:data:`SUMMARY_COLUMNS`); a row that does not parse
-    raises ValueError naming its line."""
-    out = []
-    with open(path, newline="", encoding="utf-8") as f:
-        reader = csv.DictReader(f)
-        if tuple(reader.fieldnames or ()) != SUMMARY_COLUMNS:
-            raise ValueError(f"{path}: the header must be {','.join(SUMMARY_COLUMNS)}")
-        for line, r in enumerate(reader, start=2):
-            try:
-                s = Summary(r["figure"], r["domain"], r["agent"], r["variant"], (float(r["rho_tp"]), float(r["rho_tn"])),
-                            int(r["step"]), float(r["mean"]), float(r["se"]), int(r["trials"]), _parse_seeds(r["seeds"]),
-                            r["code"], r["commit"], r["note"])
-            except (TypeError, ValueError) as e:
-                raise ValueError(f"{path} line {line}: {e}") from None
-            if s.figure not in ("table2", "figure2", "figure3", "deviation"):
-                raise ValueError(f"{path} line {line}: figure must be table2, figure2, figure3 or deviation")
-            out.append(s)
-    return out
-
-
-def _summary_counts(values: dict, summary: Summary | None) -> bool:
-    """Whether a cell's summary is part of it: it exists and its records do not hold every
-    one of its seeds (module docstring)."""
-    return summary is not None and not summary.seeds <= set(values)
-
-
-def _combine(values: dict, summary: Summary | None) -> Cell:
-    """One cell from its records' values {seed: finished episodes} and the summary of the
-    same cell, if any, each seed once (module docstring)."""
-    if summary is None or not _summary_counts(values, summary):
-        cell = Cell(*mean_se(list(values.values())), len(values))
-        if values:
-            cell.sources.append(f"records {seeds_text(values)}")
-        return cell
-    kept = {s: v for s, v in values.items() if s not in summary.seeds}
-    parts = [summary.stats] + ([(*mean_se(list(kept.values())), len(kept))] if kept else [])
-    cell = Cell(*pooled(parts))
-    cell.sources.append(f"summary {summary.commit} {seeds_text(summary.seeds)}")
-    if kept:
-        cell.sources.append(f"records {seeds_text(kept)}")
+def _cell(values: dict) -> Cell:
+    """One cell from its records' values {seed: finished episodes}."""
+    cell = Cell(*mean_se(list(values.values())), len(values))
+    if values:
+        cell.sources.append(f"records {seeds_text(values)}")
     return cell
 
 
@@ -191,18 +114,11 @@ def _overflowed(records, domain, agent, steps, variant) -> int:
     return sum(1 for r in _of_cell(records, domain, agent, (1.0, 1.0), variant) if 0 < r.get("overflow", 0) <= steps)
 
 
-def _summary(summaries, figure, domain, agent, step, rho=(1.0, 1.0), variant=""):
-    for s in summaries:
-        if (s.figure, s.domain, s.agent, s.step, s.rho, s.variant) == (figure, domain, agent, step, rho, variant):
-            return s
-    return None
-
-
 def setting_horizons(name: str) -> dict:
     return horizons(setting(name)[0])
 
 
-def table2_cells(records, summaries=(), domains=SETTINGS) -> dict:
+def table2_cells(records, domains=SETTINGS) -> dict:
     """{(domain, agent): Cell} at Table 2's horizon (2000 steps, octopus 4000), perfect
     trainer; ``records`` one per trial (:func:`ktdfb.experiments.analysis.longest_trials`)."""
     cells = {}
@@ -210,11 +126,11 @@ def table2_cells(records, summaries=(), domains=SETTINGS) -> dict:
         h = setting_horizons(d)["table2"]
         for a in AGENTS:
             values = {s: finished_at(r, h) for s, r in _perfect(records, d, a, h).items()}
-            cells[d, a] = _combine(values, _summary(summaries, "table2", d, a, h))
+            cells[d, a] = _cell(values)
     return cells
 
 
-def figure2_curves(records, summaries) -> dict:
+def figure2_curves(records) -> dict:
     """{(domain, agent): [(step, Cell), ...]} every :data:`FIGURE2_EVERY` steps up to
     Figure 2's horizon (5000 steps, octopus 12000); a curve needs trials of that length."""
     out = {}
@@ -224,7 +140,7 @@ def figure2_curves(records, summaries) -> dict:
             recs = _perfect(records, d, a, h)
             rows = []
             for t in range(FIGURE2_EVERY, h + 1, FIGURE2_EVERY):
-                cell = _combine({s: finished_at(r, t) for s, r in recs.items()}, _summary(summaries, "figure2", d, a, t))
+                cell = _cell({s: finished_at(r, t) for s, r in recs.items()})
                 if cell.trials:
                     rows.append((t, cell))
             if rows and len(rows) == h // FIGURE2_EVERY:
@@ -232,7 +148,7 @@ def figure2_curves(records, summaries) -> dict:
     return out
 
 
-def figure3_points(records, summaries) -> dict:
+def figure3_points(records) -> dict:
     """{(domain, rho): Cell} of KTD+FB with rho_tp = rho_tn = rho at Figure 3's horizon
     (2000 steps, octopus 12000)."""
     out = {}
@@ -242,20 +158,19 @@ def figure3_points(records, summaries) -> dict:
         rhos = {r["config"]["rho_tp"] for r in records if r["config"]["domain"] == dom
                 and r["config"]["agent"] == "ktd-fb" and r["config"]["rho_tp"] == r["config"]["rho_tn"]
                 and r["config"].get("variant", "") == variant and _valid_to(r, h)}
-        rhos |= {s.rho[0] for s in summaries if s.figure == "figure3" and s.domain == d}
         if len(rhos) < 2:
             continue
         for rho in sorted(rhos):
             values = {s: finished_at(r, h) for s, r in _perfect(records, d, "ktd-fb", h, (rho, rho)).items()}
-            out[d, rho] = _combine(values, _summary(summaries, "figure3", d, "ktd-fb", h, (rho, rho)))
+            out[d, rho] = _cell(values)
     return out
 
 
-def deviations(records, summaries) -> list[tuple[str, str, int, dict]]:
+def deviations(records) -> list[tuple[str, str, int, dict]]:
     """The deviation runs: [(domain, variant, steps, {agent: (Cell, note)})], in the order
     of :data:`ktdfb.experiments.variants.VARIANTS`, at Table 2's horizon, with a perfect
-    trainer.  A variant's cell pools its records (trials with that variant in their key)
-    with its summary, each seed once; a domain's default variant is its default trials,
+    trainer.  A variant's cell is its records (trials with that variant in their key); a
+    domain's default variant is its default trials,
     for the agents its other variants ran.  ``note`` says how many trials overflowed before
     the horizon (they are left out)."""
     from .variants import VARIANTS
@@ -268,14 +183,10 @@ def deviations(records, summaries) -> list[tuple[str, str, int, dict]]:
         by_agent = {}
         for a in (ran.get(v.domain, ()) if v.default else AGENTS):
             values = {s: finished_at(r, h) for s, r in _perfect(records, v.domain, a, h, variant=v.key_name).items()}
-            summary = _summary(summaries, "deviation", v.domain, a, h, variant=v.name)
             bad = _overflowed(records, v.domain, a, h, v.key_name)
-            if values or summary is not None or bad:
-                cell = _combine(values, summary)
-                notes = [summary.note] if _summary_counts(values, summary) and summary.note else []
-                if bad:
-                    notes.append(f"{bad} of {cell.trials + bad} overflowed")
-                by_agent[a] = (cell, "; ".join(notes))
+            if values or bad:
+                cell = _cell(values)
+                by_agent[a] = (cell, f"{bad} of {cell.trials + bad} overflowed" if bad else "")
         if by_agent:
             rows.append((i, (v.domain, v.name, h, by_agent)))
             ran.setdefault(v.domain, set()).update(by_agent)
@@ -301,14 +212,13 @@ def figure3_ktd(records, cells, points) -> dict:
 
 def _over_seeds(by_seed: dict, seeds, steps: int) -> Cell:
     """The cell of the records ``by_seed`` ({seed: record}) of ``seeds``, at ``steps``."""
-    return _combine({s: finished_at(by_seed[s], steps) for s in seeds if s in by_seed}, None)
+    return _cell({s: finished_at(by_seed[s], steps) for s in seeds if s in by_seed})
 
 
 def figure3_adversarial(records, points) -> dict:
     """{domain: ((Cell, label), (Cell, label))}: KTD+FB with an adversarial trainer
     (rho = 0) beside a perfect one (rho = 1).  Where Figure 3's horizon is Table 2's (the
-    classic domains, whose points come partly from summaries, which keep no per-seed
-    counts), the two Figure 3 points as they are; else (the octopus: 12000 steps against
+    classic domains), the two Figure 3 points as they are; else (the octopus: 12000 steps against
     4000) each rho = 0 trial beside the same seed at rho = 1, at Figure 3's horizon, or at
     Table 2's where no rho = 0 trial reaches Figure 3's (the label then names the step)."""
     out = {}

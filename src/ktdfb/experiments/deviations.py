@@ -103,7 +103,7 @@ def main(argv=None) -> int:
     with store:
         records = list(run_sweep(cfgs, store=store, jobs=a.jobs, address=a.address, quiet=a.quiet).values())
     names = {(v.domain, v.name) for v in chosen}
-    rows = [row for row in deviations(records, ()) if (row[0], row[1]) in names]
+    rows = [row for row in deviations(records) if (row[0], row[1]) in names]
     print(deviations_markdown(rows)[0])
     if a.quality:
         print("\n".join(_reference_quality(chosen)))

@@ -29,7 +29,7 @@ def write_report(records, domains, out, *, head: str, table=True, figure2_steps=
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t2 = [r for r in records if r["config"]["steps"] >= horizons(r["config"]["domain"])["table2"]]
-    md, table_csv = table2_markdown(table2_cells(t2, (), domains), domains)
+    md, table_csv = table2_markdown(table2_cells(t2, domains), domains)
     written = []
     if table:
         (out / "table2.md").write_text(head + md)

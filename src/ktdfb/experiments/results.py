@@ -1,7 +1,7 @@
 """The results page: every output ``make results`` writes from the committed records.
 
-``docs/results/`` holds the data (``records/*.csv``, as ``ktdfb export`` writes them, and
-``summaries_without_records.csv``); ``make results`` runs ``docs/build_results.py``, which
+``docs/results/`` holds the data (``records/*.csv``, as ``ktdfb export`` writes them: one
+row per trial); ``make results`` runs ``docs/build_results.py``, which
 calls :func:`write_results` and refills the page's blocks.  Every output is a pure
 function of those files, so a test regenerates them and compares.  The records are those
 the current code reproduces: a version that changes some trials' results removes the
@@ -26,15 +26,15 @@ from .verdicts import claims_both
 __all__ = ["render", "write_results"]
 
 
-def render(records, summaries) -> dict[str, str]:
+def render(records) -> dict[str, str]:
     """Every text output, by name: ``table2.md``/``.csv``, ``figure2.csv``,
     ``figure3.csv``, ``deviations.md``/``.csv``, ``claims.md`` and ``cost.md`` (the page's blocks)."""
-    return _render(records, summaries, *_compute(records, summaries))
+    return _render(records, *_compute(records))
 
 
-def _render(records, summaries, cells, curves, points) -> dict[str, str]:
+def _render(records, cells, curves, points) -> dict[str, str]:
     t2_md, t2_csv = table2_markdown(cells)
-    dev_md, dev_csv = deviations_markdown(deviations(records, summaries))
+    dev_md, dev_csv = deviations_markdown(deviations(records))
     return {"table2.md": t2_md, "table2.csv": t2_csv, "figure2.csv": figure2_csv(curves),
             "figure3.csv": figure3_csv(points), "deviations.md": dev_md, "deviations.csv": dev_csv,
             "claims.md": claims_markdown(claims_both(cells, points, figure3_ktd(records, cells, points),
@@ -43,15 +43,15 @@ def _render(records, summaries, cells, curves, points) -> dict[str, str]:
             "paper_scale.md": paper_scale.markdown(records, AGENTS, PAPER_SCALE_VARIANT, LABELS)}
 
 
-def _compute(records, summaries):
-    return table2_cells(records, summaries), figure2_curves(records, summaries), figure3_points(records, summaries)
+def _compute(records):
+    return table2_cells(records), figure2_curves(records), figure3_points(records)
 
 
 _PAGE_ONLY = ("claims.md", "cost.md", "families.md", "paper_scale.md", "fewer_labels.md", "fewer_labels_targets.md")
 """the outputs only the page shows (the others are files of ``docs/results``)"""
 
 
-def write_results(records, summaries, out) -> tuple[list[str], str | None, dict[str, str]]:
+def write_results(records, out) -> tuple[list[str], str | None, dict[str, str]]:
     """Write :func:`render`'s files (all but :data:`_PAGE_ONLY`, which only the page shows)
     and the figures into ``out``; returns (the names written, why the figures were skipped
     or None, every output by name: the page's blocks, which the docs build writes into
@@ -61,8 +61,8 @@ def write_results(records, summaries, out) -> tuple[list[str], str | None, dict[
     asked = fewer_labels.cells(records)                    # beyond the paper: under a label budget
     families = families_markdown(records)                  # every family's cost, budgets included
     records = [r for r in records if every_step_asked(r)]   # the paper's setting: every step asked
-    parts = _compute(records, summaries)
-    outputs = _render(records, summaries, *parts)
+    parts = _compute(records)
+    outputs = _render(records, *parts)
     outputs.update({"fewer_labels.md": fewer_labels.markdown(asked), "fewer_labels.csv": fewer_labels.csv_text(asked),
                     "fewer_labels_targets.md": fewer_labels.targets_markdown(asked), "families.md": families})
     written = []

@@ -10,7 +10,7 @@ import statistics
 
 from ..domains.presets import DOMAINS
 from .analysis import PAPER_TABLE2, welch_from_stats
-from .cells import AGENTS, Cell, LABELS, SETTINGS, SUMMARY_COLUMNS, counts_of, setting_horizons, setting
+from .cells import AGENTS, Cell, LABELS, SETTINGS, counts_of, setting_horizons, setting
 
 __all__ = ["claims_markdown", "cost_markdown", "counts_note", "families_markdown", "deviations_markdown", "figure2_csv", "figure3_csv", "table2_markdown"]
 
@@ -91,7 +91,7 @@ def deviations_markdown(devs) -> tuple[str, str]:
     lines = ["| domain | variant | steps | KTD+FB | KTD | unknown rho | BQL+PS | trials | p vs paper (KTD+FB; KTD; unknown rho) "
              "| p vs KTD+FB (KTD; unknown rho; BQL+PS) | trials from |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
-    rows = [list(SUMMARY_COLUMNS[1:4]) + ["steps", "mean", "se", "trials", "p_vs_paper", "p_vs_ktd_fb", "sources", "note"]]
+    rows = [["domain", "agent", "variant", "steps", "mean", "se", "trials", "p_vs_paper", "p_vs_ktd_fb", "sources", "note"]]
     for d, v, t, by in devs:
         cols, vs_paper, vs_fb = [], {}, {}
         for a in ("ktd-fb", "ktd", "ktd-fb-unknown", "bql-ps"):

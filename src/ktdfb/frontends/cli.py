@@ -7,7 +7,7 @@
     ktdfb live DOMAIN [--agent A] [--host H [--allow-remote]] [--port P] [--store PATH]
               [--steps-per-second N] [--window W]
     ktdfb replay SESSION --store PATH
-    ktdfb report --store PATH... --out DIR [--domains ...] [--summaries CSV]
+    ktdfb report --store PATH... --out DIR [--domains ...] [--results]
     ktdfb export --store PATH --out FILE.csv|FILE.parquet
 
 Bad arguments give a one-line error and exit status 2 before any store is opened; a run
@@ -166,8 +166,7 @@ _EXAMPLES = {
     "report": """examples:
   ktdfb report --store results/full/store.sqlite --out results/partial
   ktdfb report --store machine1.sqlite machine2.sqlite trials.csv --out results/merged
-  ktdfb report --store docs/results/records/*.csv --summaries docs/results/summaries_without_records.csv \
-      --out results/committed      (the results page's files)""",
+  ktdfb report --store docs/results/records/*.csv --results --out results/committed   (the results page's files)""",
     "export": """examples:
   ktdfb export --store runs.sqlite --out trials.csv
   ktdfb export --store runs.sqlite --out trials.parquet""",
@@ -293,10 +292,9 @@ def _store_commands(command):
                     help="SQLite store(s) of finished trials, or their CSV exports (several: e.g. one "
                          "per machine; a trial stored in two counts once)")
     rs.add_argument("--out", type=pathlib.Path, required=True, help="directory for table2.md, PNGs and CSVs")
-    rs.add_argument("--summaries", type=pathlib.Path, default=None,
-                    help="CSV of cells whose trials survive only as (mean, s.e., trials) over named seeds, pooled "
-                         "with the records (docs/results/summaries_without_records.csv); writes the results "
-                         "directory's files: table2, figure2, figure3, deviations")
+    rs.add_argument("--results", action="store_true",
+                    help="write the files of the results page instead (docs/results: table2, figure2, figure3, "
+                         "deviations, fewer labels), from every domain's records")
     rs.add_argument("--domains", nargs="+", choices=DOMAINS, default=None,
                     help="default: every domain with trials in the store")
     ex = command("export", "every trial of a store, every field, as CSV (or Parquet)")
@@ -613,7 +611,7 @@ def _reproduce_family(args) -> int:
     records, wall = _run_plan(cfgs, args)
     args.out.mkdir(parents=True, exist_ok=True)
     if args.what == "paper-scale":
-        md, table_csv = table2_markdown(table2_cells(records, (), (PAPER_SCALE,)), (PAPER_SCALE,))
+        md, table_csv = table2_markdown(table2_cells(records, (PAPER_SCALE,)), (PAPER_SCALE,))
         outputs = {"table2.md": f"# Table 2 at the paper's scale (the octopus at 2 RK4 sub-steps)\n\n{md}",
                    "table2.csv": table_csv,
                    "paper_scale.md": paper_scale.markdown(records, ORDER, PAPER_SCALE_VARIANT, LABELS)}
@@ -697,7 +695,7 @@ def cmd_report(args) -> int:
         if not path.is_file():
             raise _bad_argument(f"--store {path}: no such file")
     _check_writable_dir(args.out)
-    inputs = {"--store": args.store, "--summaries": args.summaries}
+    inputs = {"--store": args.store}
     _refuse_overlap({"--out": _report_outputs(args.out)}, inputs)
     try:
         differing: list = []
@@ -705,7 +703,7 @@ def cmd_report(args) -> int:
     except StoreError as e:
         raise SystemExit(f"ktdfb: error: {e}") from None
     stores = " ".join(str(p) for p in args.store)
-    if args.summaries is not None:
+    if args.results:
         return _report_results(args, records, differing)
     records, aside = default_settings(records)
     if aside:   # Table 2 and the figures are of the default settings: variants go to the results page
@@ -731,25 +729,21 @@ def cmd_report(args) -> int:
 
 
 def _report_results(args, records, differing) -> int:
-    """``ktdfb report --summaries``: the committed results' files from the records and the
-    summaries of cells without records (:mod:`ktdfb.experiments.cells`)."""
+    """``ktdfb report --results``: the files of the results page from the records
+    (:mod:`ktdfb.experiments.results`)."""
     from ..experiments.analysis import longest_trials
-    from ..experiments.cells import read_summaries
     from ..experiments.results import write_results
 
     if args.domains:
-        raise _bad_argument("--domains cannot be combined with --summaries: the results hold every domain")
-    if not args.summaries.is_file():
-        raise _bad_argument(f"--summaries {args.summaries}: no such file")
+        raise _bad_argument("--domains cannot be combined with --results: the results hold every domain")
     try:
-        summaries = read_summaries(args.summaries)
         records = longest_trials(records, differing)
     except ValueError as e:
         raise SystemExit(f"ktdfb: error: {e}") from None
-    written, skipped, _ = write_results(records, summaries, args.out)
+    written, skipped, _ = write_results(records, args.out)
     if skipped:
         print(f"ktdfb: figures skipped: {skipped}", file=sys.stderr)
-    print(f"wrote {', '.join(written)} ({len(records)} trials from records, {len(summaries)} summary rows)")
+    print(f"wrote {', '.join(written)} ({len(records)} trials from records)")
     return 0
 
 
