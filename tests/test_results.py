@@ -447,3 +447,39 @@ def test_titles_and_table_notes_take_the_count_from_the_domains_preset(monkeypat
         "pendulum, acrobot failures (fewer is better), mountain-car successes (more is better)"
     # a record's domain that is not built in is named, never imported
     assert title("mypkg.mod:preset") == "mypkg.mod:preset" and cells.counts_of("mypkg.mod:preset") is None
+
+
+def test_the_paper_scale_findings_say_which_claims_hold_and_how_bql_ps_stands():
+    """The octopus at the paper's scale, in words: hand-counted windows of three trials per
+    agent, level with each other at step 4000 and far apart at step 12000."""
+    from ktdfb.experiments import paper_scale
+
+    v, ps = cells.PAPER_SCALE_VARIANT, cells.PAPER_SCALE
+    fb = [[600, 1200, 1800, 4500, 5500, 6500, 7500, 8500, 9500, 11000],
+          [700, 1400, 4100, 5000, 6000, 7000, 8000, 9000, 10500, 12000],
+          [650, 3000, 4200, 5000, 6000, 7000, 8000, 9000, 10000, 11000, 11900]]
+    bq = [[620, 1240, 1860], [700, 1400], [650, 3000]]
+    records = [_trial("octopus", a, s, ends, steps=12000, variant=v)
+               for a, trials in (("ktd-fb", fb), ("bql-ps", bq)) for s, ends in enumerate(trials)]
+    rows = paper_scale.agent_rows(records, cells.AGENTS, v)
+    assert [r["agent"] for r in rows] == ["ktd-fb", "bql-ps"]
+    # KTD+FB's first window: 3, 2 and 1 successes; lengths 600 600 600, 700 700, 650: median 625
+    assert rows[0]["first"] == (650, 600, 700) and rows[0]["windows"][0] == (2.0, 625)
+    # its last (10000-12000]: 1, 2, 2 successes of 1500; 1500 1500; 1000 900 steps
+    assert rows[0]["windows"][-1] == (5 / 3, 1500)
+    assert rows[1]["windows"][-1] == (0.0, None)
+    claims = [("first claim", "held", "held", ""), ("second claim", "held", "not held", "")]
+    text = paper_scale.findings(cells.table2_cells(records, (ps,)), cells.figure2_curves(records), claims, rows,
+                                cells.LABELS)
+    assert "with 3 trials per agent), 1 of the paper's 2 claims hold: \"first claim\". Not held: \"second claim\"." in text
+    # step 4000: 3, 2, 2 each; step 12000: 10, 10, 11 against 3, 2, 2
+    assert "(step 4000) BQL+PS is level with KTD+FB: 2.33 +- 0.33 against 2.33 +- 0.33 (p = 1)" in text
+    assert ("KTD+FB first touches the target at a median step of 650, finishes 2.00 episodes in the first 2000 "
+            "steps and 1.67 in the last, median episode 625 -> 1500 steps, and 8.00 after step 4000") in text
+    assert "BQL+PS first touches the target at a median step of 650, finishes 2.00 episodes in the first 2000 " \
+           "steps and 0.00 in the last, and 0.00 after step 4000." in text
+    p = welch([3, 2, 2], [10, 10, 11])
+    assert p < verdicts.ALPHA and f"(step 12000) BQL+PS is behind KTD+FB: 2.33 +- 0.33 against 10.33 +- 0.33 " \
+                                  f"(p = {p:.2g})." in text
+    assert paper_scale._standing(cells.Cell(9.0, 0.1, 10), cells.Cell(5.0, 0.1, 10))[0] == "ahead of"
+    assert paper_scale.findings({}, {}, claims, rows, cells.LABELS) == ""

@@ -28,26 +28,30 @@ __all__ = ["render", "write_results"]
 
 def render(records) -> dict[str, str]:
     """Every text output, by name: ``table2.md``/``.csv``, ``figure2.csv``,
-    ``figure3.csv``, ``deviations.md``/``.csv``, ``claims.md`` and ``cost.md`` (the page's blocks)."""
+    ``figure3.csv``, ``deviations.md``/``.csv``, ``claims.md``, ``cost.md``, ``paper_scale.md`` and
+    ``paper_scale_findings.md`` (the page's blocks)."""
     return _render(records, *_compute(records))
 
 
 def _render(records, cells, curves, points) -> dict[str, str]:
     t2_md, t2_csv = table2_markdown(cells)
     dev_md, dev_csv = deviations_markdown(deviations(records))
+    claims = claims_both(cells, points, figure3_ktd(records, cells, points), figure3_adversarial(records, points))
+    octopus = paper_scale.agent_rows(records, AGENTS, PAPER_SCALE_VARIANT)
     return {"table2.md": t2_md, "table2.csv": t2_csv, "figure2.csv": figure2_csv(curves),
             "figure3.csv": figure3_csv(points), "deviations.md": dev_md, "deviations.csv": dev_csv,
-            "claims.md": claims_markdown(claims_both(cells, points, figure3_ktd(records, cells, points),
-                                             figure3_adversarial(records, points))),
+            "claims.md": claims_markdown(claims),
             "cost.md": cost_markdown(records),
-            "paper_scale.md": paper_scale.markdown(records, AGENTS, PAPER_SCALE_VARIANT, LABELS)}
+            "paper_scale.md": paper_scale.markdown(octopus, LABELS),
+            "paper_scale_findings.md": paper_scale.findings(cells, curves, claims, octopus, LABELS)}
 
 
 def _compute(records):
     return table2_cells(records), figure2_curves(records), figure3_points(records)
 
 
-_PAGE_ONLY = ("claims.md", "cost.md", "families.md", "paper_scale.md", "fewer_labels.md", "fewer_labels_targets.md")
+_PAGE_ONLY = ("claims.md", "cost.md", "families.md", "paper_scale.md", "paper_scale_findings.md",
+              "fewer_labels.md", "fewer_labels_targets.md")
 """the outputs only the page shows (the others are files of ``docs/results``)"""
 
 

@@ -9,13 +9,14 @@ from ..domains.presets import CLASSIC_DOMAINS, DOMAINS
 from .analysis import welch_from_stats
 from .cells import Cell, PAPER_SCALE, SETTINGS, counts_of
 
-__all__ = ["ALPHA", "PAPER_SCALE_SETTINGS", "claims", "claims_both"]
+__all__ = ["ALPHA", "PAPER_SCALE_SETTINGS", "better", "claims", "claims_both"]
 
 
 ALPHA = 0.05            # a claim of a difference holds at two-sided p < ALPHA
 
 
-def _better(domain, a: Cell, b: Cell) -> bool:
+def better(domain, a: Cell, b: Cell) -> bool:
+    """Cell ``a``'s count is better than ``b``'s in setting ``domain`` (fewer failures, or more successes)."""
     return a.mean < b.mean if counts_of(domain) == "failures" else a.mean > b.mean
 
 
@@ -34,7 +35,7 @@ def _beats(cells, other, settings=DOMAINS) -> tuple[str, str]:
             missing.append(d)
             continue
         p = welch_from_stats(fb.stats, ot.stats)
-        ok = _better(d, fb, ot) and p < ALPHA
+        ok = better(d, fb, ot) and p < ALPHA
         held.append(ok)
         evidence.append(f"{d} {fb.mean:.2f} vs {ot.mean:.2f}, p = {p:.2g}{'' if ok else ' (not held)'}")
     evidence += [f"{d}: not yet measured" for d in missing]
@@ -98,8 +99,8 @@ def _improves(points, settings=DOMAINS) -> tuple[str, str]:
         first, last = up[0][1], up[-1][1]
         p_all = welch_from_stats(first.stats, last.stats)
         falls = [(ra, rb) for (ra, a), (rb, b) in zip(up, up[1:])
-                 if _better(d, a, b) and welch_from_stats(a.stats, b.stats) < ALPHA]
-        ok = _better(d, last, first) and p_all < ALPHA and not falls
+                 if better(d, a, b) and welch_from_stats(a.stats, b.stats) < ALPHA]
+        ok = better(d, last, first) and p_all < ALPHA and not falls
         held.append(ok)
         evidence.append(f"{d} " + " -> ".join(f"{c.mean:.2f}" for _, c in up) + f" (rho 0.5 vs 1: p = {p_all:.2g}"
                         + "".join(f"; falls {ra:g} to {rb:g}" for ra, rb in falls) + ")")

@@ -614,7 +614,8 @@ def _reproduce_family(args) -> int:
         md, table_csv = table2_markdown(table2_cells(records, (PAPER_SCALE,)), (PAPER_SCALE,))
         outputs = {"table2.md": f"# Table 2 at the paper's scale (the octopus at 2 RK4 sub-steps)\n\n{md}",
                    "table2.csv": table_csv,
-                   "paper_scale.md": paper_scale.markdown(records, ORDER, PAPER_SCALE_VARIANT, LABELS)}
+                   "paper_scale.md": paper_scale.markdown(paper_scale.agent_rows(records, ORDER, PAPER_SCALE_VARIANT),
+                                                             LABELS)}
     else:
         cells = fewer_labels.cells(records)
         outputs = {"fewer_labels.md": fewer_labels.markdown(cells), "fewer_labels.csv": fewer_labels.csv_text(cells)}
