@@ -483,3 +483,32 @@ def test_the_paper_scale_findings_say_which_claims_hold_and_how_bql_ps_stands():
                                   f"(p = {p:.2g})." in text
     assert paper_scale._standing(cells.Cell(9.0, 0.1, 10), cells.Cell(5.0, 0.1, 10))[0] == "ahead of"
     assert paper_scale.findings({}, {}, claims, rows, cells.LABELS) == ""
+
+
+def test_the_pages_words_on_the_octopus_at_2_sub_steps_hold_in_the_records():
+    """reproduction.md (its paper-scale intro and deviation row 7): at 2 sub-steps KTD+FB's
+    Table 2 count is the paper's (Welch p > 0.05), KTD's and the unknown-accuracy agent's
+    are within a factor of 5 of the paper's but differ (p < 0.01), KTD+FB beats KTD and
+    BQL+PS is level with KTD+FB (p > 0.05)."""
+    from ktdfb.experiments.analysis import PAPER_TABLE2, welch_from_stats
+
+    text = PAGE.read_text()
+    assert "KTD+FB's count is the paper's" in text and "within a factor of 5" in text
+    assert "2 sub-steps bring KTD+FB to the paper's count" in text
+    recs = [r for p in sorted((RESULTS / "records").glob("octopus_*.csv")) for r in read_csv_export(p)]
+    table = cells.table2_cells(longest_trials(recs), (cells.PAPER_SCALE,))
+    n = cells.setting_horizons(cells.PAPER_SCALE)["trials"]
+
+    def vs_paper(agent):
+        mean, se = PAPER_TABLE2["octopus"][agent]
+        return welch_from_stats(table[cells.PAPER_SCALE, agent].stats, (mean, se, n)), \
+            table[cells.PAPER_SCALE, agent].mean / mean
+
+    assert vs_paper("ktd-fb")[0] > 0.05
+    for agent in ("ktd", "ktd-fb-unknown"):
+        p, ratio = vs_paper(agent)
+        assert p < 0.01 and 1 / 5 < ratio < 5, (agent, p, ratio)
+    fb = table[cells.PAPER_SCALE, "ktd-fb"]
+    assert fb.mean > table[cells.PAPER_SCALE, "ktd"].mean
+    assert welch_from_stats(fb.stats, table[cells.PAPER_SCALE, "ktd"].stats) < 0.05
+    assert welch_from_stats(fb.stats, table[cells.PAPER_SCALE, "bql-ps"].stats) > 0.05

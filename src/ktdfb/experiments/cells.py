@@ -20,7 +20,8 @@ __all__ = ["AGENTS", "PAPER_SCALE", "SETTINGS", "Cell", "counts_of", "deviations
 
 PAPER_SCALE = "octopus (2 sub-steps)"
 """the octopus at the paper's own scale: the control step of 2 RK4 sub-steps (the 2009
-release's 25 are the default), the one setting found that gives the paper's counts"""
+release's 25 are the default), the one setting found that brings the counts to the
+paper's scale (KTD+FB's to the paper's own)"""
 
 
 

@@ -130,8 +130,8 @@ def claims(cells, points, ktd3, adversarial, settings=DOMAINS) -> list[tuple[str
 
 
 PAPER_SCALE_SETTINGS = (*CLASSIC_DOMAINS, PAPER_SCALE)
-"""the paper's own scale: the classic domains, and the octopus at the setting that gives
-the paper's counts"""
+"""the paper's own scale: the classic domains, and the octopus at the setting that brings
+its counts to the paper's scale"""
 
 
 def claims_both(cells, points, ktd3, adversarial) -> list[tuple[str, str, str, str]]:
