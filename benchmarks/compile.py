@@ -4,7 +4,7 @@ built-in domain and agent, cold (an empty numba cache of its own) and warm (that
 filled by the cold run).
 
 Run:  .venv/bin/python benchmarks/compile.py [--domains ...] [--agents ...] [--kernels-only | --runs-only]
-          [--against OTHER/src]
+          [--against OTHER/src [--rounds N]]
 
 The kernels part runs, in one fresh process with an empty cache, a 20-step trial of every
 domain and agent asked for, and records each compilation numba reports (its
@@ -13,7 +13,8 @@ so the table gives each kernel's own time (its time less its nested compilations
 its total.  Each run of the runs part is a fresh process with ``NUMBA_CACHE_DIR`` set to a
 folder of its own.  ``--against SRC`` times each cold run a second time, right after, on
 the package in another checkout's ``src`` (``git worktree add /tmp/old REV``), and prints
-the ratio of the two.
+the ratio of the two; ``--rounds N`` alternates the two N times (the spread of each, and
+the ratio of their means), for a machine whose timings wander.
 """
 
 from __future__ import annotations
@@ -95,18 +96,30 @@ def kernels(pairs):
         print(f"| {k} | {own[k]:.2f} | {total[k]:.2f} |")
 
 
-def runs(pairs, against=None):
+def _span(xs):
+    return f"{min(xs):.1f}" if len(xs) == 1 else f"{min(xs):.1f}-{max(xs):.1f}"
+
+
+def runs(pairs, against=None, rounds=1):
+    """The table of cold and warm runs; with ``against``, each cold run alternated with one on
+    the other package, ``rounds`` times (the spread of each, and the ratio of their means)."""
     if against is None:
         print("| domain | agent | cold (s) | warm (s) |\n|---|---|---|---|")
     else:
         print(f"| domain | agent | cold (s) | warm (s) | cold, {against} (s) | cold ratio |\n|---|---|---|---|---|---|")
     for domain, agent in pairs:
-        cold, warm = _cold_warm(domain, agent)
         if against is None:
+            cold, warm = _cold_warm(domain, agent)
             print(f"| {domain} | {agent} | {cold:.1f} | {warm:.1f} |", flush=True)
             continue
-        other, _ = _cold_warm(domain, agent, against)
-        print(f"| {domain} | {agent} | {cold:.1f} | {warm:.1f} | {other:.1f} | {cold / other:.2f} |", flush=True)
+        colds, warms, others = [], [], []
+        for _ in range(rounds):
+            cold, warm = _cold_warm(domain, agent)
+            colds.append(cold)
+            warms.append(warm)
+            others.append(_cold_warm(domain, agent, against)[0])
+        print(f"| {domain} | {agent} | {_span(colds)} | {_span(warms)} | {_span(others)} | "
+              f"{sum(colds) / sum(others):.2f} |", flush=True)
 
 
 def main():
@@ -117,13 +130,15 @@ def main():
     ap.add_argument("--runs-only", action="store_true")
     ap.add_argument("--against", metavar="SRC", help="also time each cold run on the package in SRC (another "
                     "checkout's src folder, put first on PYTHONPATH), side by side")
+    ap.add_argument("--rounds", type=int, default=1, help="with --against: alternate the two cold runs this many "
+                    "times (default 1)")
     args = ap.parse_args()
     pairs = [[d, a] for d in args.domains for a in args.agents]
     if not args.runs_only:
         kernels(pairs)
         print()
     if not args.kernels_only:
-        runs(pairs, args.against)
+        runs(pairs, args.against, args.rounds)
 
 
 if __name__ == "__main__":

@@ -84,6 +84,45 @@ def test_compile_fills_the_cache_for_each_pair_asked(monkeypatch, capsys):
     assert e.value.code == 2 and "ktd-nope" in capsys.readouterr().err
 
 
+_COMPILED_NAMES = """
+import json, sys
+from numba.core import event
+from ktdfb.experiments.runner import TrialConfig, run_trial
+
+names = set()
+
+class Listener(event.Listener):
+    def on_start(self, ev):
+        d = ev.data.get("dispatcher")
+        names.add(f"{getattr(d.py_func, '__module__', '')}.{d.py_func.__qualname__}")
+
+    def on_end(self, ev):
+        pass
+
+event.register("numba:compile", Listener())
+run_trial(TrialConfig.of(sys.argv[1], sys.argv[2], seed=0, steps=5))
+print(json.dumps(sorted(names)))
+"""
+
+
+@pytest.mark.slow
+def test_a_first_run_compiles_no_string_formatting(tmp_path):
+    """A first feedback trial, on an empty cache, compiles no string machinery: an array
+    assigned to a slice inside a kernel compiles numba's shape-mismatch message (unicode
+    joins and integer formatting, a fifth of a cold pendulum KTD+FB trial's compiling) into
+    every kernel that holds one; the kernels copy with ``copy_vector``/``copy_matrix``.
+    Slow: it compiles for about half a minute."""
+    import ktdfb
+
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache"),
+           "PYTHONPATH": str(pathlib.Path(ktdfb.__file__).resolve().parents[1])}
+    names = json.loads(subprocess.run([sys.executable, "-c", _COMPILED_NAMES, "pendulum", "ktd-fb"], env=env,
+                                      capture_output=True, text=True, check=True, timeout=600).stdout)
+    assert any("fused_feedback" in n for n in names), names          # it compiled the feedback kernel
+    strings = [n for n in names if "unicode" in n or "raise_with_shape_context" in n or "str_generic" in n]
+    assert not strings, strings
+
+
 def test_a_first_run_says_it_is_compiling(monkeypatch, capsys):
     import ktdfb.runs.warmup
 

@@ -5,9 +5,26 @@ from __future__ import annotations
 import math
 
 
-from .compiled import jit
+from .compiled import jit, jit_inline
 
-__all__ = ["chol_solve", "cholesky", "symmetrize"]
+__all__ = ["chol_solve", "cholesky", "copy_matrix", "copy_vector", "symmetrize"]
+
+
+@jit_inline
+def copy_vector(dst, src):
+    """dst[:] = src, element by element (the same values; a slice assignment from an array
+    would compile numba's shape-mismatch message, its string formatting, into every kernel
+    that holds one)."""
+    for i in range(src.shape[0]):
+        dst[i] = src[i]
+
+
+@jit_inline
+def copy_matrix(dst, src):
+    """dst[:, :] = src, element by element (see :func:`copy_vector`)."""
+    for i in range(src.shape[0]):
+        for j in range(src.shape[1]):
+            dst[i, j] = src[i, j]
 
 
 @jit

@@ -16,7 +16,7 @@ import numpy as np
 from ._special import ndtri_exp
 from .compiled import jit, jit_inline
 from .tmvn.items import combine, item_complement, item_moments
-from ._small_linalg import chol_solve, cholesky, symmetrize
+from ._small_linalg import chol_solve, cholesky, copy_matrix, copy_vector, symmetrize
 
 __all__ = ["SUBTRACT_BELOW", "SUBTRACT_MIN_K", "TAIL_MAX_P", "TAIL_RTOL_MAX", "difference_gram_min_eig", "fused_feedback",
            "fused_feedback_grid", "mixture_item", "mixture_kernel", "tail_bounds", "tail_factors"]
@@ -118,8 +118,8 @@ def orthant_piece(m, S, p_out, sob_v, sob_s, rtol, nmax, out_m, out_C, scratch_m
     if sob_v is not None and k >= SUBTRACT_MIN_K and p_out <= TAIL_MAX_P:
         G, H = tail_factors(p_out)
         if H <= rtol:
-            out_m[:] = m
-            out_C[:, :] = S
+            copy_vector(out_m, m)
+            copy_matrix(out_C, S)
             return 0, math.log1p(-0.5 * p_out)
         if G < 1.0:
             st, lc, _ = item_complement(m, S, np.zeros(k), sob_v, sob_s, min(rtol / G, TAIL_RTOL_MAX),
@@ -160,26 +160,26 @@ def complement_piece(m, S, p_in, p_out, w_in, w_out, sob_v, sob_s, rtol, nmax, i
     elif k >= SUBTRACT_MIN_K and p_in <= TAIL_MAX_P:
         G, H = tail_factors(p_in)
         if H <= rtol:
-            out_m[:] = m
-            out_C[:, :] = S
-            in_m[:] = m      # finite, for the zero-weight piece of the mixture
-            in_C[:, :] = S
+            copy_vector(out_m, m)
+            copy_matrix(out_C, S)
+            copy_vector(in_m, m)      # finite, for the zero-weight piece of the mixture
+            copy_matrix(in_C, S)
             return -math.inf, math.log1p(-0.5 * p_in)
         if G < 1.0:
             rt = min(rtol / G, TAIL_RTOL_MAX)
     elif k >= SUBTRACT_MIN_K and p_out <= TAIL_MAX_P:
         if w_in == 0.0:
             st, lc, _ = item_complement(m, S, zero, sob_v, sob_s, rtol, nmax, out_m, out_C)
-            in_m[:] = m      # finite, for the zero-weight piece of the mixture
-            in_C[:, :] = S
+            copy_vector(in_m, m)      # finite, for the zero-weight piece of the mixture
+            copy_matrix(in_C, S)
             return math.log1p(-math.exp(lc)), lc
         G, H = tail_factors(p_out)
         f = max(1.0, w_out / w_in)
         if H * f <= rtol:
-            in_m[:] = m
-            in_C[:, :] = S
-            out_m[:] = m
-            out_C[:, :] = S
+            copy_vector(in_m, m)
+            copy_matrix(in_C, S)
+            copy_vector(out_m, m)
+            copy_matrix(out_C, S)
             return math.log1p(-0.5 * p_out), -math.inf
         if G * f < 1.0:
             st, lc, _ = item_complement(m, S, zero, sob_v, sob_s, min(rtol / (G * f), TAIL_RTOL_MAX),
@@ -213,8 +213,8 @@ def mixture_item(m, S, w_in, w_out, sob_v, sob_s, rtol, nmax, Ey, Cy, pm, pc, lo
     if w_in >= w_out:
         # N(m, S) with weight w_out;  the orthant part with weight (w_in - w_out) alpha
         st, la = orthant_piece(m, S, p_out, sob_v, sob_s, rtol, nmax, pm[1], pc[1], pm[0], pc[0])
-        pm[0] = m
-        pc[0] = S
+        copy_vector(pm[0], m)
+        copy_matrix(pc[0], S)
         logw[0] = math.log(w_out) if w_out > 0.0 else -math.inf
         dw = w_in - w_out
         logw[1] = math.log(dw) + la if dw > 0.0 else -math.inf

@@ -16,10 +16,10 @@ __all__: list[str] = []
 # 2-core machine (benchmarks/compile.py, docs/performance.md "First run"): most of it is
 # numba compiling the feedback kernel and the truncated-normal engine it calls
 FIRST_RUN_S = {
-    "pendulum": {"ktd": 2, "ktd-fb": 38, "ktd-fb-unknown": 50, "bql-ps": 20},
-    "mountain-car": {"ktd": 2, "ktd-fb": 41, "ktd-fb-unknown": 51, "bql-ps": 22},
-    "acrobot": {"ktd": 2, "ktd-fb": 37, "ktd-fb-unknown": 46, "bql-ps": 20},
-    "octopus": {"ktd": 8, "ktd-fb": 64, "ktd-fb-unknown": 107, "bql-ps": 65},
+    "pendulum": {"ktd": 2, "ktd-fb": 29, "ktd-fb-unknown": 51, "bql-ps": 16},
+    "mountain-car": {"ktd": 2, "ktd-fb": 32, "ktd-fb-unknown": 46, "bql-ps": 16},
+    "acrobot": {"ktd": 2, "ktd-fb": 34, "ktd-fb-unknown": 45, "bql-ps": 17},
+    "octopus": {"ktd": 8, "ktd-fb": 61, "ktd-fb-unknown": 113, "bql-ps": 46},
 }
 
 # the modules that define cached kernels (numba writes MODULE.FUNCTION-LINE.pyXY.nbi

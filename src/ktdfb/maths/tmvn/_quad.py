@@ -17,6 +17,7 @@ import math
 import numpy as np
 
 from .._special import inv_mills, log_ndtr, log_npdf, log_q, trunc1_moments
+from .._small_linalg import copy_vector
 from ..compiled import jit
 
 __all__ = ["BVN_MOMENTS", "BVN_PROBABILITY", "PLACKETT", "TRIVARIATE", "adapt", "adapt_py", "gk15_py", "integrand",
@@ -104,7 +105,7 @@ def adapt_py(kind, prm, pts, nb, nv, vals, out):
         gk15(kind, prm, pts[i], pts[i + 1], nv, vals, resk, errv)
         ia[n] = pts[i]
         ib[n] = pts[i + 1]
-        ires[n, :] = resk
+        copy_vector(ires[n], resk)
         ierr[n] = errv.max()
         etot += ierr[n]
         n += 1
@@ -128,13 +129,13 @@ def adapt_py(kind, prm, pts, nb, nv, vals, out):
         etot -= ierr[worst]
         gk15(kind, prm, a, mid, nv, vals, resk, errv)
         ib[worst] = mid
-        ires[worst, :] = resk
+        copy_vector(ires[worst], resk)
         ierr[worst] = errv.max()
         etot += ierr[worst]
         gk15(kind, prm, mid, b, nv, vals, resk, errv)
         ia[n] = mid
         ib[n] = b
-        ires[n, :] = resk
+        copy_vector(ires[n], resk)
         ierr[n] = errv.max()
         etot += ierr[n]
         n += 1

@@ -10,7 +10,7 @@ import numpy as np
 
 from ..compiled import jit, jit_copy, jit_inline
 from . import _exact, _qmc
-from .._small_linalg import chol_solve, cholesky, symmetrize
+from .._small_linalg import chol_solve, cholesky, copy_matrix, copy_vector, symmetrize
 
 __all__ = ["QMC_MIN_POINTS", "SYM_RTOL", "batch", "batch_complement", "batch_prob_small", "combine", "item_complement", "item_moments",
            "validate"]
@@ -38,7 +38,7 @@ def psd_repair(C):
     for i in range(k):
         if w[i] < floor:
             w[i] = floor
-    C[:, :] = (V * w) @ V.T
+    copy_matrix(C, (V * w) @ V.T)
     symmetrize(C)
 
 @jit_inline
@@ -138,8 +138,8 @@ def item_moments(mean, cov, lower, sob_v, sob_s, rtol, nmax, want_moments, out_m
     con = np.empty(k, dtype=np.int64)
     free = np.empty(k, dtype=np.int64)
     n_con, n_free = _split_free(lower, con, free)
-    out_mean[:] = mean
-    out_cov[:, :] = cov
+    copy_vector(out_mean, mean)
+    copy_matrix(out_cov, cov)
     if n_con == 0:
         return 0, 0.0, 0.0
     con = con[:n_con]
