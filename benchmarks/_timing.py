@@ -1,7 +1,9 @@
-"""Shared by the benchmark programs: the median wall time of a call."""
+"""Shared by the benchmark programs: the median wall time of a call, and the environment
+of a fresh process with a numba cache of its own, on this package or another checkout's."""
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -16,3 +18,12 @@ def median_time(fn, reps: int) -> float:
         fn()
         ts.append(time.perf_counter() - t)
     return float(np.median(ts))
+
+
+def fresh_env(cache: str, src: str | None = None) -> dict:
+    """This process's environment with ``NUMBA_CACHE_DIR`` = ``cache`` and, given ``src`` (another
+    checkout's src folder), that package first on ``PYTHONPATH``."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+    if src:
+        env["PYTHONPATH"] = os.pathsep.join(filter(None, [src, os.environ.get("PYTHONPATH")]))
+    return env

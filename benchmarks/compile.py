@@ -21,11 +21,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import subprocess
 import sys
 import tempfile
 import time
+
+from _timing import fresh_env
 
 DOMAINS = ("pendulum", "mountain-car", "acrobot", "octopus")
 AGENTS = ("ktd", "ktd-fb", "ktd-fb-unknown", "bql-ps")
@@ -62,13 +63,6 @@ print(json.dumps({"own": own, "total": total}))
 """
 
 
-def _env(cache, src=None):
-    env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-    if src:
-        env["PYTHONPATH"] = os.pathsep.join(filter(None, [src, os.environ.get("PYTHONPATH")]))
-    return env
-
-
 def _cold_warm(domain, agent, src=None):
     """Wall seconds of the run on an empty cache of its own, then on that cache."""
     argv = [sys.executable, "-m", "ktdfb.frontends.cli", "run", domain, agent, "--steps", "20", "--trials", "1",
@@ -77,7 +71,7 @@ def _cold_warm(domain, agent, src=None):
     with tempfile.TemporaryDirectory() as cache:
         for _ in range(2):
             t0 = time.perf_counter()
-            subprocess.run(argv, capture_output=True, check=True, env=_env(cache, src))
+            subprocess.run(argv, capture_output=True, check=True, env=fresh_env(cache, src))
             times.append(time.perf_counter() - t0)
     return times
 
@@ -85,7 +79,7 @@ def _cold_warm(domain, agent, src=None):
 def kernels(pairs):
     with tempfile.TemporaryDirectory() as cache:
         out = subprocess.run([sys.executable, "-c", _KERNELS, json.dumps(pairs)], capture_output=True, text=True,
-                             env=_env(cache), check=True)
+                             env=fresh_env(cache), check=True)
     lines = [json.loads(x) for x in out.stdout.strip().splitlines()]
     for r in lines[:-1]:
         print(f"first 20-step trial of {r['run'][0]} {r['run'][1]} in the same process: {r['s']:.1f} s")

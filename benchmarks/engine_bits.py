@@ -20,6 +20,8 @@ import subprocess
 import sys
 import tempfile
 
+from _timing import fresh_env
+
 _DUMP = """
 import sys, warnings
 import numpy as np
@@ -58,11 +60,8 @@ print(failed)
 
 def _dump(path, problems, src=None):
     with tempfile.TemporaryDirectory() as cache:
-        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-        if src:
-            env["PYTHONPATH"] = os.pathsep.join(filter(None, [src, os.environ.get("PYTHONPATH")]))
         out = subprocess.run([sys.executable, "-c", _DUMP, path, str(problems)], capture_output=True, text=True,
-                             env=env, check=True)
+                             env=fresh_env(cache, src), check=True)
     return int(out.stdout.split()[-1])
 
 
