@@ -4,8 +4,9 @@ Run:  .venv/bin/python benchmarks/engine_bits.py --against OTHER/src [--problems
 
 Draws ``N`` seeded random problems (k = 1-7 constraints, a third with a free coordinate,
 means from near the boundary to deep in a tail) and computes, for each, the truncated and
-the complement moments (``maths.tmvn``) and the feedback posterior of y for a random label
-and accuracy (``maths.feedback.feedback_y_posterior``), once with this checkout's package
+the complement moments (``maths.tmvn``), the log probability alone (of the problem, and of
+a batch of three around it), and the feedback posterior of y for a random label and
+accuracy (``maths.feedback.feedback_y_posterior``), once with this checkout's package
 and once with the package in ``OTHER/src`` (``git worktree add /tmp/old REV``), each in a
 fresh process with an empty numba cache of its own; prints how many values each gave and
 whether their bytes are equal.  A change meant to leave results alone (how kernels are
@@ -46,6 +47,13 @@ for n in range(int(sys.argv[2])):
         except (ValueError, FloatingPointError):
             failed += 1
             out.append(np.array([-1.0]))
+    try:   # probabilities alone (for k <= 2 a kernel of their own), one problem and a batch of three
+        out.append(np.ravel(tmvn.log_upper_orthant_prob(m, S, lo, rng=np.random.default_rng(n))))
+        out.append(np.ravel(tmvn.log_upper_orthant_prob(np.stack([m, m + 0.5, m - 0.5]), np.stack([S, S, 2 * S]), lo,
+                                                        rng=np.random.default_rng(n))))
+    except (ValueError, FloatingPointError):
+        failed += 1
+        out.append(np.array([-1.0]))
     good, rho = bool(rng.uniform() < 0.5), float(rng.choice([0.0, 0.2, 0.5, 0.7, 0.8, 0.9, 1.0]))
     try:
         out += [np.ravel(np.asarray(x, float)) for x in feedback_y_posterior(m, S, good, rho, rho,

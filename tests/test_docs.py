@@ -49,3 +49,23 @@ def test_every_document_the_code_and_the_docs_cite_is_in_the_repository():
             if "://" not in target and not (page.parent / target).exists():
                 missing.append(f"{page.relative_to(ROOT)}: link {target}")
     assert not missing, missing
+
+
+def test_the_first_run_estimates_are_the_performance_pages_table():
+    """What a first run says it will take (``runs.warmup.FIRST_RUN_S``) is the page's
+    measured cold time of each built-in domain and agent, to within a second."""
+    from ktdfb.runs.warmup import FIRST_RUN_S
+
+    page = (DOCS / "performance.md").read_text()
+    table = page[page.index("| agent | cold (s): pendulum, mountain car, acrobot, octopus |"):]
+    rows = {}
+    for line in table.splitlines()[2:]:
+        if not line.startswith("|"):
+            break
+        agent, cold = [c.strip() for c in line.strip("|").split("|")][:2]
+        rows[agent] = [float(x) for x in cold.split(",")]
+    domains = ("pendulum", "mountain-car", "acrobot", "octopus")
+    assert set(rows) == set(FIRST_RUN_S["pendulum"])
+    off = {(d, a): (FIRST_RUN_S[d][a], rows[a][i]) for a in rows for i, d in enumerate(domains)
+           if abs(FIRST_RUN_S[d][a] - rows[a][i]) >= 1}
+    assert not off

@@ -16,9 +16,9 @@ __all__: list[str] = []
 # 2-core machine (benchmarks/compile.py, docs/performance.md "First run"): most of it is
 # numba compiling the feedback kernel and the truncated-normal engine it calls
 FIRST_RUN_S = {
-    "pendulum": {"ktd": 2, "ktd-fb": 29, "ktd-fb-unknown": 51, "bql-ps": 16},
-    "mountain-car": {"ktd": 2, "ktd-fb": 32, "ktd-fb-unknown": 46, "bql-ps": 16},
-    "acrobot": {"ktd": 2, "ktd-fb": 34, "ktd-fb-unknown": 45, "bql-ps": 17},
+    "pendulum": {"ktd": 2, "ktd-fb": 29, "ktd-fb-unknown": 51, "bql-ps": 10},
+    "mountain-car": {"ktd": 2, "ktd-fb": 32, "ktd-fb-unknown": 46, "bql-ps": 11},
+    "acrobot": {"ktd": 2, "ktd-fb": 34, "ktd-fb-unknown": 45, "bql-ps": 12},
     "octopus": {"ktd": 8, "ktd-fb": 61, "ktd-fb-unknown": 113, "bql-ps": 46},
 }
 

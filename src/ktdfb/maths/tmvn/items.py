@@ -300,10 +300,22 @@ def _no_moments(h, R, ez, cz, sob_v, sob_s, rtol, nmax, prob_only=False):
     return math.nan, 0.0
 
 
-# Probabilities alone of at most SMALL_K constraints never reach core_moments (item_moments
-# returns log_orthant_k2 first): copies of item_moments and batch without it compile
-# neither moments engine (the same numbers as ``batch``, in a fraction of its compile time)
-_item_prob_small = jit_copy(item_moments.py_func, "_item_prob_small", core_moments=_no_moments)
+@jit
+def _no_repair(C):
+    """Stands in for psd_repair where no call reaches it."""
+
+
+@jit
+def _no_conditioning(mean, cov, con, free, Ec, Cc, out_mean, out_cov):
+    """Stands in for _condition_free where no call reaches it."""
+
+
+# Probabilities alone of at most SMALL_K constraints return log_orthant_k2 before anything
+# that computes moments: copies of item_moments and batch without the moments engines, the
+# PSD repair (an eigendecomposition) and the conditioning of free coordinates (matrix
+# products) compute the same numbers as ``batch`` in a fraction of its compile time
+_item_prob_small = jit_copy(item_moments.py_func, "_item_prob_small", core_moments=_no_moments,
+                            psd_repair=_no_repair, _condition_free=_no_conditioning)
 batch_prob_small = jit_copy(batch.py_func, "batch_prob_small", item_moments=_item_prob_small)
 
 
