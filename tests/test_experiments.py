@@ -684,6 +684,32 @@ def test_a_sweep_starts_its_trials_round_by_round_so_a_cut_short_one_is_balanced
                                                  ("ktd-fb-unknown", 2), ("ktd", 2)]
 
 
+def test_the_cost_model_orders_the_classic_cells_as_their_recorded_cpu_times_do():
+    """The oracle is measured time: the committed records' median ``cpu_s`` per default
+    cell of the classic domains (rho 1, no variant, every label).  Wherever two cells'
+    medians differ by more than a factor of 2, the costlier one costs more in the model
+    too, so a sweep starts its longest trials first (with one factor per agent, BQL+PS
+    at 2000 and 5000 steps fell below the unknown-accuracy agent).  The octopus' records
+    are no such oracle: they span kernel versions (its 4000-step unknown-accuracy trials
+    at 2 sub-steps took a median 424 s of CPU, its 12000-step ones 340 s)."""
+    import statistics
+    from collections import defaultdict
+
+    from ktdfb.experiments.backends import _cost
+    from ktdfb.experiments.store import read_csv_export
+
+    cpu = defaultdict(list)
+    for path in sorted((pathlib.Path(__file__).resolve().parents[1] / "docs" / "results" / "records").glob("*.csv")):
+        for r in read_csv_export(path):
+            c = r["config"]
+            if (r.get("cpu_s") is not None and c["domain"] != "octopus" and c["rho_tp"] == c["rho_tn"] == 1.0
+                    and not c["variant"] and c["label_budget"] == 1.0):
+                cpu[(c["domain"], c["agent"], c["steps"])].append(r["cpu_s"])
+    cells = {k: (statistics.median(v), _cost(TrialConfig.of(k[0], k[1], steps=k[2]))) for k, v in cpu.items()}
+    assert len(cells) >= 10 and {a for _, a, _ in cells} == {"ktd", "ktd-fb", "ktd-fb-unknown", "bql-ps"}
+    wrong = [(a, b) for a, (ta, ca) in cells.items() for b, (tb, cb) in cells.items() if ta > 2 * tb and ca <= cb]
+    assert not wrong
+
 _TRIAL_STATES = """
 import hashlib, numpy as np
 from threadpoolctl import threadpool_limits

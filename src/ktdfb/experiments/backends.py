@@ -198,23 +198,33 @@ def _agent_path(save_dir, cfg):
                                                     query=cfg.query)
 
 
-_AGENT_COST = {"ktd": 1.0, "ktd-fb": 3.0, "bql-ps": 10.0, "ktd-fb-unknown": 40.0}
+_AGENT_COST = {"ktd": 1.0, "ktd-fb": 1.5, "bql-ps": 10.0, "ktd-fb-unknown": 15.0}
 
 
 def _cost(cfg: TrialConfig) -> float:
-    """Relative run time of a trial: steps x agent factor x feature dimension."""
+    """Relative run time of a trial: steps x agent factor x (1 + (d / 400)^2), a step's
+    fixed cost plus its passes over the d x d covariance; BQL+PS refitting after every
+    label (``bqlps_refit_labels`` = 0) reads the whole label history at each refit, so
+    its factor is steps / 45 instead.  Fitted to the committed records' CPU times: KTD's
+    step costs 1 : 3.5 : 45 on the pendulum (d = 75), the acrobot (768) and the octopus
+    (2656; the model 1 : 4.5 : 44), and on the classic domains BQL+PS costs 28-42 times a
+    KTD+FB trial at 2000 steps and 51-105 times at 5000 (the model 30 and 74), ahead of
+    the unknown-accuracy agent (10-12 times at 5000)."""
     from ..domains.presets import resolve_preset
 
-    dim = resolve_preset(cfg.domain).features().dim
-    return cfg.steps * _AGENT_COST.get(cfg.agent, 1.0) * (dim / 75.0) ** 0.7
+    preset = resolve_preset(cfg.domain)
+    factor = _AGENT_COST.get(cfg.agent, 1.0)
+    if cfg.agent == "bql-ps" and preset.agent.bqlps_refit_labels == 0:
+        factor = cfg.steps / 45
+    return cfg.steps * factor * (1.0 + (preset.features().dim / 400.0) ** 2)
 
 
 def _order(todo, configs, done) -> list:
     """The order trials start in: round by round, each cell's next seed (a cell: the
     configuration but its seed; a trial's round counts the cell's trials in ``done``
     before it), so that a sweep cut short leaves its cells filled evenly; within a round
-    the longest first (a rough per-step cost model), so the last trial to start is a
-    short one."""
+    the longest first (:func:`_cost`, fitted to recorded CPU times), so the last trial to
+    start is a short one."""
     def cell(c):
         return c.domain, c.agent, c.session.rho_tp, c.session.rho_tn, c.steps, c.variant, c.label_budget, c.query
 
