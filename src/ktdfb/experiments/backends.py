@@ -205,11 +205,12 @@ def _cost(cfg: TrialConfig) -> float:
     """Relative run time of a trial: steps x agent factor x (1 + (d / 400)^2), a step's
     fixed cost plus its passes over the d x d covariance; BQL+PS refitting after every
     label (``bqlps_refit_labels`` = 0) reads the whole label history at each refit, so
-    its factor is steps / 45 instead.  Fitted to the committed records' CPU times: KTD's
-    step costs 1 : 3.5 : 45 on the pendulum (d = 75), the acrobot (768) and the octopus
-    (2656; the model 1 : 4.5 : 44), and on the classic domains BQL+PS costs 28-42 times a
-    KTD+FB trial at 2000 steps and 51-105 times at 5000 (the model 30 and 74), ahead of
-    the unknown-accuracy agent (10-12 times at 5000)."""
+    its factor is steps / 45 instead.  Fitted to measured CPU times: in the committed
+    records KTD's step costs 1 : 3.5 : 45 on the pendulum (d = 75), the acrobot (768) and
+    the octopus at 2 sub-steps (2656; the model 1 : 4.5 : 44), and at 5000 steps on the
+    classic domains BQL+PS costs 51-105 KTD+FB trials, the unknown-accuracy agent 11-12
+    (the model 74 and 10); in the demo's trials (2000 steps) BQL+PS costs 28-42 (the
+    model 30)."""
     from ..domains.presets import resolve_preset
 
     preset = resolve_preset(cfg.domain)
