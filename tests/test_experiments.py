@@ -831,16 +831,41 @@ def test_a_sweeps_eta_is_measured_from_its_first_steps_not_from_the_compilation(
     clock = [1000.0]
     monkeypatch.setattr(backends.time, "time", lambda: clock[0])
 
-    class Trial:
-        def __init__(self, key):
-            self.key, self.steps = key, 100
-
-    todo = [Trial("a"), Trial("b")]
+    todo = [TrialConfig.of("pendulum", "ktd", seed=s, steps=100) for s in range(2)]
     out = io.StringIO()
     progress = backends.Progress(todo, file=out)
     clock[0] += 60.0                 # compiling: no step
-    progress.advance("a", 10)
+    progress.advance(todo[0].key, 10)
     clock[0] += 10.0                 # 90 more steps in 10 s: 9 steps/s, 100 steps left
     progress.trial_done(todo[0])
     assert out.getvalue().strip().splitlines()[-1].endswith(
         "trials 1/2 finished, steps 100/200 (50%), elapsed 70 s, eta 11 s")
+
+
+def test_the_time_left_weighs_each_trials_steps_by_the_cost_model(monkeypatch):
+    """Counted by hand: a BQL+PS trial that refits after every label costs in proportion to
+    its steps squared, so its first half is a quarter of its work; a KTD trial's steps
+    cost alike.  A rate per step would say 10 s left for the BQL+PS trial at its half."""
+    import io
+
+    from ktdfb.experiments import backends
+
+    clock = [1000.0]
+    monkeypatch.setattr(backends.time, "time", lambda: clock[0])
+    bql = TrialConfig.of("pendulum", "bql-ps", steps=100)
+    out = io.StringIO()
+    progress = backends.Progress([bql], file=out)
+    progress.advance(bql.key, 1)
+    clock[0] += 10.0                 # steps 1-50: (50^2 - 1) / 100^2 of the work in 10 s
+    progress.advance(bql.key, 50)
+    progress._line()
+    left = 10.0 / (50 ** 2 - 1) * (100 ** 2 - 50 ** 2)
+    assert out.getvalue().strip().endswith(f"eta {left:.0f} s") and f"{left:.0f}" == "30"
+    # two trials of different agents: each one's steps weigh by its agent
+    ktd, fb = TrialConfig.of("pendulum", "ktd", steps=100), TrialConfig.of("pendulum", "ktd-fb", steps=100)
+    out = io.StringIO()
+    progress = backends.Progress([fb, ktd], file=out)
+    progress.advance(fb.key, 1)
+    clock[0] += 10.0                 # KTD+FB's 99 more steps: 99 x 1.5 units in 10 s, 100 units left
+    progress.trial_done(fb)
+    assert out.getvalue().strip().endswith(f"eta {10.0 / (99 * 1.5) * 100:.0f} s")

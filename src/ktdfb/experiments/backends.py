@@ -104,7 +104,10 @@ def _terminate_workers(ex: cf.ProcessPoolExecutor) -> None:
 class Progress:
     """A sweep's progress in steps (trials report about every 1% of their steps): a tqdm
     bar where ``file`` is a terminal, else a plain line per finished trial and at most
-    one a minute in between (logs get no carriage returns)."""
+    one a minute in between (logs get no carriage returns).  The time left is the time
+    since the first progress per unit of work done since, times the work left, with each
+    trial's work from the sweep's cost model (:func:`_cost`): the first steps of a sweep
+    are its costliest trials', so a rate per step would overstate it several times."""
 
     PLAIN_EVERY_S = 60.0
 
@@ -115,27 +118,46 @@ class Progress:
         self.bar = None
         self.quiet = quiet or not todo
         self._last_line = self.t0
-        self._first: tuple[float, int] | None = None
-        """(time, steps) of the first progress: the rate is measured from there, not from the
-        start, which the first run's kernel compilation would weigh on"""
+        terms: dict = {}
+        for c in todo:
+            if (c.domain, c.agent) not in terms:
+                terms[c.domain, c.agent] = _cost_terms(c)
+        self._terms = {c.key: terms[c.domain, c.agent] for c in todo}
+        self._work_total = sum(terms[c.domain, c.agent][0] * c.steps ** terms[c.domain, c.agent][1] for c in todo)
+        self._work = 0.0
+        self._first: tuple[float, float] | None = None
+        """(time, work done) at the first progress: the rate is measured from there, not
+        from the start, which the first run's kernel compilation would weigh on"""
         if not self.quiet and self.file.isatty():
             from tqdm import tqdm
 
             self.bar = tqdm(total=self.total, unit="step", unit_scale=True, file=self.file, dynamic_ncols=True,
-                            desc=self._desc(), smoothing=0.1)
+                            desc=self._desc(), bar_format="{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} "
+                            "steps [{elapsed}{postfix}]")
 
     def _desc(self):
         return f"trials {self.trials_done}/{self.n_trials}"
 
+    def _eta(self) -> str:
+        now = time.time()
+        if self._first is None or self._work <= self._first[1] or now <= self._first[0]:
+            return "?"
+        rate = (now - self._first[0]) / (self._work - self._first[1])
+        return f"{rate * max(self._work_total - self._work, 0.0):.0f} s"
+
     def advance(self, key, steps_done):
         """Trial ``key`` has taken ``steps_done`` steps."""
-        delta = steps_done - self.steps.get(key, 0)
+        before = self.steps.get(key, 0)
+        delta = steps_done - before
         if self.quiet or delta <= 0:
             return
         self.steps[key] = steps_done
+        a, p = self._terms[key]
+        self._work += a * (steps_done ** p - before ** p)
         if self._first is None:
-            self._first = (time.time(), sum(self.steps.values()))
+            self._first = (time.time(), self._work)
         if self.bar is not None:
+            self.bar.set_postfix_str(f"eta {self._eta()}", refresh=False)
             self.bar.update(delta)
         elif time.time() - self._last_line >= self.PLAIN_EVERY_S:
             self._line()
@@ -153,12 +175,9 @@ class Progress:
     def _line(self):
         self._last_line = now = time.time()
         done = sum(self.steps.values())
-        el = now - self.t0
-        eta = "?"
-        if self._first is not None and done > self._first[1] and now > self._first[0]:
-            eta = f"{(now - self._first[0]) / (done - self._first[1]) * (self.total - done):.0f} s"
         print(f"ktdfb: trials {self.trials_done}/{self.n_trials} finished, steps {done}/{self.total} "
-              f"({100 * done / self.total:.0f}%), elapsed {el:.0f} s, eta {eta}", file=self.file, flush=True)
+              f"({100 * done / self.total:.0f}%), elapsed {now - self.t0:.0f} s, eta {self._eta()}", file=self.file,
+              flush=True)
 
     def close(self):
         if self.bar is not None:
@@ -201,23 +220,29 @@ def _agent_path(save_dir, cfg):
 _AGENT_COST = {"ktd": 1.0, "ktd-fb": 1.5, "bql-ps": 10.0, "ktd-fb-unknown": 15.0}
 
 
+def _cost_terms(cfg: TrialConfig) -> tuple[float, int]:
+    """(a, p): the model's cost of a trial's first s steps is a s^p (see :func:`_cost`)."""
+    from ..domains.presets import resolve_preset
+
+    preset = resolve_preset(cfg.domain)
+    per_step = 1.0 + (preset.features().dim / 400.0) ** 2
+    if cfg.agent == "bql-ps" and preset.agent.bqlps_refit_labels == 0:
+        return per_step / 45, 2
+    return per_step * _AGENT_COST.get(cfg.agent, 1.0), 1
+
+
 def _cost(cfg: TrialConfig) -> float:
     """Relative run time of a trial: steps x agent factor x (1 + (d / 400)^2), a step's
     fixed cost plus its passes over the d x d covariance; BQL+PS refitting after every
     label (``bqlps_refit_labels`` = 0) reads the whole label history at each refit, so
-    its factor is steps / 45 instead.  Fitted to measured CPU times: in the committed
-    records KTD's step costs 1 : 3.5 : 45 on the pendulum (d = 75), the acrobot (768) and
-    the octopus at 2 sub-steps (2656; the model 1 : 4.5 : 44), and at 5000 steps on the
-    classic domains BQL+PS costs 51-105 KTD+FB trials, the unknown-accuracy agent 11-12
-    (the model 74 and 10); in the demo's trials (2000 steps) BQL+PS costs 28-42 (the
-    model 30)."""
-    from ..domains.presets import resolve_preset
-
-    preset = resolve_preset(cfg.domain)
-    factor = _AGENT_COST.get(cfg.agent, 1.0)
-    if cfg.agent == "bql-ps" and preset.agent.bqlps_refit_labels == 0:
-        factor = cfg.steps / 45
-    return cfg.steps * factor * (1.0 + (preset.features().dim / 400.0) ** 2)
+    its factor is steps / 45 instead (a step costs in proportion to the steps before it).
+    Fitted to measured CPU times: in the committed records KTD's step costs 1 : 3.5 : 45
+    on the pendulum (d = 75), the acrobot (768) and the octopus at 2 sub-steps (2656; the
+    model 1 : 4.5 : 44), and at 5000 steps on the classic domains BQL+PS costs 51-105
+    KTD+FB trials, the unknown-accuracy agent 11-12 (the model 74 and 10); in the demo's
+    trials (2000 steps) BQL+PS costs 28-42 (the model 30)."""
+    a, p = _cost_terms(cfg)
+    return a * cfg.steps ** p
 
 
 def _order(todo, configs, done) -> list:
