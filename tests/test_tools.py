@@ -163,7 +163,8 @@ def test_progress_is_a_bar_on_a_terminal_and_plain_lines_elsewhere(monkeypatch):
     pr.advance(todo[0].key, 30)
     pr.trial_done(todo[0])
     pr.close()
-    assert "trials 1/2" in tty.getvalue() and "\r" in tty.getvalue()
+    assert "trials 1/2:  50%" in tty.getvalue() and ": :" not in tty.getvalue() and "\r" in tty.getvalue()
+    assert "steps [00:00, eta " in tty.getvalue()      # the bar's time left is the sweep's own estimate
 
 
 def test_a_trial_reports_its_steps_and_the_record_is_unchanged():

@@ -168,7 +168,7 @@ class Progress:
         if self.quiet:
             return
         if self.bar is not None:
-            self.bar.set_description(self._desc())
+            self.bar.set_description_str(self._desc())
         else:
             self._line()
 
