@@ -1,5 +1,6 @@
-"""Shared by the benchmark programs: the median wall time of a call, and the environment
-of a fresh process with a numba cache of its own, on this package or another checkout's."""
+"""Shared by the benchmark programs: the median wall time of a call, the spread of repeated
+timings, and the environment of a fresh process with a numba cache of its own, on this
+package or another checkout's."""
 
 from __future__ import annotations
 
@@ -18,6 +19,11 @@ def median_time(fn, reps: int) -> float:
         fn()
         ts.append(time.perf_counter() - t)
     return float(np.median(ts))
+
+
+def span(xs) -> str:
+    """``min-max`` of the seconds ``xs`` to one decimal (one value alone when there is one)."""
+    return f"{min(xs):.1f}" if len(xs) == 1 else f"{min(xs):.1f}-{max(xs):.1f}"
 
 
 def fresh_env(cache: str, src: str | None = None) -> dict:

@@ -26,7 +26,7 @@ import sys
 import tempfile
 import time
 
-from _timing import fresh_env
+from _timing import fresh_env, span
 
 DOMAINS = ("pendulum", "mountain-car", "acrobot", "octopus")
 AGENTS = ("ktd", "ktd-fb", "ktd-fb-unknown", "bql-ps")
@@ -90,9 +90,6 @@ def kernels(pairs):
         print(f"| {k} | {own[k]:.2f} | {total[k]:.2f} |")
 
 
-def _span(xs):
-    return f"{min(xs):.1f}" if len(xs) == 1 else f"{min(xs):.1f}-{max(xs):.1f}"
-
 
 def runs(pairs, against=None, rounds=1):
     """The table of cold and warm runs; with ``against``, each cold run alternated with one on
@@ -112,7 +109,7 @@ def runs(pairs, against=None, rounds=1):
             colds.append(cold)
             warms.append(warm)
             others.append(_cold_warm(domain, agent, against)[0])
-        print(f"| {domain} | {agent} | {_span(colds)} | {_span(warms)} | {_span(others)} | "
+        print(f"| {domain} | {agent} | {span(colds)} | {span(warms)} | {span(others)} | "
               f"{sum(colds) / sum(others):.2f} |", flush=True)
 
 

@@ -19,7 +19,7 @@ import sys
 import tempfile
 import time
 
-from _timing import fresh_env
+from _timing import fresh_env, span
 
 
 def _demo(cache: str, src: str | None = None) -> float:
@@ -30,9 +30,6 @@ def _demo(cache: str, src: str | None = None) -> float:
                        env=fresh_env(cache, src))
         return time.perf_counter() - t0
 
-
-def _span(xs):
-    return f"{min(xs):.1f}" if len(xs) == 1 else f"{min(xs):.1f}-{max(xs):.1f}"
 
 
 def main():
@@ -51,9 +48,9 @@ def main():
                 others.append(_demo(cache, args.against))
         print(f"round {len(colds)}: cold {colds[-1]:.1f} s, warm {warms[-1]:.1f} s"
               + (f", cold {args.against} {others[-1]:.1f} s" if others else ""), flush=True)
-    print(f"\ndemo cold {_span(colds)} s, warm {_span(warms)} s")
+    print(f"\ndemo cold {span(colds)} s, warm {span(warms)} s")
     if others:
-        print(f"{args.against}: cold {_span(others)} s; ratio of the cold means {sum(colds) / sum(others):.2f}")
+        print(f"{args.against}: cold {span(others)} s; ratio of the cold means {sum(colds) / sum(others):.2f}")
 
 
 if __name__ == "__main__":
