@@ -1,6 +1,7 @@
 """The BQL+PS refit against its floor, one read of the label history, side by side.
 
 Run:  .venv/bin/python benchmarks/bqlps.py
+      .venv/bin/python benchmarks/bqlps.py --against OTHER/src [--domains ...] [--steps N] [--rounds R]
 
 After every label BQL+PS refits its feedback policy v by L-BFGS on the whole history
 (``BQLPSAgent._refit``, ``bqlps_maxiter`` = 20).  Each evaluation of the objective and
@@ -17,10 +18,22 @@ over its labels.  A second table gives the refit's cost per label as the agent s
 label is refitted, the last 400 beyond), against the cost at T = 500, and the same with a
 refit after every label (``bqlps_refit_labels = 0``, the default; its last 10 labels).
 BLAS on one thread.
+
+``--against SRC`` instead times whole BQL+PS trials (``ktdfb run``'s trial, seed 0, a perfect
+trainer, ``--steps`` steps, default 2000 as in the demo) of each domain asked for, on this
+package and on the one in another checkout's ``src`` (``git worktree add /tmp/old REV``),
+alternated ``--rounds`` times (default 2) in fresh processes whose kernels are already
+cached: the spread of each and the ratio of their means, and whether the two trials'
+records are equal (their episode ends, restarts and label counts).
 """
 
 from __future__ import annotations
 
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
 import time
 
 import numpy as np
@@ -103,7 +116,51 @@ def per_label():
             print(f"{n:4d} {M:4d} {T:6d} | {row[0]:>18s} | {row[1]:>18s}   {label}", flush=True)
 
 
+_TRIAL = """
+import hashlib, json, sys, time
+from ktdfb.experiments.runner import TrialConfig, run_trial
+domain, steps = sys.argv[1], int(sys.argv[2])
+run_trial(TrialConfig.of(domain, "bql-ps", seed=0, steps=20))          # kernels loaded or compiled
+t0 = time.perf_counter()
+rec = run_trial(TrialConfig.of(domain, "bql-ps", seed=0, steps=steps))
+dt = time.perf_counter() - t0
+same = {k: rec[k] for k in ("finished", "labels", "episode_ends", "restarts", "overflow")}   # not its times
+print(json.dumps({"s": dt, "record": hashlib.sha256(repr(same).encode()).hexdigest()}))
+"""
+
+
+def against(other, domains, steps, rounds):
+    """Whole BQL+PS trials on this package and on ``other``, alternated ``rounds`` times."""
+    from _timing import fresh_env, span
+
+    print(f"BQL+PS trials of {steps} steps, this package against {other} ({rounds} rounds, alternated)")
+    print(f"| domain | this (s) | {other} (s) | ratio | same record |\n|---|---|---|---|---|")
+    with tempfile.TemporaryDirectory() as cache:
+        for domain in domains:
+            times = {None: [], other: []}
+            digests = set()
+            for _ in range(rounds):
+                for src in (None, other):
+                    out = subprocess.run([sys.executable, "-c", _TRIAL, domain, str(steps)], env=fresh_env(cache, src),
+                                         check=True, capture_output=True, text=True).stdout
+                    res = json.loads(out.strip().splitlines()[-1])
+                    times[src].append(res["s"])
+                    digests.add(res["record"])
+            mine, theirs = times[None], times[other]
+            print(f"| {domain} | {span(mine)} | {span(theirs)} | {np.mean(mine) / np.mean(theirs):.3f} "
+                  f"| {'yes' if len(digests) == 1 else 'no'} |", flush=True)
+
+
 if __name__ == "__main__":
-    with threadpool_limits(limits=1, user_api="blas"):
-        main()
-        per_label()
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--against", metavar="SRC", help="time whole trials against the package in SRC")
+    ap.add_argument("--domains", nargs="+", default=["pendulum", "mountain-car", "acrobot"])
+    ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--rounds", type=int, default=2)
+    args = ap.parse_args()
+    if args.against:
+        against(args.against, args.domains, args.steps, args.rounds)
+    else:
+        with threadpool_limits(limits=1, user_api="blas"):
+            main()
+            per_label()

@@ -442,6 +442,43 @@ def test_bqlps_gradient_and_learned_feedback_policy():
     assert agent.feedback_policy(feats(s)).argmax() == 2
 
 
+@pytest.mark.parametrize("M", range(1, 13))
+def test_bqlps_row_reductions_are_numpys_bit_for_bit(M):
+    # the objective's row max and row sum, column by column, against numpy's reductions
+    # along the short axis: values over 24 orders of magnitude, signed zeros, inf and nan
+    rng = np.random.default_rng(M)
+    z = rng.normal(size=(4000, M)) * 10.0 ** rng.integers(-12, 12, size=(4000, M))
+    special = np.array([0.0, -0.0, np.inf, -np.inf, np.nan, 1e308, -1e308, 5e-324])
+    z[:500] = rng.choice(special, size=(500, M))
+    def same_bits(a, b):   # every bit, signed zeros included; a nan is a nan whatever its payload
+        return np.array_equal(np.isnan(a), np.isnan(b)) and np.array_equal(
+            a[~np.isnan(a)].view(np.int64), b[~np.isnan(b)].view(np.int64))
+
+    with np.errstate(invalid="ignore", over="ignore"):      # inf - inf, 1e308 + 1e308
+        assert same_bits(ag._row_max(z), z.max(axis=1))
+        assert same_bits(ag._row_sum(z), z.sum(axis=1))
+        assert same_bits(ag._row_sum(np.abs(z)), np.abs(z).sum(axis=1))
+
+
+def test_bqlps_label_terms_once_per_refit_give_the_objective_computed_from_the_labels():
+    feats = TableFeatures(3, 2)
+    agent = ag.BQLPSAgent(feats, seed=0, rho_tp=0.9, rho_tn=0.7)
+    rng = np.random.default_rng(2)
+    Phis = np.stack([feats(rng.normal(size=2)) for _ in range(30)])
+    acts, good = rng.integers(3, size=30), rng.random(30) < 0.5
+    v = rng.normal(size=feats.dim)
+    f, g = agent._objective(v, Phis, acts, good)
+    f2, g2 = agent._objective(v, Phis, acts, good, agent._label_terms(acts, good))
+    assert f2 == f and np.array_equal(g2, g)
+    # the likelihood written out: Pr(good) = rho_tp pi + (1 - rho_tn)(1 - pi)
+    z = np.einsum("tmd,d->tm", Phis, v)
+    pol = np.exp(z - z.max(axis=1, keepdims=True))
+    pol /= pol.sum(axis=1, keepdims=True)
+    pi = pol[np.arange(30), acts]
+    pg = 0.9 * pi + 0.3 * (1 - pi)
+    assert f == pytest.approx(-np.log(np.where(good, pg, 1 - pg)).sum() + 1e-3 * v @ v, rel=1e-12)
+
+
 def test_bqlps_refits_are_spaced_out_and_each_refit_sees_the_whole_history(tmp_path):
     feats = TableFeatures(3, 2)
     R = 4

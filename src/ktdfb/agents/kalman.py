@@ -392,6 +392,27 @@ class KTDFBAgent(KTDAgent):
         return _prob_optimal(q_mean, q_cov, self.rng)
 
 
+def _row_max(z):
+    """The maximum of each row of a (T, M) array, column by column: z.max(axis=1), which
+    reduces along the short axis several times slower."""
+    m = z[:, 0].copy()
+    for j in range(1, z.shape[1]):
+        np.maximum(m, z[:, j], out=m)
+    return m
+
+
+def _row_sum(e):
+    """The sum of each row of a (T, M) array, bit for bit e.sum(axis=1): numpy's pairwise
+    summation adds fewer than 8 terms left to right onto 0.0, so for M < 8 the columns are
+    added in that order (several times faster than the reduction along the short axis)."""
+    if e.shape[1] >= 8:
+        return e.sum(axis=1)
+    s = e[:, 0] + 0.0              # 0.0 + x: -0.0 becomes 0.0, as in numpy's sum
+    for j in range(1, e.shape[1]):
+        s += e[:, j]
+    return s
+
+
 def _prob_optimal(q_mean, q_cov, rng, rtol=tmvn.DEFAULT_QMC_RTOL, max_points=tmvn.DEFAULT_QMC_MAX_POINTS):
     """Pr(a is optimal) for each action under Q ~ N(q_mean, q_cov): M orthant probabilities
     of the differences, each to relative standard error ``rtol``."""
@@ -703,33 +724,41 @@ class BQLPSAgent(KTDAgent):
         pi = pi / tot if tot > 0 and np.isfinite(tot) else np.full(self.n_actions, 1.0 / self.n_actions)
         return int(self.rng.choice(self.n_actions, p=pi))
 
-    def _objective(self, v, Phis, acts, good):
+    def _label_terms(self, acts, good):
+        """What the objective needs of the labels alone, computed once per refit: c0 and c1
+        of Pr(label_t | v) = c0_t + c1_t pi_t, and the taken actions as one-hot rows."""
+        cfg = self.config
+        c0 = np.where(good, 1.0 - cfg.rho_tn, cfg.rho_tn)
+        c1 = np.where(good, cfg.rho_tp - (1.0 - cfg.rho_tn), (1.0 - cfg.rho_tp) - cfg.rho_tn)
+        idx = np.arange(len(acts))
+        onehot = np.zeros((len(acts), self.n_actions))
+        onehot[idx, acts] = 1.0
+        return c0, c1, idx, onehot
+
+    def _objective(self, v, Phis, acts, good, terms=None):
         """Negative penalised log-likelihood of the labels and its gradient in v.
 
         Phis: (T, M, d) features of the labelled states, or (T, n_features) state
         features when the features are action-blocked (``state_features``): then
         phi(s, a)' v = psi(s)' v_a and everything is a (T, n) x (n, M) product.
+        ``terms``: :meth:`_label_terms` of (acts, good), when the caller has them.
         """
         cfg = self.config
         M = self.n_actions
+        c0, c1, idx, onehot = self._label_terms(acts, good) if terms is None else terms
         if Phis.ndim == 2:
             V = v.reshape(M, -1).T                           # (n, M)
             z = Phis @ V
         else:
             z = np.einsum("tmd,d->tm", Phis, v)
-        z = z - z.max(axis=1, keepdims=True)
+        z = z - _row_max(z)[:, None]
         e = np.exp(z)
-        pol = e / e.sum(axis=1, keepdims=True)
-        idx = np.arange(len(acts))
+        pol = e / _row_sum(e)[:, None]
         pi = pol[idx, acts]
-        c0 = np.where(good, 1.0 - cfg.rho_tn, cfg.rho_tn)
-        c1 = np.where(good, cfg.rho_tp - (1.0 - cfg.rho_tn), (1.0 - cfg.rho_tp) - cfg.rho_tn)
         lik = np.maximum(c0 + c1 * pi, 1e-300)
         f = -np.log(lik).sum() + cfg.bqlps_lambda * v @ v
         # d pi_t / d v = pi_t (phi(s_t, a_t) - sum_b pol_tb phi(s_t, b))
         coef = -(c1 / lik) * pi                           # (T,)
-        onehot = np.zeros_like(pol)
-        onehot[idx, acts] = 1.0
         wts = coef[:, None] * (onehot - pol)              # (T, M)
         if Phis.ndim == 2:
             grad = (Phis.T @ wts).T.ravel()
@@ -766,7 +795,8 @@ class BQLPSAgent(KTDAgent):
         ``_refit_due`` spaces the refits so that a label costs O(bqlps_refit_labels)
         (docs/performance.md, benchmarks/bqlps.py)."""
         return scipy.optimize.minimize(self._objective, self.v, jac=True, method="L-BFGS-B",
-                                       args=(Phis, acts, good), options={"maxiter": self.config.bqlps_maxiter})
+                                       args=(Phis, acts, good, self._label_terms(acts, good)),
+                                       options={"maxiter": self.config.bqlps_maxiter})
 
     def _arrays(self):
         return {**super()._arrays(), **self._label_arrays()}
