@@ -1,7 +1,7 @@
 """`make demo`: the main job on embedded defaults.
 
 The quick reproduction of Table 2 (and Figures 2-3) for the three classic domains:
-two trials per setting, 2000 steps, about two minutes on 2 cores (120-140 s measured,
+two trials per setting, 2000 steps, about two minutes on 2 cores (122-135 s measured,
 its kernels compiling included).  Prints our numbers beside the paper's and where it wrote
 the table, the figures and the CSVs.  The full run is
 ``ktdfb reproduce all --out DIR --store DIR/store.sqlite`` (100 trials).
