@@ -10,7 +10,9 @@ The kernels part runs, in one fresh process with an empty cache, a 20-step trial
 domain and agent asked for, and records each compilation numba reports (its
 ``numba:compile`` events): a kernel's time includes the kernels it compiles inside it,
 so the table gives each kernel's own time (its time less its nested compilations) and
-its total.  Each run of the runs part is a fresh process with ``NUMBA_CACHE_DIR`` set to a
+its total.  A second table splits out LLVM's time per code library (numba's private
+codegen methods, wrapped in that process only): module passes, machine code and
+function passes.  Each run of the runs part is a fresh process with ``NUMBA_CACHE_DIR`` set to a
 folder of its own.  ``--against SRC`` times each cold run a second time, right after, on
 the package in another checkout's ``src`` (``git worktree add /tmp/old REV``), and prints
 the ratio of the two; ``--rounds N`` alternates the two N times (the spread of each, and
@@ -55,11 +57,31 @@ class Listener(event.Listener):
             stack[-1][1] += dt
 
 event.register("numba:compile", Listener())
+
+# LLVM's share, per code library (numba's private codegen API, wrapped for this measurement
+# only): module passes, machine code and function passes, in seconds
+from numba.core import codegen
+llvm = {}
+
+def _timed(cls, name, slot):
+    inner = getattr(cls, name)
+
+    def wrapper(self, *args):
+        t0 = time.perf_counter()
+        try:
+            return inner(self, *args)
+        finally:
+            llvm.setdefault(self.name, [0.0, 0.0, 0.0])[slot] += time.perf_counter() - t0
+    setattr(cls, name, wrapper)
+
+_timed(codegen.CPUCodeLibrary, "_optimize_final_module", 0)
+_timed(codegen.JITCodeLibrary, "_finalize_specific", 1)
+_timed(codegen.CPUCodeLibrary, "_optimize_functions", 2)
 for domain, agent in json.loads(sys.argv[1]):
     t0 = time.perf_counter()
     run_trial(TrialConfig.of(domain, agent, seed=0, steps=20))
     print(json.dumps({"run": [domain, agent], "s": time.perf_counter() - t0}), flush=True)
-print(json.dumps({"own": own, "total": total}))
+print(json.dumps({"own": own, "total": total, "llvm": llvm}))
 """
 
 
@@ -88,6 +110,15 @@ def kernels(pairs):
     print("| kernel | own compile (s) | with its nested kernels (s) |\n|---|---|---|")
     for k in sorted(own, key=own.get, reverse=True):
         print(f"| {k} | {own[k]:.2f} | {total[k]:.2f} |")
+    llvm = lines[-1]["llvm"]
+    sums = [sum(v[i] for v in llvm.values()) for i in range(3)]
+    print(f"\nLLVM: {sum(sums):.1f} s over {len(llvm)} code libraries: module passes {sums[0]:.1f} s, "
+          f"machine code {sums[1]:.1f} s, function passes {sums[2]:.1f} s (each library with the ones it calls "
+          f"linked in); the ten costliest:\n")
+    print("| library | module passes (s) | machine code (s) | function passes (s) |\n|---|---|---|---|")
+    for k in sorted(llvm, key=lambda k: -sum(llvm[k]))[:10]:
+        m, c, f = llvm[k]
+        print(f"| {k.split('$')[0][:60]} | {m:.2f} | {c:.2f} | {f:.2f} |")
 
 
 
