@@ -239,8 +239,10 @@ def _cost(cfg: TrialConfig) -> float:
     Fitted to measured CPU times: in the committed records KTD's step costs 1 : 3.5 : 45
     on the pendulum (d = 75), the acrobot (768) and the octopus at 2 sub-steps (2656; the
     model 1 : 4.5 : 44), and at 5000 steps on the classic domains BQL+PS costs 51-105
-    KTD+FB trials, the unknown-accuracy agent 11-12 (the model 74 and 10); in the demo's
-    trials (2000 steps) BQL+PS costs 28-42 (the model 30)."""
+    KTD+FB trials, the unknown-accuracy agent 11-12 (the model 74 and 10; those records
+    predate 0.13.2's cheaper refits); in two demos of 0.13.2 (2000 steps) BQL+PS cost 4-13
+    KTD+FB trials (the model 30: too many, but each domain's BQL+PS trials still start
+    before its other agents', as their cost says)."""
     a, p = _cost_terms(cfg)
     return a * cfg.steps ** p
 
