@@ -37,6 +37,7 @@ import tempfile
 import time
 
 import numpy as np
+from _timing import fresh_env, span
 from threadpoolctl import threadpool_limits
 
 from ktdfb.agents import BQLPSAgent
@@ -131,8 +132,6 @@ print(json.dumps({"s": dt, "record": hashlib.sha256(repr(same).encode()).hexdige
 
 def against(other, domains, steps, rounds):
     """Whole BQL+PS trials on this package and on ``other``, alternated ``rounds`` times."""
-    from _timing import fresh_env, span
-
     print(f"BQL+PS trials of {steps} steps, this package against {other} ({rounds} rounds, alternated)")
     print(f"| domain | this (s) | {other} (s) | ratio | same record |\n|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as cache:

@@ -118,12 +118,8 @@ class Progress:
         self.bar = None
         self.quiet = quiet or not todo
         self._last_line = self.t0
-        terms: dict = {}
-        for c in todo:
-            if (c.domain, c.agent) not in terms:
-                terms[c.domain, c.agent] = _cost_terms(c)
-        self._terms = {c.key: terms[c.domain, c.agent] for c in todo}
-        self._work_total = sum(terms[c.domain, c.agent][0] * c.steps ** terms[c.domain, c.agent][1] for c in todo)
+        self._terms = _cost_terms_of(todo)
+        self._work_total = sum(_work(self._terms[c.key], c.steps) for c in todo)
         self._work = 0.0
         self._first: tuple[float, float] | None = None
         """(time, work done) at the first progress: the rate is measured from there, not
@@ -231,6 +227,21 @@ def _cost_terms(cfg: TrialConfig) -> tuple[float, int]:
     return per_step * _AGENT_COST.get(cfg.agent, 1.0), 1
 
 
+def _cost_terms_of(configs) -> dict:
+    """{key: (a, p)} (:func:`_cost_terms`) of each config, each (domain, agent) resolved once."""
+    by_pair: dict = {}
+    for c in configs:
+        if (c.domain, c.agent) not in by_pair:
+            by_pair[c.domain, c.agent] = _cost_terms(c)
+    return {c.key: by_pair[c.domain, c.agent] for c in configs}
+
+
+def _work(terms: tuple[float, int], steps: int) -> float:
+    """The model's cost a s^p of ``steps`` steps, given a trial's (a, p)."""
+    a, p = terms
+    return a * steps ** p
+
+
 def _cost(cfg: TrialConfig) -> float:
     """Relative run time of a trial: steps x agent factor x (1 + (d / 400)^2), a step's
     fixed cost plus its passes over the d x d covariance; BQL+PS refitting after every
@@ -243,8 +254,7 @@ def _cost(cfg: TrialConfig) -> float:
     predate 0.13.2's cheaper refits); in two demos of 0.13.2 (2000 steps) BQL+PS cost 4-13
     KTD+FB trials (the model 30: too many, but each domain's BQL+PS trials still start
     before its other agents', as their cost says)."""
-    a, p = _cost_terms(cfg)
-    return a * cfg.steps ** p
+    return _work(_cost_terms(cfg), cfg.steps)
 
 
 def _order(todo, configs, done) -> list:
@@ -262,7 +272,8 @@ def _order(todo, configs, done) -> list:
         by_cell[cell(c)].append(c)
     rounds = {c.key: stored[k] + i for k, group in by_cell.items()
               for i, c in enumerate(sorted(group, key=lambda c: c.seed))}
-    return sorted(todo, key=lambda c: (rounds[c.key], -_cost(c)))
+    terms = _cost_terms_of(todo)
+    return sorted(todo, key=lambda c: (rounds[c.key], -_work(terms[c.key], c.steps)))
 
 
 def run_sweep(configs, *, store=None, jobs=None, address=None, quiet=False, save_agents=None,
